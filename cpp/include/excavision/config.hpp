@@ -1,0 +1,41 @@
+// Configuration: plain structs with the paper's defaults. python/excavision/config.py mirrors
+// them (pydantic) and tests/python/test_config.py checks that both carry the same defaults.
+#pragma once
+#include <string>
+
+namespace excavision {
+
+struct SegmentConfig {
+  std::string method = "paper";      ///< "paper" (dynamic-threshold watershed) | "markers"
+  double nearest_fraction = 0.20;    ///< paper 4.3 (1): histogram threshold keeps the nearest 20 %
+  int min_seed_area_px = 150;        ///< paper 4.3 (1): labels over 150 px give seeds
+  int max_area_step_px = 1300;       ///< paper 4.3 (2): stop when one level adds >= 1300 px
+  double level_step_mm = 1.0;        ///< water level step (the paper's 1 mm range gradation)
+  int connectivity = 8;              ///< 4 or 8 neighbourhood
+  int smoothing_radius_px = 1;       ///< morphological open/close radius after growing
+  int min_region_area_px = 150;      ///< area filter on the final labels
+};
+
+struct AxisConfig {
+  std::string method = "robust";     ///< "robust" (default) | "paper"
+  double slice_step_mm = 8.0;        ///< paper 4.4: planes every 8 mm along the inertial axis
+  double slice_half_width_mm = 2.0;  ///< slab half-width around each slicing plane
+  std::string conic_method = "renormalization";  ///< paper 4.4 / [6]
+};
+
+struct StereoConfig {
+  int block_size = 15;               ///< paper 4.1: SAD 15 x 15
+  double min_depth_mm = 400.0;       ///< disparity range from a depth range
+  double max_depth_mm = 900.0;
+  std::string subpixel = "equiangular";
+};
+
+struct Config {
+  SegmentConfig segment;
+  AxisConfig axis;
+  StereoConfig stereo;
+  /// Throws InvalidInput naming the field when a value is out of range or unknown.
+  void validate() const;
+};
+
+}  // namespace excavision

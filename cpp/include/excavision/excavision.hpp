@@ -1,0 +1,14 @@
+// Umbrella header of the excavision C++ API.
+#pragma once
+#include "excavision/body_of_revolution.hpp"
+#include "excavision/camera.hpp"
+#include "excavision/config.hpp"
+#include "excavision/errors.hpp"
+#include "excavision/io.hpp"
+#include "excavision/pose.hpp"
+#include "excavision/types.hpp"
+
+namespace excavision {
+/// Library version, "MAJOR.MINOR.PATCH".
+const char* version();
+}  // namespace excavision

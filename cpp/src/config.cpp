@@ -1,0 +1,46 @@
+#include "excavision/config.hpp"
+
+#include <cmath>
+#include <sstream>
+
+#include "excavision/errors.hpp"
+
+namespace excavision {
+namespace {
+
+void require(bool ok, const std::string& field, const std::string& why) {
+  if (!ok) throw InvalidInput("config " + field + ": " + why);
+}
+
+}  // namespace
+
+void Config::validate() const {
+  require(segment.method == "paper" || segment.method == "markers", "segment.method",
+          "must be 'paper' or 'markers', got '" + segment.method + "'");
+  require(segment.nearest_fraction > 0.0 && segment.nearest_fraction <= 1.0, "segment.nearest_fraction",
+          "must be in (0, 1]");
+  require(segment.min_seed_area_px >= 1, "segment.min_seed_area_px", "must be >= 1");
+  require(segment.max_area_step_px >= 1, "segment.max_area_step_px", "must be >= 1");
+  require(std::isfinite(segment.level_step_mm) && segment.level_step_mm > 0.0, "segment.level_step_mm",
+          "must be finite and > 0");
+  require(segment.connectivity == 4 || segment.connectivity == 8, "segment.connectivity", "must be 4 or 8");
+  require(segment.smoothing_radius_px >= 0, "segment.smoothing_radius_px", "must be >= 0");
+  require(segment.min_region_area_px >= 1, "segment.min_region_area_px", "must be >= 1");
+  require(axis.method == "robust" || axis.method == "paper", "axis.method",
+          "must be 'robust' or 'paper', got '" + axis.method + "'");
+  require(std::isfinite(axis.slice_step_mm) && axis.slice_step_mm > 0.0, "axis.slice_step_mm", "must be > 0");
+  require(std::isfinite(axis.slice_half_width_mm) && axis.slice_half_width_mm > 0.0, "axis.slice_half_width_mm",
+          "must be > 0");
+  static const char* conics[] = {"ls", "taubin", "renormalization", "hyper", "fns", "geometric", "circle"};
+  bool known = false;
+  for (const char* c : conics) known = known || axis.conic_method == c;
+  require(known, "axis.conic_method", "unknown conic method '" + axis.conic_method + "'");
+  require(stereo.block_size >= 3 && stereo.block_size % 2 == 1, "stereo.block_size", "must be odd and >= 3");
+  require(std::isfinite(stereo.min_depth_mm) && stereo.min_depth_mm > 0.0, "stereo.min_depth_mm", "must be > 0");
+  require(std::isfinite(stereo.max_depth_mm) && stereo.max_depth_mm > stereo.min_depth_mm, "stereo.max_depth_mm",
+          "must be > stereo.min_depth_mm");
+  require(stereo.subpixel == "equiangular" || stereo.subpixel == "parabola" || stereo.subpixel == "none",
+          "stereo.subpixel", "must be 'equiangular', 'parabola' or 'none'");
+}
+
+}  // namespace excavision

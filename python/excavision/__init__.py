@@ -1,0 +1,40 @@
+"""excavision: which metal object, where, and how sure — from range images of partly buried shells.
+
+The native core (`excavision._core`, C++17) does every per-pixel and per-point loop; this package
+holds configuration, catalogs, datasets, the simulator, metal-finder fusion and the CLI.
+"""
+from __future__ import annotations
+
+try:
+    from . import _core
+except ImportError as exc:  # pragma: no cover - exercised only on a broken install
+    raise ImportError(
+        "excavision's native module excavision._core could not be imported "
+        f"({exc}). Rebuild it: `pip install --force-reinstall --no-deps .` from the source tree "
+        "(or `pip install -e . --no-build-isolation` for a developer install), and make sure the "
+        "Debian packages libopencv-dev libpcl-dev are installed (the module links their libraries)."
+    ) from exc
+
+from .errors import FileFormatError, InvalidInputError, NumericalError
+from .types import Camera, Pose, BodyOfRevolution, Detection, axis_angles, axis_from_angles
+from .config import Config
+from .catalog import Catalog
+from . import io
+
+__version__: str = _core.__version__
+
+__all__ = [
+    "__version__",
+    "BodyOfRevolution",
+    "Camera",
+    "Catalog",
+    "Config",
+    "Detection",
+    "FileFormatError",
+    "InvalidInputError",
+    "NumericalError",
+    "Pose",
+    "axis_angles",
+    "axis_from_angles",
+    "io",
+]

@@ -1,0 +1,97 @@
+"""Configuration: pydantic mirror of the C++ `excavision::Config` (cpp/include/excavision/config.hpp).
+
+Defaults are the paper's; tests/python/test_config.py checks that both sides carry the same ones.
+TOML in and out (`Config.from_toml`, `Config.to_toml`, `excavision config dump`).
+"""
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from . import _core
+from .errors import FileFormatError
+
+__all__ = ["Config", "SegmentConfig", "AxisConfig", "StereoConfig"]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class SegmentConfig(_Section):
+    """Paper Section 4.3: histogram seeds and the dynamic-threshold watershed."""
+
+    method: Literal["paper", "markers"] = "paper"
+    nearest_fraction: float = Field(0.20, gt=0.0, le=1.0)
+    min_seed_area_px: int = Field(150, ge=1)
+    max_area_step_px: int = Field(1300, ge=1)
+    level_step_mm: float = Field(1.0, gt=0.0)
+    connectivity: Literal[4, 8] = 8
+    smoothing_radius_px: int = Field(1, ge=0)
+    min_region_area_px: int = Field(150, ge=1)
+
+
+class AxisConfig(_Section):
+    """Paper Section 4.4 (`paper`) or the known-radius robust fit (`robust`, default)."""
+
+    method: Literal["robust", "paper"] = "robust"
+    slice_step_mm: float = Field(8.0, gt=0.0)
+    slice_half_width_mm: float = Field(2.0, gt=0.0)
+    conic_method: Literal["ls", "taubin", "renormalization", "hyper", "fns", "geometric", "circle"] = (
+        "renormalization"
+    )
+
+
+class StereoConfig(_Section):
+    """Paper Sections 4.1-4.2: SAD block matching."""
+
+    block_size: int = Field(15, ge=3)
+    min_depth_mm: float = Field(400.0, gt=0.0)
+    max_depth_mm: float = Field(900.0, gt=0.0)
+    subpixel: Literal["equiangular", "parabola", "none"] = "equiangular"
+
+
+class Config(_Section):
+    """All settings; `Config()` gives the defaults, `Config.from_toml(path)` reads a file."""
+
+    segment: SegmentConfig = Field(default_factory=SegmentConfig)
+    axis: AxisConfig = Field(default_factory=AxisConfig)
+    stereo: StereoConfig = Field(default_factory=StereoConfig)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Config":
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise FileFormatError(f"{path}: no such file") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise FileFormatError(f"{path}: invalid TOML: {exc}") from None
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise FileFormatError(f"{path}: invalid configuration: {exc}") from None
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.model_dump())
+
+    def write_toml(self, path: str | Path, overwrite: bool = False) -> None:
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise FileExistsError(f"{path}: exists; pass overwrite=True (--force) to replace it")
+        path.write_text(self.to_toml(), encoding="utf-8")
+
+    def to_native(self) -> _core.Config:
+        """The C++ Config with the same values (validated by the C++ side too)."""
+        native = _core.Config()
+        for section in ("segment", "axis", "stereo"):
+            target = getattr(native, section)
+            for key, value in getattr(self, section).model_dump().items():
+                setattr(target, key, value)
+            setattr(native, section, target)
+        native.validate()
+        return native
