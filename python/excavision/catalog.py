@@ -24,12 +24,12 @@ _MF_KNOWN = {"alpha_axial_m3", "alpha_transverse_m3"}
 def _model_from_dict(entry: Any, where: str) -> BodyOfRevolution:
     if not isinstance(entry, dict):
         raise InvalidInputError(f"{where}: a [[model]] entry must be a table")
+    unknown = sorted(set(entry) - _KNOWN)
+    if unknown:
+        raise InvalidInputError(f"{where}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(_KNOWN))})")
     missing = [k for k in _REQUIRED if k not in entry]
     if missing:
         raise InvalidInputError(f"{where}: missing field(s) {', '.join(missing)}")
-    unknown = sorted(set(entry) - _KNOWN)
-    if unknown:
-        raise InvalidInputError(f"{where}: unknown field(s) {', '.join(unknown)}")
     if not isinstance(entry["id"], int) or isinstance(entry["id"], bool):
         raise InvalidInputError(f"{where}: id must be an integer")
     if not isinstance(entry["name"], str):
@@ -73,7 +73,11 @@ class Catalog:
         models = data.get("model") if isinstance(data, dict) else None
         if not isinstance(models, list) or not models:
             raise InvalidInputError(f"{source}: needs at least one [[model]] table")
-        return cls([_model_from_dict(m, f"{source}: model #{i + 1}") for i, m in enumerate(models)])
+        parsed = [_model_from_dict(m, f"{source}: model #{i + 1}") for i, m in enumerate(models)]
+        try:
+            return cls(parsed)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"{source}: {exc}") from None
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Catalog":

@@ -74,7 +74,8 @@ class Config(_Section):
         try:
             return cls.model_validate(data)
         except ValidationError as exc:
-            raise FileFormatError(f"{path}: invalid configuration: {exc}") from None
+            problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+            raise FileFormatError(f"{path}: invalid configuration: {problems}") from None
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.model_dump())
