@@ -21,3 +21,23 @@ def main(
                                  help="Print the version (importing the native module) and exit."),
 ) -> None:
     """excavision command line."""
+
+
+config_app = typer.Typer(help="Configuration files (TOML).", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+
+@config_app.command("dump")
+def config_dump(
+    out: str = typer.Option(None, "--out", "-o", help="Write to this file instead of standard output."),
+    config: str = typer.Option(None, "--config", help="Start from this TOML file instead of the defaults."),
+    force: bool = typer.Option(False, "--force", help="Overwrite --out if it exists."),
+) -> None:
+    """Print (or write) the configuration as TOML: the defaults, or --config after validation."""
+    from .config import Config
+
+    cfg = Config.from_toml(config) if config else Config()
+    if out:
+        cfg.write_toml(out, overwrite=force)
+    else:
+        typer.echo(cfg.to_toml(), nl=False)

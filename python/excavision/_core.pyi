@@ -1,0 +1,304 @@
+"""
+excavision native core (C++17): stages, types and file I/O
+"""
+from __future__ import annotations
+import collections.abc
+import numpy
+import numpy.typing
+import typing
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Detection', 'FileFormatError', 'InvalidInputError', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'io', 'validate_catalog', 'validate_depth']
+class InvalidInputError(ValueError):
+    pass
+class FileFormatError(ValueError):
+    pass
+class NumericalError(RuntimeError):
+    pass
+class Camera:
+    """
+    Pinhole camera (OpenCV convention) with world-to-camera extrinsics, mm
+    """
+    @staticmethod
+    def paper_rig(height_mm: typing.SupportsFloat | typing.SupportsIndex = 700.0) -> Camera:
+        ...
+    def __getstate__(self) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"], int, int, typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]]:
+        ...
+    def __init__(self, K: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], width: typing.SupportsInt | typing.SupportsIndex, height: typing.SupportsInt | typing.SupportsIndex, R_w2c: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"] | None = None, t_w2c: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] | None = None) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def __setstate__(self, arg0: tuple) -> None:
+        ...
+    def backproject(self, u: typing.SupportsFloat | typing.SupportsIndex, v: typing.SupportsFloat | typing.SupportsIndex, z_mm: typing.SupportsFloat | typing.SupportsIndex) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    def camera_to_world(self, p_cam: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    def project(self, p_cam: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+        ...
+    def world_to_camera(self, p_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def K(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def R_w2c(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def center_world(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def height(self) -> int:
+        ...
+    @property
+    def t_w2c(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def width(self) -> int:
+        ...
+class Pose:
+    """
+    Rigid transform model-to-camera (R, t in mm), as in BOP
+    """
+    @staticmethod
+    def from_axis(base: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], axis: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> Pose:
+        ...
+    def __init__(self, R: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"] = ..., t: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ...) -> None:
+        ...
+    def __matmul__(self, arg0: Pose) -> Pose:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def apply(self, arg0: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    def inverse(self) -> Pose:
+        ...
+    @property
+    def R(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def t(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+class BodyOfRevolution:
+    """
+    Catalog model: body of revolution r(z), model +z = axis
+    """
+    def __init__(self, id: typing.SupportsInt | typing.SupportsIndex, name: str, calibre_mm: typing.SupportsFloat | typing.SupportsIndex, profile: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], alpha_axial_m3: typing.SupportsFloat | typing.SupportsIndex = 0.0, alpha_transverse_m3: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def radius_at(self, z_mm: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> typing.Any:
+        ...
+    def slope_at(self, z_mm: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> typing.Any:
+        ...
+    def tessellate(self, segments: typing.SupportsInt | typing.SupportsIndex = 64) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.int32], "[m, 3]"]]:
+        """
+        (vertices (N,3) mm, faces (M,3) int) of the surface mesh
+        """
+    @property
+    def alpha_axial_m3(self) -> float:
+        ...
+    @property
+    def alpha_transverse_m3(self) -> float:
+        ...
+    @property
+    def calibre_mm(self) -> float:
+        ...
+    @property
+    def id(self) -> int:
+        ...
+    @property
+    def length_mm(self) -> float:
+        ...
+    @property
+    def max_radius_mm(self) -> float:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def profile(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]"]:
+        ...
+class PoseCandidate:
+    @property
+    def axis(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def position_mm(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def weight(self) -> float:
+        ...
+class Observability:
+    @property
+    def axial(self) -> bool:
+        ...
+    @property
+    def nose_sign(self) -> bool:
+        ...
+class Detection:
+    """
+    One identified object: type, pose, uncertainty, observability
+    """
+    def __repr__(self) -> str:
+        ...
+    @property
+    def axis(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def candidates(self) -> list[PoseCandidate]:
+        ...
+    @property
+    def covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[5, 5]"]:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def obj_id(self) -> int:
+        ...
+    @property
+    def observable(self) -> Observability:
+        ...
+    @property
+    def pose_m2c(self) -> Pose:
+        ...
+    @property
+    def position_mm(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def score(self) -> float:
+        ...
+class SegmentConfig:
+    method: str
+    def __init__(self) -> None:
+        ...
+    @property
+    def connectivity(self) -> int:
+        ...
+    @connectivity.setter
+    def connectivity(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def level_step_mm(self) -> float:
+        ...
+    @level_step_mm.setter
+    def level_step_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_area_step_px(self) -> int:
+        ...
+    @max_area_step_px.setter
+    def max_area_step_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_region_area_px(self) -> int:
+        ...
+    @min_region_area_px.setter
+    def min_region_area_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_seed_area_px(self) -> int:
+        ...
+    @min_seed_area_px.setter
+    def min_seed_area_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def nearest_fraction(self) -> float:
+        ...
+    @nearest_fraction.setter
+    def nearest_fraction(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def smoothing_radius_px(self) -> int:
+        ...
+    @smoothing_radius_px.setter
+    def smoothing_radius_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+class AxisConfig:
+    conic_method: str
+    method: str
+    def __init__(self) -> None:
+        ...
+    @property
+    def slice_half_width_mm(self) -> float:
+        ...
+    @slice_half_width_mm.setter
+    def slice_half_width_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def slice_step_mm(self) -> float:
+        ...
+    @slice_step_mm.setter
+    def slice_step_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class StereoConfig:
+    subpixel: str
+    def __init__(self) -> None:
+        ...
+    @property
+    def block_size(self) -> int:
+        ...
+    @block_size.setter
+    def block_size(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_depth_mm(self) -> float:
+        ...
+    @max_depth_mm.setter
+    def max_depth_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_depth_mm(self) -> float:
+        ...
+    @min_depth_mm.setter
+    def min_depth_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class Config:
+    axis: AxisConfig
+    segment: SegmentConfig
+    stereo: StereoConfig
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
+    """
+    (theta, phi) in radians of a world axis: inclination and heading (paper)
+    """
+def axis_from_angles(theta: typing.SupportsFloat | typing.SupportsIndex, phi: typing.SupportsFloat | typing.SupportsIndex) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+    ...
+def builtin_catalog() -> list[BodyOfRevolution]:
+    """
+    The built-in 75 mm and 90 mm shells
+    """
+def validate_catalog(models: collections.abc.Sequence[BodyOfRevolution]) -> None:
+    ...
+def validate_depth(depth_mm: numpy.ndarray) -> None:
+    """
+    Raise InvalidInputError unless depth is finite > 0 mm or NaN everywhere
+    """
+__version__: str = '0.1.0'
+
+class io:
+    """Submodule excavision._core.io."""
+    @staticmethod
+    def read_cloud(path: str) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"], typing.Any, int, int]:
+        """
+        (points (N,3) in file units, labels (N,) uint32 or None, width, height)
+        """
+    @staticmethod
+    def read_depth_png(path: str, depth_scale: typing.SupportsFloat | typing.SupportsIndex = 1.0) -> numpy.typing.NDArray[numpy.float32]:
+        ...
+    @staticmethod
+    def read_gray_png(path: str) -> numpy.typing.NDArray[numpy.uint8]:
+        ...
+    @staticmethod
+    def read_scene_camera(path: str) -> dict:
+        """
+        {im_id: (Camera, depth_scale)}
+        """
+    @staticmethod
+    def write_depth_png(path: str, depth_mm: numpy.ndarray, depth_scale: typing.SupportsFloat | typing.SupportsIndex = 1.0, overwrite: bool = False) -> None:
+        ...
+    @staticmethod
+    def write_gray_png(path: str, image: numpy.ndarray, overwrite: bool = False) -> None:
+        ...
