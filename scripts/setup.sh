@@ -43,13 +43,13 @@ install_python() {
 run_cpp_tests() {
   step "C++: build, ctest"
   cmake -S . -B build/cpp -G Ninja -DCMAKE_BUILD_TYPE=Release -DEXCAVISION_BUILD_TESTS=ON \
-        -DCMAKE_INSTALL_PREFIX="$ROOT/build/install" -Wno-dev > build/cmake-configure.log
+        -DCMAKE_INSTALL_PREFIX="$ROOT/build/install" > build/cmake-configure.log
   cmake --build build/cpp -j "$JOBS"
   ctest --test-dir build/cpp --output-on-failure -j "$JOBS"
   step "C++: install, then build and run examples/controller against the installed tree"
   rm -rf build/install build/controller
   cmake --install build/cpp > /dev/null
-  cmake -S examples/controller -B build/controller -G Ninja -DCMAKE_PREFIX_PATH="$ROOT/build/install" -Wno-dev \
+  cmake -S examples/controller -B build/controller -G Ninja -DCMAKE_PREFIX_PATH="$ROOT/build/install" \
         > build/controller-configure.log
   cmake --build build/controller -j "$JOBS"
   rm -rf build/controller-data
