@@ -4,7 +4,21 @@ from __future__ import annotations
 import typer
 
 app = typer.Typer(help="excavision: which metal object, where, and how sure.", no_args_is_help=True,
-                  add_completion=False)
+                  add_completion=False, pretty_exceptions_enable=False)
+
+
+def run() -> None:
+    """Console entry point: bad input ends with one clear line on stderr and exit code 1."""
+    from .errors import FileFormatError, InvalidInputError
+
+    try:
+        app()
+    except (InvalidInputError, FileFormatError, FileExistsError, FileNotFoundError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise SystemExit(1) from None
+    except KeyError as exc:
+        typer.echo(f"error: {exc.args[0] if exc.args else exc}", err=True)
+        raise SystemExit(1) from None
 
 
 def _version(value: bool) -> None:
@@ -41,3 +55,95 @@ def config_dump(
         cfg.write_toml(out, overwrite=force)
     else:
         typer.echo(cfg.to_toml(), nl=False)
+
+
+mf_app = typer.Typer(help="Metal finder: plan the scan, fuse the readings.", no_args_is_help=True)
+app.add_typer(mf_app, name="metalfinder")
+
+
+def _detector(path: str | None):
+    from .metalfinder import Detector
+
+    if not path:
+        return Detector()
+    import tomllib
+    from dataclasses import fields
+
+    from .errors import FileFormatError
+
+    try:
+        data = tomllib.loads(open(path, encoding="utf-8").read())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise FileFormatError(f"{path}: cannot read detector TOML ({exc})") from None
+    known = {f.name for f in fields(Detector)}
+    unknown = set(data) - known
+    if unknown:
+        raise FileFormatError(f"{path}: unknown detector field(s) {sorted(unknown)}; known: {sorted(known)}")
+    return Detector(**data)
+
+
+def _write_json(path: str, data: dict, force: bool) -> None:
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() and not force:
+        raise FileExistsError(f"{p}: exists; pass --force to replace it")
+    p.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _hypotheses(report: str, detection: str, catalog: str | None):
+    from .catalog import Catalog
+    from .io import find_detection, read_report
+    from .metalfinder import hypotheses_from_detection
+
+    det = find_detection(read_report(report), detection)
+    cat = Catalog.from_toml(catalog) if catalog else Catalog.builtin()
+    return hypotheses_from_detection(det, cat)
+
+
+@mf_app.command("plan")
+def metalfinder_plan(
+    report: str = typer.Argument(..., help="JSON report of `excavision identify`."),
+    detection: str = typer.Option(..., "--detection", help="Detection id, \"<scene_id>/<im_id>/<n>\"."),
+    out: str = typer.Option(..., "--out", help="Plan JSON to write."),
+    lines: int = typer.Option(2, "--lines", min=1, help="How many scan lines to plan."),
+    detector: str = typer.Option(None, "--detector", help="Detector TOML (coil_radius_mm, height_mm, gain, ...)."),
+    catalog: str = typer.Option(None, "--catalog", help="Catalog TOML (default: built-in)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite --out."),
+) -> None:
+    """Scan lines that best separate the detection's candidates, band width and keep-out zones."""
+    from .metalfinder import plan
+
+    p = plan(_hypotheses(report, detection, catalog), _detector(detector), n_lines=lines)
+    p["detection"] = detection
+    _write_json(out, p, force)
+    typer.echo(f"{len(p['lines'])} lines, band width {p['band_width_mm']:.0f} mm, "
+               f"{len(p['keep_out'])} keep-out zone(s) -> {out}")
+
+
+@mf_app.command("fuse")
+def metalfinder_fuse(
+    report: str = typer.Argument(..., help="JSON report of `excavision identify`."),
+    readings: str = typer.Argument(..., help="Readings CSV: x_mm,y_mm,z_mm,value[,line]."),
+    detection: str = typer.Option(..., "--detection", help="Detection id, \"<scene_id>/<im_id>/<n>\"."),
+    out: str = typer.Option(None, "--out", help="Fused JSON to write (default: print)."),
+    lines_left: int = typer.Option(1, "--lines-left", min=0, help="Scan lines the plan still allows."),
+    detector: str = typer.Option(None, "--detector", help="Detector TOML."),
+    catalog: str = typer.Option(None, "--catalog", help="Catalog TOML (default: built-in)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite --out."),
+) -> None:
+    """Posterior over the candidates and `other`, refined pose, flags and a decision."""
+    import json
+
+    from .metalfinder import fuse, read_readings_csv
+
+    det = _detector(detector)
+    result = fuse(_hypotheses(report, detection, catalog), read_readings_csv(readings, det.sample_spacing_mm), det,
+                  lines_left=lines_left).to_json()
+    result["detection"] = detection
+    if out:
+        _write_json(out, result, force)
+        typer.echo(f"{result['decision']}: best {result['best']} (p = {result['posterior'][result['best']]:.3f}) -> {out}")
+    else:
+        typer.echo(json.dumps(result, indent=1))

@@ -291,3 +291,36 @@ def test_readings_csv_round_trip(tmp_path):
     (tmp_path / "bad.csv").write_text("x,y,z,v\n1,2,3,4\n")
     with pytest.raises(ev.FileFormatError, match="bad.csv"):
         mf.read_readings_csv(tmp_path / "bad.csv")
+
+
+def test_cli_plan_and_fuse(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    d = pivot_detection(45.0)
+    det = dict(d, id="1/0/0", name="shell-75", score=0.9, R=[1, 0, 0, 0, 1, 0, 0, 0, 1], t=[0, 0, 700],
+               theta_deg=-15.0, phi_deg=0.0, observable={"axial": True, "nose_sign": True})
+    report = {"images": [{"scene_id": 1, "im_id": 0, "stage_ms": {}, "detections": [det]}]}
+    ev.io.write_report(tmp_path / "report.json", report)
+    exe = str(Path(sys.executable).with_name("excavision"))
+    r = subprocess.run([exe, "metalfinder", "plan", str(tmp_path / "report.json"), "--detection", "1/0/0",
+                        "--out", str(tmp_path / "plan.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    assert len(plan["lines"]) == 2 and plan["band_width_mm"] > 0
+    hyps = mf.hypotheses_from_detection(d, CAT)
+    rng = np.random.default_rng(9)
+    readings = mf.simulate_readings([np.array(plan["lines"][0])], mf.shell_target(hyps[1]), DET, rng)
+    mf.write_readings_csv(tmp_path / "r.csv", readings)
+    r = subprocess.run([exe, "metalfinder", "fuse", str(tmp_path / "report.json"), str(tmp_path / "r.csv"),
+                        "--detection", "1/0/0", "--out", str(tmp_path / "fused.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    fused = json.loads((tmp_path / "fused.json").read_text())
+    assert fused["best"] == "1" and fused["decision"] == "accept"
+    assert set(fused["posterior"]) == {"0", "1", "other"}
+    assert set(fused["pose"]) == {"position_mm", "axis"} and fused["audit"]
+    r = subprocess.run([exe, "metalfinder", "fuse", str(tmp_path / "report.json"), str(tmp_path / "r.csv"),
+                        "--detection", "9/9/9"], capture_output=True, text=True)
+    assert r.returncode != 0 and "9/9/9" in r.stderr + r.stdout

@@ -80,7 +80,7 @@ class Fit:
         return {"label": self.label, "log_evidence": float(self.log_evidence), "chi2": float(self.chi2),
                 "dof": int(self.dof), "r2": float(self.r2), "misfit": bool(self.misfit),
                 "position_mm": [float(x) for x in self.centre_mm], "axis": [float(x) for x in self.axis],
-                "gain": float(self.gain)}
+                "gain": float(self.gain) if np.isfinite(self.gain) else None}
 
 
 @dataclass
