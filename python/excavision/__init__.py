@@ -20,6 +20,7 @@ from .types import Camera, Pose, BodyOfRevolution, Detection, axis_angles, axis_
 from .config import Config
 from .catalog import Catalog
 from . import io
+from ._core import Cylinder, fit_cylinder
 
 __version__: str = _core.__version__
 
@@ -29,6 +30,7 @@ __all__ = [
     "Camera",
     "Catalog",
     "Config",
+    "Cylinder",
     "Detection",
     "FileFormatError",
     "InvalidInputError",
@@ -36,5 +38,6 @@ __all__ = [
     "Pose",
     "axis_angles",
     "axis_from_angles",
+    "fit_cylinder",
     "io",
 ]

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Detection', 'FileFormatError', 'InvalidInputError', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'io', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Cylinder', 'Detection', 'FileFormatError', 'InvalidInputError', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'fit_cylinder', 'io', 'validate_catalog', 'validate_depth']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -260,6 +260,36 @@ class Config:
         ...
     def validate(self) -> None:
         ...
+class Cylinder:
+    """
+    A fitted cylinder: axis line (point, unit axis), radius, inliers
+    """
+    def __repr__(self) -> str:
+        ...
+    @property
+    def axis(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def extent_max_mm(self) -> float:
+        ...
+    @property
+    def extent_min_mm(self) -> float:
+        ...
+    @property
+    def inliers(self) -> numpy.typing.NDArray[numpy.int32]:
+        ...
+    @property
+    def iterations(self) -> int:
+        ...
+    @property
+    def point(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def radius(self) -> float:
+        ...
+    @property
+    def rms(self) -> float:
+        ...
 def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
     """
     (theta, phi) in radians of a world axis: inclination and heading (paper)
@@ -269,6 +299,10 @@ def axis_from_angles(theta: typing.SupportsFloat | typing.SupportsIndex, phi: ty
 def builtin_catalog() -> list[BodyOfRevolution]:
     """
     The built-in 75 mm and 90 mm shells
+    """
+def fit_cylinder(points_xyz: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], radius: typing.SupportsFloat | typing.SupportsIndex | None = None, inlier_mm: typing.SupportsFloat | typing.SupportsIndex | None = None, seed: typing.SupportsInt | typing.SupportsIndex = 1) -> Cylinder:
+    """
+    Robust cylinder fit to (N, 3) points in mm (tolerates >= 50 % outliers); radius given = known-radius fit
     """
 def validate_catalog(models: collections.abc.Sequence[BodyOfRevolution]) -> None:
     ...

@@ -1,0 +1,43 @@
+// Robust cylinder fitting to 3-D points (known or free radius), tolerating >= 50 % outliers.
+// The robust identify method (issue 6) fits the catalog radius first: a known radius is far
+// better conditioned on a one-sided, partly buried surface than a free conic/cylinder (DESIGN.md).
+#pragma once
+#include <Eigen/Core>
+#include <cstdint>
+#include <vector>
+
+#include "excavision/types.hpp"
+
+namespace excavision {
+
+struct CylinderFitOptions {
+  double radius_mm = 0.0;          ///< > 0: known radius (not estimated); 0: free radius
+  double inlier_mm = 0.0;          ///< inlier band |dist - r|; 0 = automatic (3 % of r, >= 1 mm)
+  int directions = 162;            ///< coarse axis directions tried (geodesic sphere samples)
+  int max_sample_points = 600;     ///< points used by the hypothesis search (all are used to refine)
+  int ransac_iterations = 60;      ///< per direction, circle hypotheses in the projected plane
+  double min_radius_mm = 5.0;      ///< free radius: admissible range
+  double max_radius_mm = 500.0;
+  uint64_t seed = 1;               ///< deterministic sampling
+};
+
+struct Cylinder {
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();  ///< on the axis, nearest the inliers' centroid
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();  ///< unit; sign: the larger |component| positive
+  double radius_mm = 0.0;
+  std::vector<int> inliers;                         ///< indices into the input points
+  double rms_mm = 0.0;                              ///< RMS radial residual of the inliers
+  double extent_min_mm = 0.0;                       ///< inliers' span along the axis from `point`
+  double extent_max_mm = 0.0;
+  int iterations = 0;                               ///< refinement iterations used
+};
+
+/// Fit a cylinder to N x 3 points. Throws InvalidInput for fewer than 6 finite points, non-finite
+/// input (NaN rows are rejected: filter them first), a bad option, or degenerate geometry
+/// (all points on a line or a point); NumericalError when no hypothesis has enough inliers.
+Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& options = {});
+
+/// Distance of each point to the axis line of `c`, minus its radius (signed radial residual).
+Eigen::VectorXd cylinder_residuals(const Cylinder& c, const PointsXYZ& points);
+
+}  // namespace excavision

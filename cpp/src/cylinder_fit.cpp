@@ -1,0 +1,295 @@
+#include "excavision/cylinder_fit.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
+
+#include <Eigen/Eigenvalues>
+#include <unsupported/Eigen/NonLinearOptimization>
+#include <unsupported/Eigen/NumericalDiff>
+
+#include "excavision/errors.hpp"
+
+namespace excavision {
+namespace {
+
+// Unit directions on a hemisphere (z >= 0, the sign of an axis is irrelevant): a Fibonacci
+// lattice, nearly uniform for any count.
+std::vector<Eigen::Vector3d> hemisphere(int n) {
+  std::vector<Eigen::Vector3d> d;
+  const double golden = M_PI * (3.0 - std::sqrt(5.0));
+  for (int i = 0; i < n; ++i) {
+    const double z = (i + 0.5) / n;
+    const double r = std::sqrt(1.0 - z * z);
+    d.emplace_back(r * std::cos(golden * i), r * std::sin(golden * i), z);
+  }
+  return d;
+}
+
+void plane_basis(const Eigen::Vector3d& a, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
+  e1 = (std::abs(a.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY()).cross(a).normalized();
+  e2 = a.cross(e1);
+}
+
+struct Circle {
+  Eigen::Vector2d c;
+  double r;
+};
+
+// Circle through three points (free radius); false when nearly collinear.
+bool circle3(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& c, Circle& out) {
+  const double d = 2.0 * (a.x() * (b.y() - c.y()) + b.x() * (c.y() - a.y()) + c.x() * (a.y() - b.y()));
+  if (std::abs(d) < 1e-12) return false;
+  const double a2 = a.squaredNorm(), b2 = b.squaredNorm(), c2 = c.squaredNorm();
+  out.c = {(a2 * (b.y() - c.y()) + b2 * (c.y() - a.y()) + c2 * (a.y() - b.y())) / d,
+           (a2 * (c.x() - b.x()) + b2 * (a.x() - c.x()) + c2 * (b.x() - a.x())) / d};
+  out.r = (a - out.c).norm();
+  return std::isfinite(out.r);
+}
+
+// The two centres of circles of radius r through a and b; false when |ab| > 2r.
+int circle2(const Eigen::Vector2d& a, const Eigen::Vector2d& b, double r, Eigen::Vector2d out[2]) {
+  const Eigen::Vector2d m = 0.5 * (a + b), ab = b - a;
+  const double half = 0.5 * ab.norm();
+  if (half < 1e-9 || half > r) return 0;
+  const double h = std::sqrt(r * r - half * half);
+  const Eigen::Vector2d n(-ab.y() / ab.norm(), ab.x() / ab.norm());
+  out[0] = m + h * n;
+  out[1] = m - h * n;
+  return 2;
+}
+
+struct Hypothesis {
+  Eigen::Vector3d axis, point;
+  double radius = 0.0;
+  int inliers = -1;
+  double cost = INFINITY;
+};
+
+// Best circle in the plane perpendicular to `a` for the sampled points: RANSAC on 2 (known r) or
+// 3 (free r) points, scored by a truncated quadratic (MSAC) so that ties between equal inlier
+// counts go to the tighter circle.
+Hypothesis best_circle(const std::vector<Eigen::Vector3d>& P, const Eigen::Vector3d& a, const CylinderFitOptions& o,
+                       double band, std::mt19937_64& rng) {
+  Eigen::Vector3d e1, e2;
+  plane_basis(a, e1, e2);
+  const int n = static_cast<int>(P.size());
+  std::vector<Eigen::Vector2d> q(n);
+  for (int i = 0; i < n; ++i) q[i] = {P[i].dot(e1), P[i].dot(e2)};
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  Hypothesis best;
+  best.axis = a;
+  const double band2 = band * band;
+  auto score = [&](const Eigen::Vector2d& c, double r) {
+    double cost = 0.0;
+    int in = 0;
+    for (int i = 0; i < n; ++i) {
+      const double e = (q[i] - c).norm() - r;
+      const double e2v = e * e;
+      if (e2v < band2) {
+        ++in;
+        cost += e2v;
+      } else {
+        cost += band2;
+      }
+    }
+    if (cost < best.cost) {
+      best.cost = cost;
+      best.inliers = in;
+      best.radius = r;
+      best.point = c.x() * e1 + c.y() * e2;
+    }
+  };
+  for (int it = 0; it < o.ransac_iterations; ++it) {
+    const int i = pick(rng), j = pick(rng);
+    if (i == j) continue;
+    if (o.radius_mm > 0.0) {
+      Eigen::Vector2d c[2];
+      const int m = circle2(q[i], q[j], o.radius_mm, c);
+      for (int k = 0; k < m; ++k) score(c[k], o.radius_mm);
+    } else {
+      const int k = pick(rng);
+      Circle c;
+      if (k == i || k == j || !circle3(q[i], q[j], q[k], c)) continue;
+      if (c.r < o.min_radius_mm || c.r > o.max_radius_mm) continue;
+      score(c.c, c.r);
+    }
+  }
+  return best;
+}
+
+// Residuals |(x - p) x a| - r for the LM refinement; parameters: axis tilt (2) in the basis of
+// the start axis, axis-point shift (2) in the plane, and the radius when free.
+struct Functor {
+  using Scalar = double;
+  using InputType = Eigen::VectorXd;
+  using ValueType = Eigen::VectorXd;
+  using JacobianType = Eigen::MatrixXd;
+  enum { InputsAtCompileTime = Eigen::Dynamic, ValuesAtCompileTime = Eigen::Dynamic };
+  const std::vector<Eigen::Vector3d>* X;
+  const std::vector<double>* w;
+  Eigen::Vector3d a0, p0, e1, e2;
+  double r_known;
+  int n_in, n_out;
+  int inputs() const { return n_in; }
+  int values() const { return n_out; }
+  void unpack(const Eigen::VectorXd& x, Eigen::Vector3d& a, Eigen::Vector3d& p, double& r) const {
+    a = (a0 + x[0] * e1 + x[1] * e2).normalized();
+    p = p0 + x[2] * e1 + x[3] * e2;
+    r = r_known > 0.0 ? r_known : x[4];
+  }
+  int operator()(const Eigen::VectorXd& x, Eigen::VectorXd& f) const {
+    Eigen::Vector3d a, p;
+    double r;
+    unpack(x, a, p, r);
+    for (int i = 0; i < n_out; ++i) f[i] = (*w)[i] * (((*X)[i] - p).cross(a).norm() - r);
+    return 0;
+  }
+};
+
+}  // namespace
+
+Eigen::VectorXd cylinder_residuals(const Cylinder& c, const PointsXYZ& points) {
+  Eigen::VectorXd r(points.rows());
+  for (Eigen::Index i = 0; i < points.rows(); ++i)
+    r[i] = (points.row(i).transpose() - c.point).cross(c.axis).norm() - c.radius_mm;
+  return r;
+}
+
+Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
+  if (!(o.radius_mm >= 0.0) || !std::isfinite(o.radius_mm)) throw InvalidInput("fit_cylinder: radius must be >= 0");
+  if (!(o.inlier_mm >= 0.0) || o.directions < 10 || o.ransac_iterations < 1 || o.max_sample_points < 6 ||
+      !(o.min_radius_mm > 0.0) || !(o.max_radius_mm > o.min_radius_mm))
+    throw InvalidInput("fit_cylinder: invalid options");
+  const Eigen::Index N = points.rows();
+  if (N < 6) throw InvalidInput("fit_cylinder: needs at least 6 points, got " + std::to_string(N));
+  if (!points.allFinite()) throw InvalidInput("fit_cylinder: points contain NaN or inf (filter invalid points first)");
+  // Work around the centroid so that huge coordinates do not cost precision.
+  const Eigen::Vector3d centroid = points.colwise().mean().transpose();
+  std::vector<Eigen::Vector3d> X(N);
+  for (Eigen::Index i = 0; i < N; ++i) X[i] = points.row(i).transpose() - centroid;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& x : X) cov += x * x.transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov / double(N));
+  const Eigen::Vector3d ev = es.eigenvalues();
+  if (ev[2] <= 0.0 || ev[1] < 1e-12 * ev[2]) throw InvalidInput("fit_cylinder: points are (nearly) collinear or coincident");
+  const double r_guess = o.radius_mm > 0.0 ? o.radius_mm : std::sqrt(ev[1]);
+  const double band = o.inlier_mm > 0.0 ? o.inlier_mm : std::max(1.0, 0.03 * r_guess);
+
+  std::mt19937_64 rng(o.seed);
+  std::vector<Eigen::Vector3d> S;
+  if (N > o.max_sample_points) {
+    std::vector<int> idx(N);
+    std::iota(idx.begin(), idx.end(), 0);
+    std::shuffle(idx.begin(), idx.end(), rng);
+    for (int i = 0; i < o.max_sample_points; ++i) S.push_back(X[idx[i]]);
+  } else {
+    S = X;
+  }
+  // Coarse search over axis directions (plus the PCA axes, which are right for long, well
+  // exposed bodies and the cap normal of near-vertical ones), then a finer search around the
+  // best few directions.
+  std::vector<Eigen::Vector3d> dirs = hemisphere(o.directions);
+  for (int k = 0; k < 3; ++k) dirs.push_back(es.eigenvectors().col(k));
+  std::vector<Hypothesis> hyps;
+  for (const auto& d : dirs) hyps.push_back(best_circle(S, d, o, band, rng));
+  std::sort(hyps.begin(), hyps.end(), [](const Hypothesis& a, const Hypothesis& b) { return a.cost < b.cost; });
+  const double spacing = std::sqrt(4.0 * M_PI / (2.0 * o.directions));  // rad between coarse samples
+  std::vector<Hypothesis> fine;
+  for (int h = 0; h < std::min<int>(3, hyps.size()); ++h) {
+    Eigen::Vector3d e1, e2;
+    plane_basis(hyps[h].axis, e1, e2);
+    fine.push_back(hyps[h]);
+    for (int i = -2; i <= 2; ++i)
+      for (int j = -2; j <= 2; ++j)
+        if (i || j)
+          fine.push_back(best_circle(S, (hyps[h].axis + 0.5 * spacing * (i * e1 + j * e2)).normalized(), o, band, rng));
+  }
+  const Hypothesis best = *std::min_element(fine.begin(), fine.end(),
+                                            [](const Hypothesis& a, const Hypothesis& b) { return a.cost < b.cost; });
+  if (best.inliers < 6) throw NumericalError("fit_cylinder: no cylinder hypothesis has enough inliers");
+
+  // Refinement on all points: Cauchy-weighted IRLS, each step a Levenberg-Marquardt solve
+  // (Eigen's MINPACK port) over the points inside a widening band.
+  Cylinder out;
+  Eigen::Vector3d a = best.axis, p = best.point;
+  double r = best.radius;
+  int iterations = 0;
+  for (int outer = 0; outer < 4; ++outer) {
+    std::vector<Eigen::Vector3d> Xi;
+    std::vector<double> w;
+    const double c = outer == 0 ? band : std::max(0.5 * band, 2.0 * out.rms_mm);
+    for (const auto& x : X) {
+      const double e = (x - p).cross(a).norm() - r;
+      if (std::abs(e) < 3.0 * c) {
+        Xi.push_back(x);
+        w.push_back(1.0 / std::sqrt(1.0 + (e / c) * (e / c)));
+      }
+    }
+    if (Xi.size() < 6) break;
+    Functor f;
+    f.X = &Xi;
+    f.w = &w;
+    f.a0 = a;
+    f.p0 = p;
+    plane_basis(a, f.e1, f.e2);
+    f.r_known = o.radius_mm;
+    f.n_in = o.radius_mm > 0.0 ? 4 : 5;
+    f.n_out = static_cast<int>(Xi.size());
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(f.n_in);
+    if (f.n_in == 5) x[4] = r;
+    Eigen::NumericalDiff<Functor> nd(f);
+    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<Functor>> lm(nd);
+    lm.parameters.maxfev = 400;
+    lm.minimize(x);
+    iterations += static_cast<int>(lm.iter);
+    f.unpack(x, a, p, r);
+    if (!(a.allFinite() && p.allFinite() && std::isfinite(r)) || r <= 0.0)
+      throw NumericalError("fit_cylinder: refinement diverged");
+    // Inliers and RMS for the next band.
+    double ss = 0.0;
+    int n_in = 0;
+    for (const auto& xv : X) {
+      const double e = (xv - p).cross(a).norm() - r;
+      if (std::abs(e) < band) {
+        ss += e * e;
+        ++n_in;
+      }
+    }
+    out.rms_mm = n_in ? std::sqrt(ss / n_in) : INFINITY;
+  }
+  // Report: axis sign fixed, point nearest the inliers' centroid, inlier list, extent.
+  const int k = (std::abs(a.x()) >= std::abs(a.y()) && std::abs(a.x()) >= std::abs(a.z())) ? 0
+                : (std::abs(a.y()) >= std::abs(a.z()) ? 1 : 2);
+  if (a[k] < 0) a = -a;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  double ss = 0.0;
+  for (Eigen::Index i = 0; i < N; ++i) {
+    const double e = (X[i] - p).cross(a).norm() - r;
+    if (std::abs(e) < band) {
+      out.inliers.push_back(static_cast<int>(i));
+      mean += X[i];
+      ss += e * e;
+    }
+  }
+  if (out.inliers.size() < 6) throw NumericalError("fit_cylinder: too few inliers after refinement");
+  mean /= double(out.inliers.size());
+  p += a * a.dot(mean - p);
+  out.rms_mm = std::sqrt(ss / out.inliers.size());
+  double lo = INFINITY, hi = -INFINITY;
+  for (int i : out.inliers) {
+    const double s = a.dot(X[i] - p);
+    lo = std::min(lo, s);
+    hi = std::max(hi, s);
+  }
+  out.axis = a;
+  out.point = p + centroid;
+  out.radius_mm = r;
+  out.extent_min_mm = lo;
+  out.extent_max_mm = hi;
+  out.iterations = iterations;
+  return out;
+}
+
+}  // namespace excavision
