@@ -277,12 +277,13 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   mean /= double(out.inliers.size());
   p += a * a.dot(mean - p);
   out.rms_mm = std::sqrt(ss / out.inliers.size());
-  double lo = INFINITY, hi = -INFINITY;
-  for (int i : out.inliers) {
-    const double s = a.dot(X[i] - p);
-    lo = std::min(lo, s);
-    hi = std::max(hi, s);
-  }
+  // Extent by the 0.5 % / 99.5 % quantiles: stray outliers that fall inside the radial band
+  // beyond the ends must not stretch it.
+  std::vector<double> along;
+  for (int i : out.inliers) along.push_back(a.dot(X[i] - p));
+  std::sort(along.begin(), along.end());
+  const size_t q = along.size() / 200;
+  const double lo = along[q], hi = along[along.size() - 1 - q];
   out.axis = a;
   out.point = p + centroid;
   out.radius_mm = r;

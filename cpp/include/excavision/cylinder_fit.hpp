@@ -28,6 +28,7 @@ struct Cylinder {
   std::vector<int> inliers;                         ///< indices into the input points
   double rms_mm = 0.0;                              ///< RMS radial residual of the inliers
   double extent_min_mm = 0.0;                       ///< inliers' span along the axis from `point`
+                                                    ///< (0.5 % / 99.5 % quantiles)
   double extent_max_mm = 0.0;
   int iterations = 0;                               ///< refinement iterations used
 };
