@@ -6,6 +6,7 @@ project(excavision VERSION 0.1.0 LANGUAGES C CXX)
 option(EXCAVISION_BUILD_PYTHON "Build the pybind11 module excavision._core" OFF)
 option(EXCAVISION_BUILD_TESTS "Build the gtest suites" ON)
 option(EXCAVISION_BUILD_EXAMPLES "Build examples/controller in-tree" OFF)
+option(EXCAVISION_BUILD_BENCH "Build the C++ benchmarks in bench/cpp (PCL baselines)" OFF)
 if(SKBUILD)
   # Under scikit-build-core: the wheel holds only the Python package and its extension.
   set(EXCAVISION_BUILD_PYTHON ON)
@@ -88,6 +89,10 @@ if(EXCAVISION_BUILD_TESTS)
       EXCAVISION_SHARED_DATA="${CMAKE_CURRENT_SOURCE_DIR}/../shared/data")
     gtest_discover_tests(${test_name} DISCOVERY_TIMEOUT 60)
   endforeach()
+endif()
+
+if(EXCAVISION_BUILD_BENCH)
+  add_subdirectory(bench/cpp)
 endif()
 
 if(EXCAVISION_BUILD_EXAMPLES)

@@ -7,7 +7,6 @@
 
 #include <Eigen/Eigenvalues>
 #include <unsupported/Eigen/NonLinearOptimization>
-#include <unsupported/Eigen/NumericalDiff>
 
 #include "excavision/errors.hpp"
 
@@ -70,11 +69,11 @@ struct Hypothesis {
 // Best circle in the plane perpendicular to `a` for the sampled points: RANSAC on 2 (known r) or
 // 3 (free r) points, scored by a truncated quadratic (MSAC) so that ties between equal inlier
 // counts go to the tighter circle.
-Hypothesis best_circle(const std::vector<Eigen::Vector3d>& P, const Eigen::Vector3d& a, const CylinderFitOptions& o,
-                       double band, std::mt19937_64& rng) {
+Hypothesis best_circle(const std::vector<Eigen::Vector3d>& P, int n, int iterations, const Eigen::Vector3d& a,
+                       const CylinderFitOptions& o, double band, std::mt19937_64& rng) {
   Eigen::Vector3d e1, e2;
   plane_basis(a, e1, e2);
-  const int n = static_cast<int>(P.size());
+  n = std::min<int>(n, static_cast<int>(P.size()));
   std::vector<Eigen::Vector2d> q(n);
   for (int i = 0; i < n; ++i) q[i] = {P[i].dot(e1), P[i].dot(e2)};
   std::uniform_int_distribution<int> pick(0, n - 1);
@@ -84,8 +83,10 @@ Hypothesis best_circle(const std::vector<Eigen::Vector3d>& P, const Eigen::Vecto
   auto score = [&](const Eigen::Vector2d& c, double r) {
     double cost = 0.0;
     int in = 0;
+    const double inv2r = 0.5 / r;
     for (int i = 0; i < n; ++i) {
-      const double e = (q[i] - c).norm() - r;
+      // d - r = (d^2 - r^2) / (d + r) ~ (d^2 - r^2) / 2r inside the band: no square root.
+      const double e = ((q[i] - c).squaredNorm() - r * r) * inv2r;
       const double e2v = e * e;
       if (e2v < band2) {
         ++in;
@@ -101,7 +102,7 @@ Hypothesis best_circle(const std::vector<Eigen::Vector3d>& P, const Eigen::Vecto
       best.point = c.x() * e1 + c.y() * e2;
     }
   };
-  for (int it = 0; it < o.ransac_iterations; ++it) {
+  for (int it = 0; it < iterations; ++it) {
     const int i = pick(rng), j = pick(rng);
     if (i == j) continue;
     if (o.radius_mm > 0.0) {
@@ -144,6 +145,27 @@ struct Functor {
     double r;
     unpack(x, a, p, r);
     for (int i = 0; i < n_out; ++i) f[i] = (*w)[i] * (((*X)[i] - p).cross(a).norm() - r);
+    return 0;
+  }
+  // Analytic Jacobian. With v = x - p, s = v.a and d = |v - s a| (distance to the axis):
+  // dd/dp = -(v - s a)/d, dd/da = -s (v - s a)/d for a tilt of a within its tangent plane.
+  int df(const Eigen::VectorXd& x, Eigen::MatrixXd& J) const {
+    Eigen::Vector3d a, p;
+    double r;
+    unpack(x, a, p, r);
+    for (int i = 0; i < n_out; ++i) {
+      const Eigen::Vector3d v = (*X)[i] - p;
+      const double s = v.dot(a);
+      const Eigen::Vector3d perp = v - s * a;
+      const double d = std::max(perp.norm(), 1e-12);
+      const Eigen::Vector3d g = perp / d;
+      const double wi = (*w)[i];
+      J(i, 0) = -wi * s * g.dot(e1);
+      J(i, 1) = -wi * s * g.dot(e2);
+      J(i, 2) = -wi * g.dot(e1);
+      J(i, 3) = -wi * g.dot(e2);
+      if (n_in == 5) J(i, 4) = -wi;
+    }
     return 0;
   }
 };
@@ -193,21 +215,30 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   std::vector<Eigen::Vector3d> dirs = hemisphere(o.directions);
   for (int k = 0; k < 3; ++k) dirs.push_back(es.eigenvectors().col(k));
   std::vector<Hypothesis> hyps;
-  for (const auto& d : dirs) hyps.push_back(best_circle(S, d, o, band, rng));
+  // (Scoring the coarse pass on half the sample with fewer iterations was tried: 2x faster, but
+  // it lost the axis on 50 %-outlier clouds; see tests/cpp/test_cylinder_fit.cpp.)
+  const int coarse_n = static_cast<int>(S.size()), coarse_it = o.ransac_iterations;
+  for (const auto& d : dirs) hyps.push_back(best_circle(S, coarse_n, coarse_it, d, o, band, rng));
   std::sort(hyps.begin(), hyps.end(), [](const Hypothesis& a, const Hypothesis& b) { return a.cost < b.cost; });
-  const double spacing = std::sqrt(4.0 * M_PI / (2.0 * o.directions));  // rad between coarse samples
-  std::vector<Hypothesis> fine;
-  for (int h = 0; h < std::min<int>(3, hyps.size()); ++h) {
-    Eigen::Vector3d e1, e2;
-    plane_basis(hyps[h].axis, e1, e2);
-    fine.push_back(hyps[h]);
-    for (int i = -2; i <= 2; ++i)
-      for (int j = -2; j <= 2; ++j)
-        if (i || j)
-          fine.push_back(best_circle(S, (hyps[h].axis + 0.5 * spacing * (i * e1 + j * e2)).normalized(), o, band, rng));
+  const double spacing = std::sqrt(2.0 * M_PI / o.directions);  // rad between coarse samples
+  // Two refinement levels: 3x3 neighbours at half, then quarter spacing, around the best few.
+  std::vector<Hypothesis> level(hyps.begin(), hyps.begin() + std::min<size_t>(4, hyps.size()));
+  for (double step : {0.5 * spacing, 0.25 * spacing}) {
+    std::vector<Hypothesis> next = level;
+    for (const auto& h : level) {
+      Eigen::Vector3d e1, e2;
+      plane_basis(h.axis, e1, e2);
+      for (int i = -1; i <= 1; ++i)
+        for (int j = -1; j <= 1; ++j)
+          if (i || j)
+            next.push_back(best_circle(S, static_cast<int>(S.size()), o.ransac_iterations,
+                                       (h.axis + step * (i * e1 + j * e2)).normalized(), o, band, rng));
+    }
+    std::sort(next.begin(), next.end(), [](const Hypothesis& a, const Hypothesis& b) { return a.cost < b.cost; });
+    next.resize(std::min<size_t>(2, next.size()));
+    level = next;
   }
-  const Hypothesis best = *std::min_element(fine.begin(), fine.end(),
-                                            [](const Hypothesis& a, const Hypothesis& b) { return a.cost < b.cost; });
+  const Hypothesis best = level.front();
   if (best.inliers < 6) throw NumericalError("fit_cylinder: no cylinder hypothesis has enough inliers");
 
   // Refinement on all points: Cauchy-weighted IRLS, each step a Levenberg-Marquardt solve
@@ -216,11 +247,16 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   Eigen::Vector3d a = best.axis, p = best.point;
   double r = best.radius;
   int iterations = 0;
-  for (int outer = 0; outer < 4; ++outer) {
+  // The first passes run on a subsample (they only have to reach the basin); the last on all.
+  const int passes = 3;
+  const size_t stride = std::max<size_t>(1, X.size() / 1500);
+  for (int outer = 0; outer < passes; ++outer) {
     std::vector<Eigen::Vector3d> Xi;
     std::vector<double> w;
     const double c = outer == 0 ? band : std::max(0.5 * band, 2.0 * out.rms_mm);
-    for (const auto& x : X) {
+    const size_t step = outer + 1 < passes ? stride : 1;
+    for (size_t ix = 0; ix < X.size(); ix += step) {
+      const Eigen::Vector3d& x = X[ix];
       const double e = (x - p).cross(a).norm() - r;
       if (std::abs(e) < 3.0 * c) {
         Xi.push_back(x);
@@ -239,9 +275,8 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
     f.n_out = static_cast<int>(Xi.size());
     Eigen::VectorXd x = Eigen::VectorXd::Zero(f.n_in);
     if (f.n_in == 5) x[4] = r;
-    Eigen::NumericalDiff<Functor> nd(f);
-    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<Functor>> lm(nd);
-    lm.parameters.maxfev = 400;
+    Eigen::LevenbergMarquardt<Functor> lm(f);
+    lm.parameters.maxfev = 200;
     lm.minimize(x);
     iterations += static_cast<int>(lm.iter);
     f.unpack(x, a, p, r);

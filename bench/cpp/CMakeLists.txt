@@ -1,0 +1,6 @@
+# C++ benchmarks against PCL baselines (built with -DEXCAVISION_BUILD_BENCH=ON; not tests).
+find_package(PCL 1.13 REQUIRED COMPONENTS common search kdtree features sample_consensus segmentation)
+add_executable(bench_cylinder bench_cylinder.cpp)
+target_link_libraries(bench_cylinder PRIVATE excavision::excavision ${PCL_LIBRARIES})
+target_include_directories(bench_cylinder SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(bench_cylinder PRIVATE ${PCL_DEFINITIONS})
