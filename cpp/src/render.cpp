@@ -1,0 +1,448 @@
+#include "excavision/render.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "excavision/errors.hpp"
+
+namespace excavision {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+// Farthest a ray is followed (mm): keeps grazing rays inside the soil slab finite.
+constexpr double kFarMm = 1e7;
+
+// ----------------------------------------------------------------------------- value noise
+inline std::uint64_t mix64(std::uint64_t x) {
+  x ^= x >> 33;
+  x *= 0xff51afd7ed558ccdULL;
+  x ^= x >> 33;
+  x *= 0xc4ceb9fe1a85ec53ULL;
+  x ^= x >> 33;
+  return x;
+}
+
+inline double lattice(std::int64_t i, std::int64_t j, std::int64_t k, std::uint64_t seed) {
+  const std::uint64_t h = mix64(seed ^ (static_cast<std::uint64_t>(i) * 0x9E3779B97F4A7C15ULL) ^
+                                (static_cast<std::uint64_t>(j) * 0xC2B2AE3D27D4EB4FULL) ^
+                                (static_cast<std::uint64_t>(k) * 0x165667B19E3779F9ULL));
+  return static_cast<double>(h >> 11) * (2.0 / 9007199254740992.0) - 1.0;  // [-1, 1)
+}
+
+inline double fade(double t) { return t * t * t * (t * (t * 6.0 - 15.0) + 10.0); }
+
+// Trilinear value noise with quintic fade (C2 across lattice cells), in [-1, 1].
+double value_noise(double x, double y, double z, std::uint64_t seed) {
+  const double fx = std::floor(x), fy = std::floor(y), fz = std::floor(z);
+  const auto i = static_cast<std::int64_t>(fx), j = static_cast<std::int64_t>(fy), k = static_cast<std::int64_t>(fz);
+  const double u = fade(x - fx), v = fade(y - fy), w = fade(z - fz);
+  auto L = [&](int a, int b, int c) { return lattice(i + a, j + b, k + c, seed); };
+  const double x00 = L(0, 0, 0) + u * (L(1, 0, 0) - L(0, 0, 0));
+  const double x10 = L(0, 1, 0) + u * (L(1, 1, 0) - L(0, 1, 0));
+  const double x01 = L(0, 0, 1) + u * (L(1, 0, 1) - L(0, 0, 1));
+  const double x11 = L(0, 1, 1) + u * (L(1, 1, 1) - L(0, 1, 1));
+  const double y0 = x00 + v * (x10 - x00), y1 = x01 + v * (x11 - x01);
+  return y0 + w * (y1 - y0);
+}
+
+// ----------------------------------------------------------------------------- small solvers
+// Real roots of A t^2 + B t + C = 0 (numerically stable form); returns how many (0..2).
+int solve_quadratic(double A, double B, double C, double scale, double& t1, double& t2) {
+  if (std::abs(A) <= 1e-14 * scale) {
+    if (B == 0.0) return 0;
+    t1 = -C / B;
+    return 1;
+  }
+  const double disc = B * B - 4.0 * A * C;
+  if (disc < 0.0) return 0;
+  const double sq = std::sqrt(disc);
+  const double q = -0.5 * (B + std::copysign(sq, B));
+  if (q == 0.0) {  // B = 0 and C = 0: double root at 0
+    t1 = t2 = 0.0;
+    return 2;
+  }
+  t1 = q / A;
+  t2 = C / q;
+  return 2;
+}
+
+void check_finite(const Eigen::Vector3d& v, const char* what) {
+  if (!v.allFinite()) throw InvalidInput(std::string(what) + " has non-finite entries");
+}
+
+}  // namespace
+
+// ----------------------------------------------------------------------------- height field
+HeightField::HeightField(cv::Mat z, double x0, double y0, double step)
+    : z_mm(std::move(z)), x0_mm(x0), y0_mm(y0), step_mm(step) {
+  validate();
+  cv::minMaxLoc(z_mm, &min_, &max_);
+}
+
+void HeightField::validate() const {
+  if (z_mm.empty() || z_mm.type() != CV_64FC1)
+    throw InvalidInput("height field must be a non-empty float64 grid (rows along y, columns along x)");
+  if (z_mm.rows < 2 || z_mm.cols < 2) {
+    std::ostringstream s;
+    s << "height field needs at least 2 x 2 samples, got " << z_mm.rows << " x " << z_mm.cols;
+    throw InvalidInput(s.str());
+  }
+  if (!cv::checkRange(z_mm)) throw InvalidInput("height field has non-finite heights");
+  if (!std::isfinite(x0_mm) || !std::isfinite(y0_mm)) throw InvalidInput("height field origin must be finite");
+  if (!std::isfinite(step_mm) || !(step_mm > 0.0)) throw InvalidInput("height field step_mm must be finite and > 0");
+}
+
+namespace {
+struct Cell {
+  int i, j;
+  double s, r;        // fractions in the cell
+  bool in_x, in_y;    // inside the grid along x / y (outside: border value continues, slope 0)
+};
+inline Cell locate(const HeightField& h, double x, double y) {
+  const int nx = h.z_mm.cols, ny = h.z_mm.rows;
+  double fx = (x - h.x0_mm) / h.step_mm, fy = (y - h.y0_mm) / h.step_mm;
+  Cell c;
+  c.in_x = fx >= 0.0 && fx <= nx - 1;
+  c.in_y = fy >= 0.0 && fy <= ny - 1;
+  fx = std::clamp(fx, 0.0, static_cast<double>(nx - 1));
+  fy = std::clamp(fy, 0.0, static_cast<double>(ny - 1));
+  c.i = std::min(static_cast<int>(fx), nx - 2);
+  c.j = std::min(static_cast<int>(fy), ny - 2);
+  c.s = fx - c.i;
+  c.r = fy - c.j;
+  return c;
+}
+}  // namespace
+
+double HeightField::height_at(double x, double y) const {
+  const Cell c = locate(*this, x, y);
+  const double* r0 = z_mm.ptr<double>(c.j);
+  const double* r1 = z_mm.ptr<double>(c.j + 1);
+  const double a = r0[c.i] + c.s * (r0[c.i + 1] - r0[c.i]);
+  const double b = r1[c.i] + c.s * (r1[c.i + 1] - r1[c.i]);
+  return a + c.r * (b - a);
+}
+
+Eigen::Vector3d HeightField::normal_at(double x, double y) const {
+  const Cell c = locate(*this, x, y);
+  const double* r0 = z_mm.ptr<double>(c.j);
+  const double* r1 = z_mm.ptr<double>(c.j + 1);
+  const double z00 = r0[c.i], z10 = r0[c.i + 1], z01 = r1[c.i], z11 = r1[c.i + 1];
+  const double dhdx = c.in_x ? ((1.0 - c.r) * (z10 - z00) + c.r * (z11 - z01)) / step_mm : 0.0;
+  const double dhdy = c.in_y ? ((1.0 - c.s) * (z01 - z00) + c.s * (z11 - z10)) / step_mm : 0.0;
+  return Eigen::Vector3d(-dhdx, -dhdy, 1.0).normalized();
+}
+
+void RenderScene::validate() const {
+  if (has_soil) soil.validate();
+  for (size_t k = 0; k < bodies.size(); ++k) {
+    bodies[k].model.validate();
+    try {
+      bodies[k].model_to_world.validate();
+    } catch (const InvalidInput& e) {
+      std::ostringstream s;
+      s << "body " << k << " ('" << bodies[k].model.name << "'): model-to-world " << e.what();
+      throw InvalidInput(s.str());
+    }
+  }
+}
+
+// ----------------------------------------------------------------------------- ray vs. body
+bool intersect_body_model(const BodyOfRevolution& model, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
+                          double t_min, double& t_out, Eigen::Vector3d& n_out) {
+  const auto& P = model.profile;
+  if (P.size() < 2) return false;
+  const double L = P.back().z_mm;
+  const double dd = d.squaredNorm();
+  // Bounding sphere around the axis segment: most rays leave here.
+  {
+    double rmax = 0.0;
+    for (const auto& q : P) rmax = std::max(rmax, q.r_mm);
+    const Eigen::Vector3d oc = o - Eigen::Vector3d(0.0, 0.0, 0.5 * L);
+    const double R2 = 0.25 * L * L + rmax * rmax;
+    const double b = oc.dot(d), c = oc.squaredNorm() - R2 * (1.0 + 1e-9) - 1e-6;
+    const double disc = b * b - dd * c;
+    if (disc < 0.0) return false;
+    if ((-b + std::sqrt(disc)) / dd <= t_min) return false;
+  }
+  double best = kInf;
+  Eigen::Vector3d n_best = Eigen::Vector3d::UnitZ();
+  auto try_disk = [&](double z0, double r_lo, double r_hi, double nz) {
+    if (d.z() == 0.0) return;
+    const double tt = (z0 - o.z()) / d.z();
+    if (!(tt > t_min) || !(tt < best)) return;
+    const double x = o.x() + tt * d.x(), y = o.y() + tt * d.y();
+    const double rho2 = x * x + y * y;
+    if (rho2 < r_lo * r_lo || rho2 > r_hi * r_hi) return;
+    best = tt;
+    n_best = Eigen::Vector3d(0.0, 0.0, nz);
+  };
+  for (size_t i = 0; i + 1 < P.size(); ++i) {
+    const double za = P[i].z_mm, zb = P[i + 1].z_mm, ra = P[i].r_mm, rb = P[i + 1].r_mm;
+    if (zb == za) {  // a step in the profile: a flat annulus facing away from the larger side
+      if (ra != rb) try_disk(za, std::min(ra, rb), std::max(ra, rb), ra < rb ? -1.0 : 1.0);
+      continue;
+    }
+    // Frustum: x^2 + y^2 = w(z)^2, w(z) = ra + k (z - za), z in [za, zb]; along the ray
+    // w = w0 + w1 t.
+    const double k = (rb - ra) / (zb - za);
+    const double w0 = ra + k * (o.z() - za), w1 = k * d.z();
+    const double A = d.x() * d.x() + d.y() * d.y() - w1 * w1;
+    const double B = 2.0 * (o.x() * d.x() + o.y() * d.y() - w0 * w1);
+    const double C = o.x() * o.x() + o.y() * o.y() - w0 * w0;
+    double r1 = 0.0, r2 = 0.0;
+    const int nr = solve_quadratic(A, B, C, dd, r1, r2);
+    for (int q = 0; q < nr; ++q) {
+      const double tt = q == 0 ? r1 : r2;
+      if (!(tt > t_min) || !(tt < best)) continue;
+      const double z = o.z() + tt * d.z();
+      if (z < za || z > zb) continue;
+      const double w = w0 + w1 * tt;
+      if (w < 0.0) continue;  // the other nappe of the cone
+      const double x = o.x() + tt * d.x(), y = o.y() + tt * d.y();
+      Eigen::Vector3d n(x, y, -w * k);
+      const double nn = n.norm();
+      best = tt;
+      n_best = nn > 0.0 ? Eigen::Vector3d(n / nn) : Eigen::Vector3d(0.0, 0.0, k < 0.0 ? 1.0 : -1.0);
+    }
+  }
+  if (P.front().r_mm > 0.0) try_disk(P.front().z_mm, 0.0, P.front().r_mm, -1.0);
+  if (P.back().r_mm > 0.0) try_disk(L, 0.0, P.back().r_mm, 1.0);
+  if (best == kInf) return false;
+  t_out = best;
+  n_out = n_best;
+  return true;
+}
+
+// ----------------------------------------------------------------------------- ray vs. soil
+bool intersect_soil(const HeightField& h, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
+                    double t_max, double& t_out) {
+  // The slab [min, max] of the field, padded so that the entry point is strictly above the
+  // surface and the exit point strictly below (a flat plane is then found in one secant step).
+  const double pad = 1e-6 * (1.0 + std::abs(h.max_mm()) + std::abs(h.min_mm()));
+  const double hi = h.max_mm() + pad, lo = h.min_mm() - pad;
+  double t0 = t_min, t1 = std::min(t_max, kFarMm);
+  if (d.z() != 0.0) {
+    const double ta = (hi - o.z()) / d.z(), tb = (lo - o.z()) / d.z();
+    t0 = std::max(t0, std::min(ta, tb));
+    t1 = std::min(t1, std::max(ta, tb));
+  } else if (o.z() > hi || o.z() < lo) {
+    return false;
+  }
+  if (!(t0 <= t1)) return false;
+  auto f = [&](double t) { return o.z() + t * d.z() - h.height_at(o.x() + t * d.x(), o.y() + t * d.y()); };
+  // March in horizontal steps of half a grid cell: between two samples the bilinear surface
+  // along the ray is smooth enough that a sign change is not skipped except at grazing rays.
+  const double hl = std::sqrt(d.x() * d.x() + d.y() * d.y());
+  const double dt = hl > 0.0 ? std::max(0.5 * h.step_mm / hl, 1e-9 * (1.0 + t1)) : (t1 - t0);
+  double ta = t0, fa = f(t0);
+  if (fa <= 0.0) {
+    t_out = t0;
+    return true;
+  }
+  for (;;) {
+    const double tb_ = std::min(ta + dt, t1);
+    double fb = f(tb_);
+    if (fb <= 0.0) {
+      // Illinois (modified regula falsi) on [ta, tb]: f(ta) > 0 >= f(tb).
+      double a = ta, b = tb_, best = tb_;
+      int side = 0;
+      for (int it = 0; it < 80 && b - a > 1e-10 * (1.0 + b); ++it) {
+        const double c = (a * fb - b * fa) / (fb - fa);
+        const double fc = f(c);
+        best = c;
+        if (std::abs(fc) < 1e-10) break;
+        if (fc < 0.0) {
+          b = c;
+          fb = fc;
+          if (side == -1) fa *= 0.5;
+          side = -1;
+        } else {
+          a = c;
+          fa = fc;
+          if (side == +1) fb *= 0.5;
+          side = +1;
+        }
+        best = b;
+      }
+      t_out = best;
+      return true;
+    }
+    if (tb_ >= t1) return false;
+    ta = tb_;
+    fa = fb;
+  }
+}
+
+RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min) {
+  RayHit hit;
+  double best = kInf;
+  for (size_t k = 0; k < scene.bodies.size(); ++k) {
+    const Pose& T = scene.bodies[k].model_to_world;
+    const Eigen::Vector3d om = T.R.transpose() * (o - T.t), dm = T.R.transpose() * d;
+    double t;
+    Eigen::Vector3d n;
+    if (intersect_body_model(scene.bodies[k].model, om, dm, t_min, t, n) && t < best) {
+      best = t;
+      hit.label = static_cast<int>(k) + 1;
+      hit.point_model = om + t * dm;
+      hit.normal_world = T.R * n;
+    }
+  }
+  if (scene.has_soil) {
+    double t;
+    if (intersect_soil(scene.soil, o, d, t_min, best, t) && t < best) {
+      best = t;
+      hit.label = 0;
+      hit.point_model = Eigen::Vector3d::Zero();
+    }
+  }
+  if (hit.label < 0) return hit;
+  hit.t = best;
+  hit.point_world = o + best * d;
+  if (hit.label == 0) hit.normal_world = scene.soil.normal_at(hit.point_world.x(), hit.point_world.y());
+  return hit;
+}
+
+void cast_rays(const RenderScene& scene, const PointsXYZ& O, const PointsXYZ& D, Eigen::VectorXd& t,
+               Eigen::VectorXi& label) {
+  if (O.rows() != D.rows()) throw InvalidInput("cast_rays: origins and directions must have the same number of rows");
+  if (!O.allFinite() || !D.allFinite()) throw InvalidInput("cast_rays: non-finite origins or directions");
+  scene.validate();
+  const Eigen::Index n = O.rows();
+  t.resize(n);
+  label.resize(n);
+#pragma omp parallel for schedule(static)
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const RayHit h = cast_ray(scene, O.row(i).transpose(), D.row(i).transpose(), 1e-9);
+    t[i] = h.label >= 0 ? h.t : std::numeric_limits<double>::quiet_NaN();
+    label[i] = h.label;
+  }
+}
+
+// ----------------------------------------------------------------------------- images
+namespace {
+
+void check_camera_above_soil(const Camera& camera, const RenderScene& scene) {
+  camera.validate();
+  scene.validate();
+  if (scene.has_soil) {
+    const Eigen::Vector3d c = camera.center_world();
+    const double h = scene.soil.height_at(c.x(), c.y());
+    if (!(c.z() > h)) {
+      std::ostringstream s;
+      s << "camera centre (" << c.x() << ", " << c.y() << ", " << c.z() << ") mm is not above the soil (h = " << h
+        << " mm there)";
+      throw InvalidInput(s.str());
+    }
+  }
+}
+
+// Calls fn(v, u, hit) for every pixel centre, OpenMP over rows; returns the number of hits.
+template <typename Fn>
+long cast_all(const Camera& camera, const RenderScene& scene, Fn fn) {
+  const Eigen::Vector3d o = camera.center_world();
+  const Eigen::Matrix3d Rt = camera.R_w2c.transpose();
+  long hits = 0;
+#pragma omp parallel for schedule(dynamic, 4) reduction(+ : hits)
+  for (int v = 0; v < camera.height; ++v) {
+    for (int u = 0; u < camera.width; ++u) {
+      // Camera-frame direction with z = 1: the ray parameter is the z-depth itself.
+      const Eigen::Vector3d d = Rt * camera.backproject(u, v, 1.0);
+      const RayHit hit = cast_ray(scene, o, d, 1e-9);
+      if (hit.label >= 0) ++hits;
+      fn(v, u, hit);
+    }
+  }
+  return hits;
+}
+
+[[noreturn]] void looks_away(const Camera& camera) {
+  const Eigen::Vector3d axis = camera.R_w2c.transpose() * Eigen::Vector3d::UnitZ();
+  std::ostringstream s;
+  s << "no pixel of the camera sees the soil or a body: the camera looks away from the scene (optical axis in "
+       "the world = ["
+    << axis.x() << ", " << axis.y() << ", " << axis.z() << "])";
+  throw InvalidInput(s.str());
+}
+
+}  // namespace
+
+RenderOutput render(const Camera& camera, const RenderScene& scene, bool with_geometry) {
+  check_camera_above_soil(camera, scene);
+  RenderOutput out;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  out.depth_mm = cv::Mat(camera.height, camera.width, CV_32FC1, cv::Scalar(nan));
+  out.labels = cv::Mat::zeros(camera.height, camera.width, CV_32SC1);
+  if (with_geometry) {
+    out.points_world = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar(nan, nan, nan));
+    out.normals_world = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar(nan, nan, nan));
+  }
+  const long hits = cast_all(camera, scene, [&](int v, int u, const RayHit& hit) {
+    if (hit.label < 0) return;
+    out.depth_mm.at<float>(v, u) = static_cast<float>(hit.t);
+    out.labels.at<int>(v, u) = hit.label;
+    if (with_geometry) {
+      out.points_world.at<cv::Vec3f>(v, u) = cv::Vec3f(static_cast<float>(hit.point_world.x()),
+                                                       static_cast<float>(hit.point_world.y()),
+                                                       static_cast<float>(hit.point_world.z()));
+      out.normals_world.at<cv::Vec3f>(v, u) = cv::Vec3f(static_cast<float>(hit.normal_world.x()),
+                                                        static_cast<float>(hit.normal_world.y()),
+                                                        static_cast<float>(hit.normal_world.z()));
+    }
+  });
+  if (hits == 0) looks_away(camera);
+  return out;
+}
+
+void ShadingParams::validate() const {
+  auto bad = [](double x) { return !std::isfinite(x) || x < 0.0; };
+  if (!light_dir_world.allFinite() || !(light_dir_world.norm() > 0.0))
+    throw InvalidInput("shading: light_dir_world must be finite and non-zero");
+  if (bad(ambient) || bad(diffuse) || bad(soil_albedo) || bad(soil_contrast) || bad(steel_albedo) ||
+      bad(rust_albedo) || bad(metal_contrast) || bad(background))
+    throw InvalidInput("shading: albedos, contrasts, ambient, diffuse and background must be finite and >= 0");
+  if (!std::isfinite(texture_scale_mm) || !(texture_scale_mm > 0.0) || !std::isfinite(rust_scale_mm) ||
+      !(rust_scale_mm > 0.0))
+    throw InvalidInput("shading: texture_scale_mm and rust_scale_mm must be > 0");
+  if (octaves < 1 || octaves > 12) throw InvalidInput("shading: octaves must be in [1, 12]");
+}
+
+double fbm_noise(const Eigen::Vector3d& p, double scale_mm, int octaves, std::uint64_t seed) {
+  double sum = 0.0, s = scale_mm;
+  for (int o = 0; o < octaves; ++o, s *= 2.0) {
+    // Offsets per octave keep the lattices from sharing the origin.
+    sum += value_noise(p.x() / s + 0.37 * o, p.y() / s + 0.61 * o, p.z() / s + 0.13 * o, mix64(seed + o));
+  }
+  // Independent octaves of equal weight: normalise the spread, keep the range.
+  return std::clamp(sum / std::sqrt(static_cast<double>(octaves)), -1.0, 1.0);
+}
+
+cv::Mat render_gray(const Camera& camera, const RenderScene& scene, const ShadingParams& sh) {
+  check_camera_above_soil(camera, scene);
+  sh.validate();
+  const Eigen::Vector3d light = sh.light_dir_world.normalized();
+  cv::Mat gray(camera.height, camera.width, CV_32FC1, cv::Scalar(sh.background));
+  const long hits = cast_all(camera, scene, [&](int v, int u, const RayHit& hit) {
+    if (hit.label < 0) return;
+    double albedo;
+    if (hit.label == 0) {
+      albedo = sh.soil_albedo * (1.0 + sh.soil_contrast * fbm_noise(hit.point_world, sh.texture_scale_mm, sh.octaves,
+                                                                    sh.seed));
+    } else {
+      const std::uint64_t s = mix64(sh.seed ^ (0x51ed27ULL * static_cast<std::uint64_t>(hit.label)));
+      const double patch = fbm_noise(hit.point_model, sh.rust_scale_mm, 2, s + 101);
+      const double rust = std::clamp((patch + 0.15) / 0.4, 0.0, 1.0);  // rust where the patch noise is high
+      const double base = sh.steel_albedo + rust * (sh.rust_albedo - sh.steel_albedo);
+      albedo = base * (1.0 + sh.metal_contrast * fbm_noise(hit.point_model, sh.texture_scale_mm, sh.octaves, s));
+    }
+    const double lambert = sh.ambient + sh.diffuse * std::max(0.0, hit.normal_world.dot(light));
+    gray.at<float>(v, u) = static_cast<float>(std::clamp(255.0 * albedo * lambert, 0.0, 255.0));
+  });
+  if (hits == 0) looks_away(camera);
+  return gray;
+}
+
+}  // namespace excavision
