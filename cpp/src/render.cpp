@@ -68,9 +68,6 @@ int solve_quadratic(double A, double B, double C, double scale, double& t1, doub
   return 2;
 }
 
-void check_finite(const Eigen::Vector3d& v, const char* what) {
-  if (!v.allFinite()) throw InvalidInput(std::string(what) + " has non-finite entries");
-}
 
 }  // namespace
 

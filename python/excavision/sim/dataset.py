@@ -12,16 +12,16 @@ from .noise import RangeNoise, apply_range_noise
 from .presets import PAPER_CONDITIONS, paper_scene, random_scene
 from .scene import Scene
 
-__all__ = ["PRESETS", "preset_scenes", "write_simulated_dataset"]
+__all__ = ["PRESETS", "n_images", "preset_jobs", "preset_scenes", "write_simulated_dataset"]
 
 PRESETS = ("paper", "random")
 EXACT_DEPTH_SCALE = 0.05  # mm per PNG unit when the depth is written without noise (max 3276 mm)
 
 
-def preset_scenes(preset: str, count: int, seed: int) -> Iterator[tuple[int, int, Scene]]:
-    """(scene_id, im_id, scene) of a preset. paper: one BOP scene per (condition, type) — 9
-    conditions x catalog types — holding `count` images of different seeds; random: scene 1
-    holding `count` random images."""
+def preset_jobs(preset: str, count: int, seed: int) -> Iterator[tuple[int, int, Callable[[], Scene]]]:
+    """(scene_id, im_id, make_scene) of a preset, scenes built only when called. paper: one BOP
+    scene per (condition, type) — 9 conditions x catalog types — holding `count` images of
+    different seeds; random: scene 1 holding `count` random images."""
     if preset not in PRESETS:
         raise InvalidInputError(f"preset must be one of {PRESETS}, got {preset!r}")
     if count < 1:
@@ -35,10 +35,17 @@ def preset_scenes(preset: str, count: int, seed: int) -> Iterator[tuple[int, int
             for mid in models:
                 scene_id += 1
                 for im in range(count):
-                    yield scene_id, im, paper_scene(cond, mid, seed=seed * 100003 + scene_id * 101 + im)
+                    s = seed * 100003 + scene_id * 101 + im
+                    yield scene_id, im, (lambda c=cond, m=mid, s=s: paper_scene(c, m, seed=s))
     else:
         for im in range(count):
-            yield 1, im, random_scene(seed * 100003 + im)
+            yield 1, im, (lambda s=seed * 100003 + im: random_scene(s))
+
+
+def preset_scenes(preset: str, count: int, seed: int) -> Iterator[tuple[int, int, Scene]]:
+    """(scene_id, im_id, scene) of a preset (see preset_jobs)."""
+    for scene_id, im_id, make in preset_jobs(preset, count, seed):
+        yield scene_id, im_id, make()
 
 
 def n_images(preset: str, count: int) -> int:

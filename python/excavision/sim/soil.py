@@ -96,17 +96,24 @@ def make_soil(spec: SoilSpec, camera: Camera, rng: np.random.Generator, margin_m
     cx = 0.5 * (fx0 + fx1)
     cy = 0.5 * (fy0 + fy1)
     hx, hy = 0.5 * (fx1 - fx0), 0.5 * (fy1 - fy0)
+    def window(bx: float, by: float, reach: float) -> tuple[slice, slice]:
+        i0, i1 = np.searchsorted(xs, [bx - reach, bx + reach])
+        j0, j1 = np.searchsorted(ys, [by - reach, by + reach])
+        return slice(j0, j1), slice(i0, i1)
+
     for _ in range(spec.bumps):
         bx, by = cx + rng.uniform(-hx, hx), cy + rng.uniform(-hy, hy)
         amp = spec.bump_height_mm * rng.uniform(0.5, 1.0) * rng.choice([-1.0, 1.0])
         rad = spec.bump_radius_mm * rng.uniform(0.6, 1.4)
-        z += amp * np.exp(-((X - bx) ** 2 + (Y - by) ** 2) / (2 * rad**2))
+        w = window(bx, by, 5 * rad)  # exp(-12.5) beyond: below 1e-5 of the peak
+        z[w] += amp * np.exp(-((X[w] - bx) ** 2 + (Y[w] - by) ** 2) / (2 * rad**2))
     for _ in range(spec.clods):
         bx, by = cx + rng.uniform(-hx, hx), cy + rng.uniform(-hy, hy)
         rad = rng.uniform(*spec.clod_radius_mm)
         hgt = rng.uniform(*spec.clod_height_mm)
-        r2 = ((X - bx) ** 2 + (Y - by) ** 2) / rad**2
-        z += np.where(r2 < 1, hgt * np.sqrt(np.clip(1 - r2, 0, 1)), 0.0)  # a lump: half-ellipsoid
+        w = window(bx, by, rad + step)
+        r2 = ((X[w] - bx) ** 2 + (Y[w] - by) ** 2) / rad**2
+        z[w] += np.where(r2 < 1, hgt * np.sqrt(np.clip(1 - r2, 0, 1)), 0.0)  # a lump: half-ellipsoid
     if spec.pit_wall:
         ix, iy = hx * (1 - spec.wall_inset), hy * (1 - spec.wall_inset)
         out = np.maximum(np.abs(X - cx) - ix, np.abs(Y - cy) - iy)

@@ -1,0 +1,164 @@
+// Renderer of the simulator against closed forms: ray vs. cylinder, cone and plane.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "excavision/errors.hpp"
+#include "excavision/render.hpp"
+
+using namespace excavision;
+
+namespace {
+
+BodyOfRevolution cylinder(double R, double L) {
+  BodyOfRevolution b;
+  b.id = 1;
+  b.name = "cylinder";
+  b.calibre_mm = 2 * R;
+  b.profile = {{0.0, R}, {L, R}};
+  return b;
+}
+
+HeightField plane(double a, double b, double c) {  // z = a x + b y + c, exact under bilinear
+  cv::Mat z(41, 61, CV_64FC1);
+  const double x0 = -600, y0 = -400, step = 20;
+  for (int j = 0; j < z.rows; ++j)
+    for (int i = 0; i < z.cols; ++i) z.at<double>(j, i) = a * (x0 + i * step) + b * (y0 + j * step) + c;
+  return HeightField(z, x0, y0, step);
+}
+
+// Closed form: nearest t > 0 of o + t d on the capped cylinder x^2 + y^2 = R^2, 0 <= z <= L.
+double cylinder_closed_form(const Eigen::Vector3d& o, const Eigen::Vector3d& d, double R, double L) {
+  double best = INFINITY;
+  const double A = d.x() * d.x() + d.y() * d.y(), B = 2 * (o.x() * d.x() + o.y() * d.y()),
+               C = o.x() * o.x() + o.y() * o.y() - R * R;
+  const double disc = B * B - 4 * A * C;
+  if (A > 0 && disc >= 0) {
+    for (double s : {-1.0, 1.0}) {
+      const double t = (-B + s * std::sqrt(disc)) / (2 * A);
+      const double z = o.z() + t * d.z();
+      if (t > 0 && z >= 0 && z <= L) best = std::min(best, t);
+    }
+  }
+  for (double zc : {0.0, L}) {
+    if (d.z() == 0) continue;
+    const double t = (zc - o.z()) / d.z();
+    const Eigen::Vector3d p = o + t * d;
+    if (t > 0 && p.x() * p.x() + p.y() * p.y() <= R * R) best = std::min(best, t);
+  }
+  return best;
+}
+
+}  // namespace
+
+TEST(Render, RayVsCylinderMatchesClosedForm) {
+  const double R = 37.5, L = 250.0;
+  const BodyOfRevolution cyl = cylinder(R, L);
+  std::mt19937 gen(7);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  int hits = 0;
+  for (int k = 0; k < 20000; ++k) {
+    const Eigen::Vector3d o(300 * U(gen), 300 * U(gen), L / 2 + 300 * U(gen));
+    const Eigen::Vector3d target(R * U(gen), R * U(gen), L / 2 + 0.6 * L * U(gen));
+    const Eigen::Vector3d d = target - o;
+    if ((o.x() * o.x() + o.y() * o.y() < R * R) && o.z() > 0 && o.z() < L) continue;  // inside
+    double t;
+    Eigen::Vector3d n;
+    const double ref = cylinder_closed_form(o, d, R, L);
+    const bool hit = intersect_body_model(cyl, o, d, 1e-9, t, n);
+    ASSERT_EQ(hit, std::isfinite(ref)) << "ray " << k;
+    if (!hit) continue;
+    ++hits;
+    EXPECT_NEAR(t * d.norm(), ref * d.norm(), 1e-6);
+    EXPECT_NEAR(n.norm(), 1.0, 1e-9);
+    EXPECT_LT(n.dot(d), 0.0);  // outward normal faces the incoming ray
+  }
+  EXPECT_GT(hits, 5000);
+}
+
+TEST(Render, RayVsConeMatchesClosedForm) {
+  // Cone r = 40 (1 - z / 100): a vertical ray at radius rho hits the surface at z = 100 (1 - rho / 40).
+  BodyOfRevolution cone = cylinder(40, 100);
+  cone.profile = {{0.0, 40.0}, {100.0, 0.0}};
+  for (double rho = 0.5; rho < 40; rho += 1.5) {
+    double t;
+    Eigen::Vector3d n;
+    ASSERT_TRUE(intersect_body_model(cone, {rho, 0, 500}, {0, 0, -1}, 1e-9, t, n));
+    EXPECT_NEAR(500 - t, 100 * (1 - rho / 40), 1e-9);
+    // Outward normal of the cone surface: (1, 0, slope 40/100) normalised.
+    EXPECT_NEAR(n.x(), 1 / std::sqrt(1 + 0.16), 1e-9);
+    EXPECT_NEAR(n.z(), 0.4 / std::sqrt(1 + 0.16), 1e-9);
+  }
+  double t;
+  Eigen::Vector3d n;
+  EXPECT_FALSE(intersect_body_model(cone, {41, 0, 500}, {0, 0, -1}, 1e-9, t, n));
+  // From below the base cap is hit.
+  ASSERT_TRUE(intersect_body_model(cone, {10, 5, -300}, {0, 0, 1}, 1e-9, t, n));
+  EXPECT_NEAR(t, 300, 1e-9);
+  EXPECT_NEAR(n.z(), -1, 1e-12);
+}
+
+TEST(Render, FlatPlaneIsConstantDepth) {
+  RenderScene scene;
+  scene.soil = plane(0, 0, 0);
+  const RenderOutput out = render(Camera::paper_rig(), scene, true);
+  for (int v = 0; v < out.depth_mm.rows; ++v)
+    for (int u = 0; u < out.depth_mm.cols; ++u) {
+      ASSERT_NEAR(out.depth_mm.at<float>(v, u), 700.0f, 1e-3f);
+      ASSERT_EQ(out.labels.at<int>(v, u), 0);
+    }
+}
+
+TEST(Render, TiltedPlaneMatchesRayPlaneIntersection) {
+  const double a = 0.1, b = -0.05, c = 12.0;
+  RenderScene scene;
+  scene.soil = plane(a, b, c);
+  const Camera cam = Camera::paper_rig(650.0);
+  const RenderOutput out = render(cam, scene);
+  const Eigen::Vector3d o = cam.center_world();
+  const Eigen::Vector3d nrm(-a, -b, 1.0);
+  for (int v = 0; v < cam.height; v += 7)
+    for (int u = 0; u < cam.width; u += 7) {
+      const Eigen::Vector3d d = cam.R_w2c.transpose() * cam.backproject(u, v, 1.0);
+      const double t = (c - nrm.dot(o)) / nrm.dot(d);  // n.(o + t d) = c
+      ASSERT_NEAR(out.depth_mm.at<float>(v, u), t, 1e-3) << u << "," << v;
+    }
+}
+
+TEST(Render, SoilHidesBuriedBody) {
+  RenderScene scene;
+  scene.soil = plane(0, 0, 0);
+  // A cylinder lying with its axis 40 mm below the soil (radius 37.5): entirely buried.
+  scene.bodies.push_back({cylinder(37.5, 250), Pose::from_axis({-125, 0, -40}, {1, 0, 0})});
+  const RenderOutput out = render(Camera::paper_rig(), scene);
+  EXPECT_EQ(cv::countNonZero(out.labels), 0);
+  // Raised to 20 mm below: the top strip shows, and only where the top is above z = 0.
+  scene.bodies[0].model_to_world = Pose::from_axis({-125, 0, -20}, {1, 0, 0});
+  const RenderOutput out2 = render(Camera::paper_rig(), scene, true);
+  EXPECT_GT(cv::countNonZero(out2.labels), 100);
+  for (int v = 0; v < out2.labels.rows; ++v)
+    for (int u = 0; u < out2.labels.cols; ++u)
+      if (out2.labels.at<int>(v, u) == 1) ASSERT_GE(out2.points_world.at<cv::Vec3f>(v, u)[2], -1e-3f);
+}
+
+TEST(Render, BadInputThrowsTypedErrors) {
+  EXPECT_THROW(HeightField(cv::Mat::zeros(1, 5, CV_64FC1), 0, 0, 1), InvalidInput);
+  EXPECT_THROW(HeightField(cv::Mat::zeros(5, 5, CV_64FC1), 0, 0, 0), InvalidInput);
+  EXPECT_THROW(HeightField(cv::Mat::zeros(5, 5, CV_32FC1), 0, 0, 1), InvalidInput);
+  cv::Mat bad = cv::Mat::zeros(5, 5, CV_64FC1);
+  bad.at<double>(2, 2) = NAN;
+  EXPECT_THROW(HeightField(bad, 0, 0, 1), InvalidInput);
+  RenderScene scene;
+  scene.soil = plane(0, 0, 0);
+  // Looking up (camera z = world +z): no ray meets the soil.
+  const Camera up(Camera::paper_rig().K, 640, 480, Eigen::Matrix3d::Identity(), Eigen::Vector3d(0, 0, -700));
+  EXPECT_THROW(render(up, scene), InvalidInput);
+  // Camera centre under the soil.
+  scene.soil = plane(0, 0, 800);
+  EXPECT_THROW(render(Camera::paper_rig(), scene), InvalidInput);
+  ShadingParams sh;
+  sh.octaves = 0;
+  scene.soil = plane(0, 0, 0);
+  EXPECT_THROW(render_gray(Camera::paper_rig(), scene, sh), InvalidInput);
+}
