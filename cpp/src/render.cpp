@@ -76,6 +76,16 @@ HeightField::HeightField(cv::Mat z, double x0, double y0, double step)
     : z_mm(std::move(z)), x0_mm(x0), y0_mm(y0), step_mm(step) {
   validate();
   cv::minMaxLoc(z_mm, &min_, &max_);
+  const int nx = z_mm.cols, ny = z_mm.rows, B = kBlock;
+  const int bx = (nx - 2) / B + 1, by = (ny - 2) / B + 1;  // blocks of the nx-1 x ny-1 cells
+  block_max_ = cv::Mat(by, bx, CV_64FC1);
+  for (int bj = 0; bj < by; ++bj)
+    for (int bi = 0; bi < bx; ++bi) {
+      const cv::Rect r(bi * B, bj * B, std::min(B, nx - 1 - bi * B) + 1, std::min(B, ny - 1 - bj * B) + 1);
+      double lo, hi;
+      cv::minMaxLoc(z_mm(r), &lo, &hi);
+      block_max_.at<double>(bj, bi) = hi;
+    }
 }
 
 void HeightField::validate() const {
@@ -89,6 +99,8 @@ void HeightField::validate() const {
   if (!cv::checkRange(z_mm)) throw InvalidInput("height field has non-finite heights");
   if (!std::isfinite(x0_mm) || !std::isfinite(y0_mm)) throw InvalidInput("height field origin must be finite");
   if (!std::isfinite(step_mm) || !(step_mm > 0.0)) throw InvalidInput("height field step_mm must be finite and > 0");
+  if (!block_max_.empty() && block_max_.cols != (z_mm.cols - 2) / kBlock + 1)
+    throw InvalidInput("height field was changed after construction; build a new HeightField(z, x0, y0, step)");
 }
 
 namespace {
@@ -133,7 +145,11 @@ Eigen::Vector3d HeightField::normal_at(double x, double y) const {
 }
 
 void RenderScene::validate() const {
-  if (has_soil) soil.validate();
+  if (has_soil) {
+    soil.validate();
+    if (soil.max_mm() < soil.min_mm() || !soil.has_blocks())
+      throw InvalidInput("scene soil is not initialised: construct it with HeightField(z, x0, y0, step)");
+  }
   for (size_t k = 0; k < bodies.size(); ++k) {
     bodies[k].model.validate();
     try {
@@ -230,41 +246,63 @@ bool intersect_soil(const HeightField& h, const Eigen::Vector3d& o, const Eigen:
   }
   if (!(t0 <= t1)) return false;
   auto f = [&](double t) { return o.z() + t * d.z() - h.height_at(o.x() + t * d.x(), o.y() + t * d.y()); };
+  // Illinois (modified regula falsi) on [a, b] with f(a) > 0 >= f(b).
+  auto refine = [&](double a, double fa_, double b, double fb) {
+    double best = b;
+    int side = 0;
+    for (int it = 0; it < 80 && b - a > 1e-10 * (1.0 + b); ++it) {
+      const double c = (a * fb - b * fa_) / (fb - fa_);
+      const double fc = f(c);
+      best = c;
+      if (std::abs(fc) < 1e-10) break;
+      if (fc < 0.0) {
+        b = c;
+        fb = fc;
+        if (side == -1) fa_ *= 0.5;
+        side = -1;
+      } else {
+        a = c;
+        fa_ = fc;
+        if (side == +1) fb *= 0.5;
+        side = +1;
+      }
+      best = b;
+    }
+    return best;
+  };
   // March in horizontal steps of half a grid cell: between two samples the bilinear surface
   // along the ray is smooth enough that a sign change is not skipped except at grazing rays.
   const double hl = std::sqrt(d.x() * d.x() + d.y() * d.y());
   const double dt = hl > 0.0 ? std::max(0.5 * h.step_mm / hl, 1e-9 * (1.0 + t1)) : (t1 - t0);
+  const int nx = h.z_mm.cols, ny = h.z_mm.rows, B = HeightField::kBlock;
   double ta = t0, fa = f(t0);
   if (fa <= 0.0) {
     t_out = t0;
     return true;
   }
   for (;;) {
-    const double tb_ = std::min(ta + dt, t1);
-    double fb = f(tb_);
-    if (fb <= 0.0) {
-      // Illinois (modified regula falsi) on [ta, tb]: f(ta) > 0 >= f(tb).
-      double a = ta, b = tb_, best = tb_;
-      int side = 0;
-      for (int it = 0; it < 80 && b - a > 1e-10 * (1.0 + b); ++it) {
-        const double c = (a * fb - b * fa) / (fb - fa);
-        const double fc = f(c);
-        best = c;
-        if (std::abs(fc) < 1e-10) break;
-        if (fc < 0.0) {
-          b = c;
-          fb = fc;
-          if (side == -1) fa *= 0.5;
-          side = -1;
-        } else {
-          a = c;
-          fa = fc;
-          if (side == +1) fb *= 0.5;
-          side = +1;
-        }
-        best = b;
+    // Empty-space skipping: above the highest sample of the block under it, the ray cannot meet
+    // the soil before it leaves the block's x-y box or descends to that height.
+    double tb_ = std::min(ta + dt, t1);
+    const double gx = (o.x() + ta * d.x() - h.x0_mm) / h.step_mm, gy = (o.y() + ta * d.y() - h.y0_mm) / h.step_mm;
+    if (gx >= 0.0 && gy >= 0.0 && gx < nx - 1 && gy < ny - 1) {
+      const int bi = static_cast<int>(gx) / B, bj = static_cast<int>(gy) / B;
+      const double bm = h.block_max(bi, bj) + pad;
+      if (o.z() + ta * d.z() > bm) {
+        double ts = t1;
+        if (d.z() < 0.0) ts = std::min(ts, (bm - o.z()) / d.z());
+        const double x0 = h.x0_mm + bi * B * h.step_mm, x1 = h.x0_mm + std::min((bi + 1) * B, nx - 1) * h.step_mm;
+        const double y0 = h.y0_mm + bj * B * h.step_mm, y1 = h.y0_mm + std::min((bj + 1) * B, ny - 1) * h.step_mm;
+        if (d.x() > 0.0) ts = std::min(ts, (x1 - o.x()) / d.x());
+        if (d.x() < 0.0) ts = std::min(ts, (x0 - o.x()) / d.x());
+        if (d.y() > 0.0) ts = std::min(ts, (y1 - o.y()) / d.y());
+        if (d.y() < 0.0) ts = std::min(ts, (y0 - o.y()) / d.y());
+        tb_ = std::max(tb_, std::min(ts + 1e-7, t1));
       }
-      t_out = best;
+    }
+    const double fb = f(tb_);
+    if (fb <= 0.0) {
+      t_out = refine(ta, fa, tb_, fb);
       return true;
     }
     if (tb_ >= t1) return false;
@@ -273,7 +311,8 @@ bool intersect_soil(const HeightField& h, const Eigen::Vector3d& o, const Eigen:
   }
 }
 
-RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min) {
+RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
+                bool with_normal) {
   RayHit hit;
   double best = kInf;
   for (size_t k = 0; k < scene.bodies.size(); ++k) {
@@ -299,7 +338,7 @@ RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen:
   if (hit.label < 0) return hit;
   hit.t = best;
   hit.point_world = o + best * d;
-  if (hit.label == 0) hit.normal_world = scene.soil.normal_at(hit.point_world.x(), hit.point_world.y());
+  if (hit.label == 0 && with_normal) hit.normal_world = scene.soil.normal_at(hit.point_world.x(), hit.point_world.y());
   return hit;
 }
 
@@ -313,7 +352,7 @@ void cast_rays(const RenderScene& scene, const PointsXYZ& O, const PointsXYZ& D,
   label.resize(n);
 #pragma omp parallel for schedule(static)
   for (Eigen::Index i = 0; i < n; ++i) {
-    const RayHit h = cast_ray(scene, O.row(i).transpose(), D.row(i).transpose(), 1e-9);
+    const RayHit h = cast_ray(scene, O.row(i).transpose(), D.row(i).transpose(), 1e-9, false);
     t[i] = h.label >= 0 ? h.t : std::numeric_limits<double>::quiet_NaN();
     label[i] = h.label;
   }
@@ -339,7 +378,7 @@ void check_camera_above_soil(const Camera& camera, const RenderScene& scene) {
 
 // Calls fn(v, u, hit) for every pixel centre, OpenMP over rows; returns the number of hits.
 template <typename Fn>
-long cast_all(const Camera& camera, const RenderScene& scene, Fn fn) {
+long cast_all(const Camera& camera, const RenderScene& scene, bool with_normal, Fn fn) {
   const Eigen::Vector3d o = camera.center_world();
   const Eigen::Matrix3d Rt = camera.R_w2c.transpose();
   long hits = 0;
@@ -348,7 +387,7 @@ long cast_all(const Camera& camera, const RenderScene& scene, Fn fn) {
     for (int u = 0; u < camera.width; ++u) {
       // Camera-frame direction with z = 1: the ray parameter is the z-depth itself.
       const Eigen::Vector3d d = Rt * camera.backproject(u, v, 1.0);
-      const RayHit hit = cast_ray(scene, o, d, 1e-9);
+      const RayHit hit = cast_ray(scene, o, d, 1e-9, with_normal);
       if (hit.label >= 0) ++hits;
       fn(v, u, hit);
     }
@@ -377,7 +416,7 @@ RenderOutput render(const Camera& camera, const RenderScene& scene, bool with_ge
     out.points_world = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar(nan, nan, nan));
     out.normals_world = cv::Mat(camera.height, camera.width, CV_32FC3, cv::Scalar(nan, nan, nan));
   }
-  const long hits = cast_all(camera, scene, [&](int v, int u, const RayHit& hit) {
+  const long hits = cast_all(camera, scene, with_geometry, [&](int v, int u, const RayHit& hit) {
     if (hit.label < 0) return;
     out.depth_mm.at<float>(v, u) = static_cast<float>(hit.t);
     out.labels.at<int>(v, u) = hit.label;
@@ -422,7 +461,7 @@ cv::Mat render_gray(const Camera& camera, const RenderScene& scene, const Shadin
   sh.validate();
   const Eigen::Vector3d light = sh.light_dir_world.normalized();
   cv::Mat gray(camera.height, camera.width, CV_32FC1, cv::Scalar(sh.background));
-  const long hits = cast_all(camera, scene, [&](int v, int u, const RayHit& hit) {
+  const long hits = cast_all(camera, scene, true, [&](int v, int u, const RayHit& hit) {
     if (hit.label < 0) return;
     double albedo;
     if (hit.label == 0) {

@@ -35,9 +35,15 @@ struct HeightField {
   Eigen::Vector3d normal_at(double x_mm, double y_mm) const;
   double min_mm() const { return min_; }
   double max_mm() const { return max_; }
+  /// Highest sample of block (bi, bj) of kBlock x kBlock cells (borders included): the ray
+  /// march skips the space above it.
+  static constexpr int kBlock = 8;
+  double block_max(int bi, int bj) const { return block_max_.at<double>(bj, bi); }
+  bool has_blocks() const { return !block_max_.empty(); }
 
  private:
   double min_ = 0.0, max_ = 0.0;
+  cv::Mat block_max_;
 };
 
 /// One catalog body placed in the world by its model-to-world pose.
@@ -71,9 +77,9 @@ bool intersect_body_model(const BodyOfRevolution& model, const Eigen::Vector3d& 
 /// Ray vs. the soil height field: smallest t in (t_min, t_max) where the ray goes below h.
 bool intersect_soil(const HeightField& soil, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
                     double t_max, double& t);
-/// Nearest hit of one ray in the scene (world frame).
+/// Nearest hit of one ray in the scene (world frame); the normal is filled only when asked.
 RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& origin_world, const Eigen::Vector3d& dir_world,
-                double t_min = 1e-9);
+                double t_min = 1e-9, bool with_normal = true);
 /// Batch of rays (world frame, OpenMP): t (NaN = miss) and label (-1 miss, 0 soil, k body k-1).
 /// Throws InvalidInput on mismatched sizes, non-finite rays or an invalid scene.
 void cast_rays(const RenderScene& scene, const PointsXYZ& origins_world, const PointsXYZ& dirs_world,
