@@ -282,6 +282,22 @@ def test_paper_presets_follow_the_nine_conditions():
             assert geo.bodies_intersect(sup.model, lifted, top.model, top.pose_m2w, tol_mm=0.0)
 
 
+def test_neighbour_at_distance_heading_and_height():
+    scene = ev.sim.Scene(soil=None)
+    k = scene.add_object(1, -60.0, 0.0, 0.3, 0.0, exposed_ratio=0.8)
+    j = scene.add_neighbour(k, 2, 180.0, np.radians(20.0), height_mm=-15.0, theta=np.radians(10.0), side=-1)
+    a, b = scene.objects[k], scene.objects[j]
+    d = b.centre_world - a.centre_world
+    assert np.hypot(d[0], d[1]) == pytest.approx(180.0)
+    assert d[:2] @ np.array([np.cos(a.phi), np.sin(a.phi)]) == pytest.approx(0.0, abs=1e-9)  # side by side
+    assert np.cos(a.phi) * d[1] - np.sin(a.phi) * d[0] < 0  # right of the heading (2-D cross product)
+    assert d[2] == pytest.approx(-15.0)
+    assert np.degrees(b.phi - a.phi) == pytest.approx(20.0) and np.degrees(b.theta) == pytest.approx(10.0)
+    assert b.requested_exposed_ratio is None and 0.0 < b.exposed_ratio <= 1.0
+    with pytest.raises(ev.InvalidInputError, match="intersects"):
+        scene.add_neighbour(k, 1, 30.0, exposed_ratio=0.8)
+
+
 def test_random_scenes_are_valid():
     for seed in range(4):
         scene = ev.sim.random_scene(seed)

@@ -50,14 +50,11 @@ def paper_scene(condition: int, model: int | str = 1, seed: int = 0, camera: Cam
     elif condition in (7, 8):
         rel = 0.0 if condition == 7 else np.radians(30.0) * rng.choice([-1.0, 1.0])
         d = 2 * m.max_radius_mm + float(rng.uniform(40, 120) if condition == 7 else rng.uniform(110, 170))
-        side = np.array([-np.sin(phi), np.cos(phi)])  # perpendicular to the heading
         for _ in range(20):
-            p0 = np.array([x, y]) - 0.5 * d * side
-            p1 = np.array([x, y]) + 0.5 * d * side
             scene.objects.clear()
-            scene.add_object(m, p0[0], p0[1], phi, theta, exposed)
+            k = scene.add_object(m, x, y, phi, theta, exposed)
             try:
-                scene.add_object(m, p1[0], p1[1], phi + rel, theta, exposed)
+                scene.add_neighbour(k, m, d, rel, theta=theta, exposed_ratio=exposed)
                 break
             except InvalidInputError:
                 d += 20.0  # the pair touches: move apart
@@ -88,12 +85,12 @@ def random_scene(seed: int = 0, camera: Camera | None = None, catalog: Catalog |
         kind = rng.random() if scene.objects else 1.0
         try:
             if kind < 0.25:  # neighbour of an existing object
-                ref = scene.objects[int(rng.integers(len(scene.objects)))]
+                k = int(rng.integers(len(scene.objects)))
+                ref = scene.objects[k]
                 d = ref.model.max_radius_mm + m.max_radius_mm + float(rng.uniform(20, 150))
-                side = np.array([-np.sin(ref.phi), np.cos(ref.phi)]) * rng.choice([-1.0, 1.0])
-                c = ref.centre_world[:2] + d * side
-                scene.add_object(m, c[0], c[1], ref.phi + float(np.radians(rng.uniform(-45, 45))),
-                                 theta if rng.random() < 0.5 else 0.0, exposed)
+                scene.add_neighbour(k, m, d, float(np.radians(rng.uniform(-45, 45))),
+                                    theta=theta if rng.random() < 0.5 else 0.0, exposed_ratio=exposed,
+                                    side=float(rng.choice([-1.0, 1.0])))
             elif kind < 0.45:  # a support under an inclined object without one
                 ups = [k for k, o in enumerate(scene.objects) if o.theta > np.radians(15) and not o.stacked_with
                        and o.exposed_ratio > 0.3]

@@ -137,6 +137,25 @@ class Scene:
             self.objects[j].stacked_with.add(k)
         return k
 
+    def add_neighbour(self, ref: int, model: int | str | BodyOfRevolution | None = None, distance_mm: float = 150.0,
+                      relative_heading: float = 0.0, height_mm: float | None = None, theta: float = 0.0,
+                      exposed_ratio: float | None = 1.0, side: float = 1.0) -> int:
+        """Neighbour of object `ref` (paper Figs 14-15): centre at horizontal distance
+        `distance_mm` from ref's centre, perpendicular to ref's heading (on `side` +1 = left of
+        the heading, -1 = right), heading ref.phi + relative_heading, inclination theta; its
+        centre `height_mm` above ref's centre when given, else buried to `exposed_ratio`."""
+        if not 0 <= ref < len(self.objects):
+            raise InvalidInputError(f"add_neighbour: no object {ref}")
+        if not (np.isfinite(distance_mm) and distance_mm > 0):
+            raise InvalidInputError(f"add_neighbour: distance_mm must be > 0, got {distance_mm}")
+        r = self.objects[ref]
+        c = r.centre_world
+        perp = np.sign(side or 1.0) * np.array([-np.sin(r.phi), np.cos(r.phi)])
+        x, y = c[:2] + distance_mm * perp
+        z = None if height_mm is None else float(c[2] + height_mm)
+        return self.add_object(model if model is not None else r.model, float(x), float(y), r.phi + relative_heading,
+                               theta, exposed_ratio=exposed_ratio if z is None else None, z_mm=z)
+
     def add_support(self, upper: int, model: int | str | BodyOfRevolution | None = None,
                     relative_heading: float = np.pi / 2) -> int:
         """Stack: put a horizontal body under object `upper` so that `upper` rests on it. The
