@@ -53,6 +53,12 @@ void bind_sim(py::module_& m) {
       .def_property_readonly("shape", [](const HeightField& h) { return py::make_tuple(h.z_mm.rows, h.z_mm.cols); })
       .def_property_readonly("min_mm", &HeightField::min_mm)
       .def_property_readonly("max_mm", &HeightField::max_mm)
+      .def_property_readonly("z_mm", [](const HeightField& h) {
+        Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> z(h.z_mm.rows, h.z_mm.cols);
+        for (int j = 0; j < h.z_mm.rows; ++j)
+          for (int i = 0; i < h.z_mm.cols; ++i) z(j, i) = h.z_mm.at<double>(j, i);
+        return z;
+      }, "copy of the height grid (mm), rows along y")
       .def("height_at", py::vectorize(&HeightField::height_at), py::arg("x_mm"), py::arg("y_mm"))
       .def("__repr__", [](const HeightField& h) {
         std::ostringstream s;

@@ -296,6 +296,14 @@ def test_neighbour_at_distance_heading_and_height():
     assert b.requested_exposed_ratio is None and 0.0 < b.exposed_ratio <= 1.0
     with pytest.raises(ev.InvalidInputError, match="intersects"):
         scene.add_neighbour(k, 1, 30.0, exposed_ratio=0.8)
+    # Placed by the depth of its lowest point (paper Fig. 13); the truth reports it back.
+    i = scene.add_object(1, 120.0, 150.0, 1.0, np.radians(45.0), lowest_z_mm=-120.0)
+    info = scene.ground_truth()[i]["info"]
+    assert info["lowest_z_mm"] == pytest.approx(-120.0)
+    V, _ = scene.objects[i].model.tessellate(512)  # independent: the mesh's vertices in the world
+    Vw = V @ np.asarray(scene.objects[i].pose_m2w.R).T + np.asarray(scene.objects[i].pose_m2w.t)
+    assert info["lowest_z_mm"] == pytest.approx(Vw[:, 2].min(), abs=0.01)
+    assert info["highest_z_mm"] == pytest.approx(Vw[:, 2].max(), abs=0.01)
 
 
 def test_random_scenes_are_valid():

@@ -95,13 +95,21 @@ class Scene:
 
     def add_object(self, model: int | str | BodyOfRevolution, x_mm: float, y_mm: float, phi: float = 0.0,
                    theta: float = 0.0, exposed_ratio: float | None = 1.0, z_mm: float | None = None,
-                   stacked_with: tuple[int, ...] = ()) -> int:
+                   stacked_with: tuple[int, ...] = (), lowest_z_mm: float | None = None) -> int:
         """Place a body with its centre (half-way along the axis) at (x, y), heading phi and
         inclination theta (radians, nose upwards for theta > 0). Its height comes from the
-        requested exposed ratio, or from z_mm (centre height) when given. Raises
+        requested exposed ratio, or from z_mm (centre height) or lowest_z_mm (world z of its
+        lowest point, paper Fig. 13) when one of those is given. Raises
         InvalidInputError for a ratio outside [0, 1], a centre outside the view, or an overlap
         with another object that is not in `stacked_with`. Returns the object's index."""
         m = self._model(model)
+        if z_mm is not None and lowest_z_mm is not None:
+            raise InvalidInputError("add_object: give z_mm or lowest_z_mm, not both")
+        if lowest_z_mm is not None:
+            if not np.isfinite(lowest_z_mm):
+                raise InvalidInputError("add_object: lowest_z_mm must be finite")
+            lo, _ = geo.z_range(m, geo.pose_from_centre(m, np.zeros(3), geo.axis_world(theta, phi)))
+            z_mm = float(lowest_z_mm - lo)
         vals = [x_mm, y_mm, phi, theta] + ([z_mm] if z_mm is not None else [])
         if not all(np.isfinite(v) for v in vals):
             raise InvalidInputError("add_object: position and angles must be finite")
