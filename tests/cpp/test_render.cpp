@@ -162,3 +162,46 @@ TEST(Render, BadInputThrowsTypedErrors) {
   scene.soil = plane(0, 0, 0);
   EXPECT_THROW(render_gray(Camera::paper_rig(), scene, sh), InvalidInput);
 }
+
+TEST(Render, LambertianShadingOfAnUntexturedPlane) {
+  RenderScene scene;
+  scene.soil = plane(0, 0, 0);
+  ShadingParams sh;
+  sh.soil_contrast = 0.0;  // albedo constant: grey = 255 albedo (ambient + diffuse max(0, n . l))
+  const double expected = 255.0 * sh.soil_albedo * (sh.ambient + sh.diffuse * sh.light_dir_world.normalized().z());
+  const cv::Mat g = render_gray(Camera::paper_rig(), scene, sh);
+  double lo, hi;
+  cv::minMaxLoc(g, &lo, &hi);
+  EXPECT_NEAR(lo, expected, 1e-3);
+  EXPECT_NEAR(hi, expected, 1e-3);
+  // A plane tilted towards the light is brighter by exactly its n . l.
+  const double a = 0.2;
+  scene.soil = plane(-a, 0, 0);  // z = -0.2 x: normal (0.2, 0, 1) / |.|
+  const Eigen::Vector3d n = Eigen::Vector3d(a, 0, 1).normalized();
+  const cv::Mat g2 = render_gray(Camera::paper_rig(), scene, sh);
+  EXPECT_NEAR(g2.at<float>(240, 320),
+              255.0 * sh.soil_albedo * (sh.ambient + sh.diffuse * n.dot(sh.light_dir_world.normalized())), 1e-3);
+}
+
+TEST(Render, FbmNoiseIsBoundedSeededAndSmooth) {
+  double sum = 0, sum2 = 0, max_step = 0;
+  const int n = 20000;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d p(0.37 * i, 0.11 * i, 5.0);
+    const double v = fbm_noise(p, 3.0, 4, 42);
+    ASSERT_GE(v, -1.0);
+    ASSERT_LE(v, 1.0);
+    ASSERT_EQ(v, fbm_noise(p, 3.0, 4, 42));  // deterministic
+    sum += v;
+    sum2 += v * v;
+    max_step = std::max(max_step, std::abs(fbm_noise(p + Eigen::Vector3d(0.01, 0, 0), 3.0, 4, 42) - v));
+  }
+  const double mean = sum / n, sd = std::sqrt(sum2 / n - mean * mean);
+  EXPECT_LT(std::abs(mean), 0.05);
+  EXPECT_GT(sd, 0.15);        // a texture, not a constant
+  EXPECT_LT(max_step, 0.05);  // continuous: 0.01 mm moves change it little
+  int differ = 0;
+  for (int i = 0; i < 100; ++i)
+    differ += fbm_noise(Eigen::Vector3d(1.3 * i, 0.7 * i, 0), 3.0, 4, 42) != fbm_noise(Eigen::Vector3d(1.3 * i, 0.7 * i, 0), 3.0, 4, 43);
+  EXPECT_GT(differ, 95);  // another seed, another texture
+}
