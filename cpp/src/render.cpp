@@ -1,6 +1,7 @@
 #include "excavision/render.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <sstream>
@@ -125,14 +126,23 @@ inline Cell locate(const HeightField& h, double x, double y) {
 }
 }  // namespace
 
-double HeightField::height_at(double x, double y) const {
-  const Cell c = locate(*this, x, y);
-  const double* r0 = z_mm.ptr<double>(c.j);
-  const double* r1 = z_mm.ptr<double>(c.j + 1);
-  const double a = r0[c.i] + c.s * (r0[c.i + 1] - r0[c.i]);
-  const double b = r1[c.i] + c.s * (r1[c.i + 1] - r1[c.i]);
-  return a + c.r * (b - a);
+namespace {
+// The bilinear height, inlined into the ray march (the hot loop of a depth render).
+inline double bilinear(const HeightField& h, double x, double y) {
+  const int nx = h.z_mm.cols, ny = h.z_mm.rows;
+  const double fx = std::clamp((x - h.x0_mm) / h.step_mm, 0.0, static_cast<double>(nx - 1));
+  const double fy = std::clamp((y - h.y0_mm) / h.step_mm, 0.0, static_cast<double>(ny - 1));
+  const int i = std::min(static_cast<int>(fx), nx - 2), j = std::min(static_cast<int>(fy), ny - 2);
+  const double s = fx - i, r = fy - j;
+  const double* r0 = reinterpret_cast<const double*>(h.z_mm.data + j * h.z_mm.step[0]) + i;
+  const double* r1 = reinterpret_cast<const double*>(h.z_mm.data + (j + 1) * h.z_mm.step[0]) + i;
+  const double a = r0[0] + s * (r0[1] - r0[0]);
+  const double b = r1[0] + s * (r1[1] - r1[0]);
+  return a + r * (b - a);
 }
+}  // namespace
+
+double HeightField::height_at(double x, double y) const { return bilinear(*this, x, y); }
 
 Eigen::Vector3d HeightField::normal_at(double x, double y) const {
   const Cell c = locate(*this, x, y);
@@ -245,16 +255,17 @@ bool intersect_soil(const HeightField& h, const Eigen::Vector3d& o, const Eigen:
     return false;
   }
   if (!(t0 <= t1)) return false;
-  auto f = [&](double t) { return o.z() + t * d.z() - h.height_at(o.x() + t * d.x(), o.y() + t * d.y()); };
+  auto f = [&](double t) { return o.z() + t * d.z() - bilinear(h, o.x() + t * d.x(), o.y() + t * d.y()); };
   // Illinois (modified regula falsi) on [a, b] with f(a) > 0 >= f(b).
   auto refine = [&](double a, double fa_, double b, double fb) {
     double best = b;
     int side = 0;
-    for (int it = 0; it < 80 && b - a > 1e-10 * (1.0 + b); ++it) {
+    // 1e-8 mm: far below the float32 depth resolution (6e-5 mm at 700 mm).
+    for (int it = 0; it < 80 && b - a > 1e-8; ++it) {
       const double c = (a * fb - b * fa_) / (fb - fa_);
       const double fc = f(c);
       best = c;
-      if (std::abs(fc) < 1e-10) break;
+      if (std::abs(fc) < 1e-8) break;
       if (fc < 0.0) {
         b = c;
         fb = fc;
@@ -270,52 +281,92 @@ bool intersect_soil(const HeightField& h, const Eigen::Vector3d& o, const Eigen:
     }
     return best;
   };
-  // March in horizontal steps of half a grid cell: between two samples the bilinear surface
-  // along the ray is smooth enough that a sign change is not skipped except at grazing rays.
+  // Outside the grid (border values continue) the ray is marched in half-cell steps with a sign
+  // test and refined; inside it, cell by cell, exactly: along the ray a bilinear patch is a
+  // quadratic in t, so each cell is one closed-form root.
   const double hl = std::sqrt(d.x() * d.x() + d.y() * d.y());
   const double dt = hl > 0.0 ? std::max(0.5 * h.step_mm / hl, 1e-9 * (1.0 + t1)) : (t1 - t0);
   const int nx = h.z_mm.cols, ny = h.z_mm.rows, B = HeightField::kBlock;
-  double ta = t0, fa = f(t0);
-  if (fa <= 0.0) {
-    t_out = t0;
-    return true;
-  }
-  for (;;) {
+  const double inv_step = 1.0 / h.step_mm;
+  double ta = t0;
+  for (int guard = 0; guard < 10000000; ++guard) {
+    if (ta > t1) return false;
+    const double pz = o.z() + ta * d.z();
+    const double gx = (o.x() + ta * d.x() - h.x0_mm) * inv_step, gy = (o.y() + ta * d.y() - h.y0_mm) * inv_step;
+    if (!(gx >= 0.0 && gy >= 0.0 && gx < nx - 1 && gy < ny - 1)) {
+      const double fa = f(ta);
+      if (fa <= 0.0) {
+        t_out = ta;
+        return true;
+      }
+      const double tb = std::min(ta + dt, t1);
+      const double fb = f(tb);
+      if (fb <= 0.0) {
+        t_out = refine(ta, fa, tb, fb);
+        return true;
+      }
+      if (tb >= t1) return false;
+      ta = tb;
+      continue;
+    }
+    const int i = static_cast<int>(gx), j = static_cast<int>(gy);
     // Empty-space skipping: above the highest sample of the block under it, the ray cannot meet
     // the soil before it leaves the block's x-y box or descends to that height.
-    double tb_ = std::min(ta + dt, t1);
-    const double gx = (o.x() + ta * d.x() - h.x0_mm) / h.step_mm, gy = (o.y() + ta * d.y() - h.y0_mm) / h.step_mm;
-    if (gx >= 0.0 && gy >= 0.0 && gx < nx - 1 && gy < ny - 1) {
-      const int bi = static_cast<int>(gx) / B, bj = static_cast<int>(gy) / B;
-      const double bm = h.block_max(bi, bj) + pad;
-      if (o.z() + ta * d.z() > bm) {
-        double ts = t1;
-        if (d.z() < 0.0) ts = std::min(ts, (bm - o.z()) / d.z());
-        const double x0 = h.x0_mm + bi * B * h.step_mm, x1 = h.x0_mm + std::min((bi + 1) * B, nx - 1) * h.step_mm;
-        const double y0 = h.y0_mm + bj * B * h.step_mm, y1 = h.y0_mm + std::min((bj + 1) * B, ny - 1) * h.step_mm;
-        if (d.x() > 0.0) ts = std::min(ts, (x1 - o.x()) / d.x());
-        if (d.x() < 0.0) ts = std::min(ts, (x0 - o.x()) / d.x());
-        if (d.y() > 0.0) ts = std::min(ts, (y1 - o.y()) / d.y());
-        if (d.y() < 0.0) ts = std::min(ts, (y0 - o.y()) / d.y());
-        tb_ = std::max(tb_, std::min(ts + 1e-7, t1));
-      }
+    const int bi = i / B, bj = j / B;
+    const double bm = h.block_max(bi, bj) + pad;
+    auto box_exit = [&](int i0, int i1, int j0, int j1) {
+      double te = t1;
+      if (d.x() > 0.0) te = std::min(te, (h.x0_mm + i1 * h.step_mm - o.x()) / d.x());
+      if (d.x() < 0.0) te = std::min(te, (h.x0_mm + i0 * h.step_mm - o.x()) / d.x());
+      if (d.y() > 0.0) te = std::min(te, (h.y0_mm + j1 * h.step_mm - o.y()) / d.y());
+      if (d.y() < 0.0) te = std::min(te, (h.y0_mm + j0 * h.step_mm - o.y()) / d.y());
+      return te;
+    };
+    if (pz > bm) {
+      double ts = box_exit(bi * B, std::min((bi + 1) * B, nx - 1), bj * B, std::min((bj + 1) * B, ny - 1));
+      if (d.z() < 0.0) ts = std::min(ts, (bm - o.z()) / d.z());
+      if (ts >= t1) return false;
+      ta = std::max(ts, ta) + 1e-9 * (1.0 + ts);
+      continue;
     }
-    const double fb = f(tb_);
-    if (fb <= 0.0) {
-      t_out = refine(ta, fa, tb_, fb);
+    // One cell: g(s) = z(ta + s) - h(ta + s) = c0 + c1 s + c2 s^2 for s in [0, te - ta].
+    const double te = std::max(ta, box_exit(i, i + 1, j, j + 1));
+    const double* r0 = reinterpret_cast<const double*>(h.z_mm.data + j * h.z_mm.step[0]) + i;
+    const double* r1 = reinterpret_cast<const double*>(h.z_mm.data + (j + 1) * h.z_mm.step[0]) + i;
+    const double z00 = r0[0], z10 = r0[1], z01 = r1[0], z11 = r1[1];
+    const double A1 = z10 - z00, A2 = z01 - z00, A3 = z00 - z10 - z01 + z11;
+    const double s0 = gx - i, q0 = gy - j, ds = d.x() * inv_step, dq = d.y() * inv_step;
+    const double c0 = pz - (z00 + A1 * s0 + A2 * q0 + A3 * s0 * q0);
+    if (c0 <= 0.0) {
+      t_out = ta;
       return true;
     }
-    if (tb_ >= t1) return false;
-    ta = tb_;
-    fa = fb;
+    const double c1 = d.z() - (A1 * ds + A2 * dq + A3 * (s0 * dq + q0 * ds));
+    const double c2 = -A3 * ds * dq;
+    const double len = te - ta;
+    double root = kInf;
+    double r1_ = 0.0, r2_ = 0.0;
+    const int nr = solve_quadratic(c2, c1, c0, std::abs(c1) + std::abs(c0) + 1.0, r1_, r2_);
+    if (nr >= 1 && r1_ >= 0.0 && r1_ <= len) root = r1_;
+    if (nr == 2 && r2_ >= 0.0 && r2_ <= len) root = std::min(root, r2_);
+    if (root < kInf) {
+      t_out = ta + root;
+      return true;
+    }
+    if (te >= t1) return false;
+    ta = te + 1e-9 * (1.0 + te);
   }
+  return false;
 }
 
-RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
-                bool with_normal) {
+namespace {
+// cast_ray, testing only the bodies whose `active` flag is set (all when active is null).
+RayHit cast_ray_masked(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
+                       bool with_normal, const char* active) {
   RayHit hit;
   double best = kInf;
   for (size_t k = 0; k < scene.bodies.size(); ++k) {
+    if (active && !active[k]) continue;
     const Pose& T = scene.bodies[k].model_to_world;
     const Eigen::Vector3d om = T.R.transpose() * (o - T.t), dm = T.R.transpose() * d;
     double t;
@@ -340,6 +391,12 @@ RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen:
   hit.point_world = o + best * d;
   if (hit.label == 0 && with_normal) hit.normal_world = scene.soil.normal_at(hit.point_world.x(), hit.point_world.y());
   return hit;
+}
+}  // namespace
+
+RayHit cast_ray(const RenderScene& scene, const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
+                bool with_normal) {
+  return cast_ray_masked(scene, o, d, t_min, with_normal, nullptr);
 }
 
 void cast_rays(const RenderScene& scene, const PointsXYZ& O, const PointsXYZ& D, Eigen::VectorXd& t,
@@ -376,18 +433,45 @@ void check_camera_above_soil(const Camera& camera, const RenderScene& scene) {
   }
 }
 
+// Image rectangle [u0, u1] x [v0, v1] that holds the body's projection: the bounding box of its
+// projected model-frame bounding-box corners (exact cover when all corners are in front of the
+// camera; otherwise the whole image).
+std::array<int, 4> screen_rect(const Camera& camera, const PlacedBody& b) {
+  const double r = b.model.max_radius_mm(), L = b.model.length_mm();
+  double u0 = kInf, u1 = -kInf, v0 = kInf, v1 = -kInf;
+  for (int c = 0; c < 8; ++c) {
+    const Eigen::Vector3d pm((c & 1) ? r : -r, (c & 2) ? r : -r, (c & 4) ? L : 0.0);
+    const Eigen::Vector3d pc = camera.world_to_camera(b.model_to_world.apply(pm));
+    if (!(pc.z() > 1e-6)) return {0, camera.width - 1, 0, camera.height - 1};
+    const Eigen::Vector2d uv = camera.project(pc);
+    u0 = std::min(u0, uv.x());
+    u1 = std::max(u1, uv.x());
+    v0 = std::min(v0, uv.y());
+    v1 = std::max(v1, uv.y());
+  }
+  auto clampi = [](double x, int hi) { return static_cast<int>(std::clamp(x, -1.0, static_cast<double>(hi))); };
+  return {clampi(std::floor(u0) - 1, camera.width), clampi(std::ceil(u1) + 1, camera.width),
+          clampi(std::floor(v0) - 1, camera.height), clampi(std::ceil(v1) + 1, camera.height)};
+}
+
 // Calls fn(v, u, hit) for every pixel centre, OpenMP over rows; returns the number of hits.
 template <typename Fn>
 long cast_all(const Camera& camera, const RenderScene& scene, bool with_normal, Fn fn) {
   const Eigen::Vector3d o = camera.center_world();
   const Eigen::Matrix3d Rt = camera.R_w2c.transpose();
+  const size_t nb = scene.bodies.size();
+  std::vector<std::array<int, 4>> rects(nb);
+  for (size_t k = 0; k < nb; ++k) rects[k] = screen_rect(camera, scene.bodies[k]);
   long hits = 0;
 #pragma omp parallel for schedule(dynamic, 4) reduction(+ : hits)
   for (int v = 0; v < camera.height; ++v) {
+    std::vector<char> active(nb + 1, 0);
     for (int u = 0; u < camera.width; ++u) {
+      for (size_t k = 0; k < nb; ++k)
+        active[k] = u >= rects[k][0] && u <= rects[k][1] && v >= rects[k][2] && v <= rects[k][3];
       // Camera-frame direction with z = 1: the ray parameter is the z-depth itself.
       const Eigen::Vector3d d = Rt * camera.backproject(u, v, 1.0);
-      const RayHit hit = cast_ray(scene, o, d, 1e-9, with_normal);
+      const RayHit hit = cast_ray_masked(scene, o, d, 1e-9, with_normal, active.data());
       if (hit.label >= 0) ++hits;
       fn(v, u, hit);
     }

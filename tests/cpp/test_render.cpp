@@ -205,3 +205,31 @@ TEST(Render, FbmNoiseIsBoundedSeededAndSmooth) {
     differ += fbm_noise(Eigen::Vector3d(1.3 * i, 0.7 * i, 0), 3.0, 4, 42) != fbm_noise(Eigen::Vector3d(1.3 * i, 0.7 * i, 0), 3.0, 4, 43);
   EXPECT_GT(differ, 95);  // another seed, another texture
 }
+
+TEST(Render, RoughSoilHitIsOnTheSurfaceAndFirst) {
+  std::mt19937 gen(3);
+  std::normal_distribution<double> N(0.0, 4.0);
+  cv::Mat z(170, 200, CV_64FC1);
+  for (int j = 0; j < z.rows; ++j)
+    for (int i = 0; i < z.cols; ++i) z.at<double>(j, i) = N(gen) + (i > 120 ? 60.0 : 0.0);  // with a wall
+  const HeightField hf(z, -200, -170, 2.0);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  int checked = 0;
+  for (int k = 0; k < 3000; ++k) {
+    // Rays that stay over the grid (outside it the border values continue and the ray is
+    // marched, not solved per cell).
+    const Eigen::Vector3d o(60 * U(gen), 60 * U(gen), 200 + 50 * U(gen));
+    const Eigen::Vector3d d(0.3 * U(gen), 0.3 * U(gen), -1.0);
+    double t;
+    ASSERT_TRUE(intersect_soil(hf, o, d, 1e-9, INFINITY, t)) << k;
+    const Eigen::Vector3d p = o + t * d;
+    ASSERT_NEAR(p.z(), hf.height_at(p.x(), p.y()), 1e-6) << k;
+    // No earlier crossing: the ray is above the surface at fine steps before the hit.
+    for (double s = 0.0; s < t - 1e-3; s += 0.05) {
+      const Eigen::Vector3d q = o + s * d;
+      ASSERT_GT(q.z(), hf.height_at(q.x(), q.y()) - 1e-9) << k << " at s=" << s;
+    }
+    ++checked;
+  }
+  EXPECT_EQ(checked, 3000);
+}
