@@ -331,6 +331,8 @@ def test_bad_requests_raise_typed_errors(cylinder):
         scene.add_object(cylinder, 30.0, 20.0, 0.4, 0.0, exposed_ratio=1.0)
     assert len(scene.objects) == 1
     scene.add_object(cylinder, 30.0, 20.0, 0.4, 0.0, exposed_ratio=1.0, stacked_with=(0,))  # allowed
+    with pytest.raises(ev.InvalidInputError, match="theta"):
+        scene.add_object(1, 0.0, 200.0, 0.0, np.radians(100.0))
     with pytest.raises(ev.InvalidInputError, match="outside the camera's view"):
         scene.add_object(1, 2000.0, 0.0, 0.0, 0.0, exposed_ratio=1.0)
     K = np.asarray(ev.Camera.paper_rig().K)

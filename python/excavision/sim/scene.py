@@ -105,16 +105,14 @@ class Scene:
         m = self._model(model)
         if z_mm is not None and lowest_z_mm is not None:
             raise InvalidInputError("add_object: give z_mm or lowest_z_mm, not both")
-        if lowest_z_mm is not None:
-            if not np.isfinite(lowest_z_mm):
-                raise InvalidInputError("add_object: lowest_z_mm must be finite")
-            lo, _ = geo.z_range(m, geo.pose_from_centre(m, np.zeros(3), geo.axis_world(theta, phi)))
-            z_mm = float(lowest_z_mm - lo)
-        vals = [x_mm, y_mm, phi, theta] + ([z_mm] if z_mm is not None else [])
+        vals = [x_mm, y_mm, phi, theta] + [v for v in (z_mm, lowest_z_mm) if v is not None]
         if not all(np.isfinite(v) for v in vals):
-            raise InvalidInputError("add_object: position and angles must be finite")
+            raise InvalidInputError("add_object: position, heights and angles must be finite")
         if not -np.pi / 2 <= theta <= np.pi / 2:
             raise InvalidInputError(f"add_object: theta must be in [-90, 90] deg, got {np.degrees(theta):.1f}")
+        if lowest_z_mm is not None:
+            lo, _ = geo.z_range(m, geo.pose_from_centre(m, np.zeros(3), geo.axis_world(theta, phi)))
+            z_mm = float(lowest_z_mm - lo)
         if z_mm is None and exposed_ratio is None:
             raise InvalidInputError("add_object: give exposed_ratio or z_mm")
         if exposed_ratio is not None and not (np.isfinite(exposed_ratio) and 0.0 <= exposed_ratio <= 1.0):
