@@ -2,6 +2,22 @@
 exact depth, labels, textured grey renders, range noise, ground truth, presets and datasets.
 
 Rendering is ray casting in the native core (`_core.sim`); placement and truth are vectorised numpy.
+
+    import numpy as np, excavision as ev
+    scene = ev.sim.Scene(soil=ev.sim.SoilSpec(), seed=1)          # paper rig, rough soil
+    k = scene.add_object("shell-75", 0.0, 0.0, phi=np.radians(20), theta=np.radians(30), exposed_ratio=0.5)
+    scene.add_neighbour(k, "shell-90", distance_mm=160.0, relative_heading=np.radians(30))
+    r = scene.render_depth()                   # .depth_mm (NaN = nothing), .labels (k + 1), .points_world
+    left_right_up = scene.render_stereo()      # three uint8 images of scene.rig()
+    noisy = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(0))
+    truth = scene.ground_truth(r)              # per object: R_m2c, t_m2c, info {visib_fract, exposed_ratio, ...}
+    scene9 = ev.sim.paper_scene(9, "shell-90", seed=3)   # the paper's conditions 1..9
+
+Choices where the issue is silent: an object's position is its centre (half-way along the axis);
+exposed ratio 1 rests the body on the soil, 0 buries it 1 mm under; an end (base, nose) is
+visible when >= 5 visible pixels lie within 5 % of the length of it; 5-9 metal-finder dipoles at
+the centres of equal axial slices, weighted by steel volume; a support of a stack sits as high as
+it can while touching the upper body from below (its exposed ratio is measured, not requested).
 """
 from __future__ import annotations
 
