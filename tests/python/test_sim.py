@@ -410,3 +410,20 @@ def test_cli_random_dataset_is_deterministic_with_stereo(tmp_path):
 
     res = CliRunner().invoke(app, ["simulate", str(a), "--preset", "random", "--count", "1", "--seed", "9"])
     assert res.exit_code == 1 and "exists" in res.output
+
+
+def test_cli_exact_depth_and_bad_preset(tmp_path):
+    from typer.testing import CliRunner
+
+    from excavision.cli import app
+
+    out = tmp_path / "exact"
+    _run(["simulate", str(out), "--preset", "random", "--count", "1", "--seed", "5", "--no-stereo", "--exact-depth"])
+    rec = ev.io.read_dataset(out).images[0]
+    assert rec.stereo_images is None and rec.depth_scale == 0.05
+    (_, _, make), = ev.sim.preset_jobs("random", 1, 5)
+    exact = make().render_depth().depth_mm
+    np.testing.assert_array_equal(np.isfinite(rec.depth_mm), np.isfinite(exact))
+    assert np.nanmax(np.abs(rec.depth_mm - exact)) <= 0.025 + 1e-4  # half a PNG unit
+    res = CliRunner().invoke(app, ["simulate", str(tmp_path / "x"), "--preset", "nine"])
+    assert res.exit_code == 2 and "preset" in res.output
