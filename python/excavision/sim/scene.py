@@ -178,8 +178,9 @@ class Scene:
         phi = up.phi + relative_heading
         a = geo.axis_world(0.0, phi)
         best = None
-        # Candidate crossings along the upper body; keep the one where the support sits highest.
-        for frac in np.linspace(0.25, 0.9, 6):
+        # Candidate crossings under the upper body, up to under its upper end (a nose or base
+        # resting on the support); keep the one where the touching support sits highest.
+        for frac in np.linspace(0.4, 1.0, 13):
             p = base + frac * up.model.length_mm * a_up
             x, y = float(p[0]), float(p[1])
             z = self._support_height(m, x, y, a, up)
@@ -209,7 +210,7 @@ class Scene:
             z_lo -= 2.0 * m.max_radius_mm
         else:
             return None
-        for _ in range(20):
+        for _ in range(18):
             mid = 0.5 * (z_lo + z_hi)
             if overlaps(mid):
                 z_hi = mid
