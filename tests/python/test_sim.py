@@ -277,6 +277,7 @@ def test_paper_presets_follow_the_nine_conditions():
         if cond == 9:  # the support touches the upper body from below without overlapping
             sup = scene.objects[1]
             assert sup.stacked_with == {0}
+            assert sup.exposed_ratio > 0.2  # the lower shell shows: the upper one rests on it
             assert not geo.bodies_intersect(sup.model, sup.pose_m2w, top.model, top.pose_m2w, tol_mm=0.0)
             lifted = ev.Pose(np.asarray(sup.pose_m2w.R), np.asarray(sup.pose_m2w.t) + [0, 0, 1.0])
             assert geo.bodies_intersect(sup.model, lifted, top.model, top.pose_m2w, tol_mm=0.0)
