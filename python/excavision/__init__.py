@@ -21,6 +21,7 @@ from .config import Config
 from .catalog import Catalog
 from . import io
 from ._core import Cylinder, fit_cylinder
+from . import sim
 
 __version__: str = _core.__version__
 
@@ -40,4 +41,5 @@ __all__ = [
     "axis_from_angles",
     "fit_cylinder",
     "io",
+    "sim",
 ]

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Cylinder', 'Detection', 'FileFormatError', 'InvalidInputError', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'fit_cylinder', 'io', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Cylinder', 'Detection', 'FileFormatError', 'InvalidInputError', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'fit_cylinder', 'io', 'sim', 'validate_catalog', 'validate_depth']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -336,3 +336,24 @@ class io:
     @staticmethod
     def write_gray_png(path: str, image: numpy.ndarray, overwrite: bool = False) -> None:
         ...
+
+class sim:
+    """Submodule excavision._core.sim."""
+    @staticmethod
+    def cast_rays(origins: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 3]"], directions: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 3]"], soil: HeightField | None, models: collections.abc.Sequence[excavision._core.BodyOfRevolution], poses_m2w: collections.abc.Sequence[excavision._core.Pose]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.int32], "[m, 1]"]]:
+        """
+        (t (N,) NaN = miss, label (N,) -1 miss / 0 soil / k body k-1) of the nearest hit of each ray
+        """
+    @staticmethod
+    def fbm_noise(x: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], y: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], z: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], scale_mm: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], octaves: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], seed: typing.Annotated[numpy.typing.ArrayLike, numpy.uint64]) -> typing.Any:
+        ...
+    @staticmethod
+    def render(camera: excavision._core.Camera, soil: HeightField | None, models: collections.abc.Sequence[excavision._core.BodyOfRevolution], poses_m2w: collections.abc.Sequence[excavision._core.Pose], with_geometry: bool = False) -> dict:
+        """
+        Ray-cast depth (mm, NaN = nothing), labels (0 soil/nothing, k = body k-1) [, points/normals world]
+        """
+    @staticmethod
+    def render_gray(camera: excavision._core.Camera, soil: HeightField | None, models: collections.abc.Sequence[excavision._core.BodyOfRevolution], poses_m2w: collections.abc.Sequence[excavision._core.Pose], shading: ShadingParams) -> numpy.typing.NDArray[numpy.float32]:
+        """
+        Noise-free grey image (float32, 0..255): procedural texture, Lambertian shading
+        """

@@ -3,9 +3,11 @@
 #include "excavision/body_of_revolution.hpp"
 #include "excavision/camera.hpp"
 #include "excavision/config.hpp"
+#include "excavision/cylinder_fit.hpp"
 #include "excavision/errors.hpp"
 #include "excavision/io.hpp"
 #include "excavision/pose.hpp"
+#include "excavision/render.hpp"
 #include "excavision/types.hpp"
 
 namespace excavision {
