@@ -41,6 +41,13 @@ void Config::validate() const {
           "must be > stereo.min_depth_mm");
   require(stereo.subpixel == "equiangular" || stereo.subpixel == "parabola" || stereo.subpixel == "none",
           "stereo.subpixel", "must be 'equiangular', 'parabola' or 'none'");
+  require(std::isfinite(match.noise_mm) && match.noise_mm > 0.0, "match.noise_mm", "must be > 0");
+  require(std::isfinite(match.slide_step_mm) && match.slide_step_mm > 0.0, "match.slide_step_mm", "must be > 0");
+  require(std::isfinite(match.correlation_px) && match.correlation_px >= 1.0, "match.correlation_px", "must be >= 1");
+  require(match.min_segment_px >= 6, "match.min_segment_px", "must be >= 6");
+  require(match.window_margin_px >= 0, "match.window_margin_px", "must be >= 0");
+  require(std::isfinite(match.axial_observable_mm) && match.axial_observable_mm > 0.0, "match.axial_observable_mm",
+          "must be > 0");
 }
 
 }  // namespace excavision

@@ -146,6 +146,14 @@ void bind_types(py::module_& m) {
       .def_readonly("covariance", &Detection::covariance)
       .def_readonly("observable", &Detection::observable)
       .def_readonly("candidates", &Detection::candidates)
+      .def_readonly("axial_min_mm", &Detection::axial_min_mm)
+      .def_readonly("axial_max_mm", &Detection::axial_max_mm)
+      .def_readonly("type_confidence", &Detection::type_confidence)
+      .def_readonly("runner_up_obj_id", &Detection::runner_up_obj_id)
+      .def_readonly("runner_up_confidence", &Detection::runner_up_confidence)
+      .def_readonly("segment_label", &Detection::segment_label)
+      .def_readonly("pixels", &Detection::pixels)
+      .def_readonly("rms_mm", &Detection::rms_mm)
       .def("__repr__", [](const Detection& d) {
         std::ostringstream s;
         s << "Detection(obj_id=" << d.obj_id << ", name='" << d.name << "', score=" << d.score
@@ -176,8 +184,17 @@ void bind_types(py::module_& m) {
       .def_readwrite("min_depth_mm", &StereoConfig::min_depth_mm)
       .def_readwrite("max_depth_mm", &StereoConfig::max_depth_mm)
       .def_readwrite("subpixel", &StereoConfig::subpixel);
+  py::class_<MatchConfig>(m, "MatchConfig")
+      .def(py::init<>())
+      .def_readwrite("noise_mm", &MatchConfig::noise_mm)
+      .def_readwrite("slide_step_mm", &MatchConfig::slide_step_mm)
+      .def_readwrite("correlation_px", &MatchConfig::correlation_px)
+      .def_readwrite("min_segment_px", &MatchConfig::min_segment_px)
+      .def_readwrite("window_margin_px", &MatchConfig::window_margin_px)
+      .def_readwrite("axial_observable_mm", &MatchConfig::axial_observable_mm);
   py::class_<Config>(m, "Config")
       .def(py::init<>())
+      .def_readwrite("match", &Config::match)
       .def_readwrite("segment", &Config::segment)
       .def_readwrite("axis", &Config::axis)
       .def_readwrite("stereo", &Config::stereo)

@@ -9,6 +9,7 @@ void bind_errors(py::module_& m);
 void bind_types(py::module_& m);
 void bind_io(py::module_& m);
 void bind_fit(py::module_& m);
+void bind_identify(py::module_& m);
 void bind_sim(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
@@ -18,5 +19,6 @@ PYBIND11_MODULE(_core, m) {
   bind_types(m);
   bind_io(m);
   bind_fit(m);
+  bind_identify(m);
   bind_sim(m);
 }

@@ -22,6 +22,7 @@ from .catalog import Catalog
 from . import io
 from ._core import Cylinder, fit_cylinder
 from . import sim
+from .identify import Result, identify
 
 __version__: str = _core.__version__
 
@@ -37,9 +38,11 @@ __all__ = [
     "InvalidInputError",
     "NumericalError",
     "Pose",
+    "Result",
     "axis_angles",
     "axis_from_angles",
     "fit_cylinder",
+    "identify",
     "io",
     "sim",
 ]

@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from . import _core
 from .errors import FileFormatError
 
-__all__ = ["Config", "SegmentConfig", "AxisConfig", "StereoConfig"]
+__all__ = ["Config", "SegmentConfig", "AxisConfig", "StereoConfig", "MatchConfig"]
 
 
 class _Section(BaseModel):
@@ -55,12 +55,24 @@ class StereoConfig(_Section):
     subpixel: Literal["equiangular", "parabola", "none"] = "equiangular"
 
 
+class MatchConfig(_Section):
+    """Issue 6: sliding the catalog profile along the axis, free space, observability."""
+
+    noise_mm: float = Field(1.5, gt=0.0)
+    slide_step_mm: float = Field(2.0, gt=0.0)
+    correlation_px: float = Field(10.0, ge=1.0)
+    min_segment_px: int = Field(150, ge=6)
+    window_margin_px: int = Field(40, ge=0)
+    axial_observable_mm: float = Field(10.0, gt=0.0)
+
+
 class Config(_Section):
     """All settings; `Config()` gives the defaults, `Config.from_toml(path)` reads a file."""
 
     segment: SegmentConfig = Field(default_factory=SegmentConfig)
     axis: AxisConfig = Field(default_factory=AxisConfig)
     stereo: StereoConfig = Field(default_factory=StereoConfig)
+    match: MatchConfig = Field(default_factory=MatchConfig)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Config":
@@ -89,7 +101,7 @@ class Config(_Section):
     def to_native(self) -> _core.Config:
         """The C++ Config with the same values (validated by the C++ side too)."""
         native = _core.Config()
-        for section in ("segment", "axis", "stereo"):
+        for section in type(self).model_fields:
             target = getattr(native, section)
             for key, value in getattr(self, section).model_dump().items():
                 setattr(target, key, value)

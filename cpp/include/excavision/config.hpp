@@ -30,10 +30,20 @@ struct StereoConfig {
   std::string subpixel = "equiangular";
 };
 
+struct MatchConfig {
+  double noise_mm = 1.5;             ///< range noise the residuals are scaled by
+  double slide_step_mm = 2.0;        ///< coarse step of the slide along the axis (refined to 1/8)
+  double correlation_px = 10.0;      ///< pixels per independent residual (SAD window smoothing)
+  int min_segment_px = 150;          ///< smaller segments are reported, not fitted
+  int window_margin_px = 40;         ///< free-space window around a segment
+  double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
+};
+
 struct Config {
   SegmentConfig segment;
   AxisConfig axis;
   StereoConfig stereo;
+  MatchConfig match;
   /// Throws InvalidInput naming the field when a value is out of range or unknown.
   void validate() const;
 };

@@ -50,6 +50,16 @@ struct Detection {
   Eigen::Matrix<double, 5, 5> covariance = Eigen::Matrix<double, 5, 5>::Zero();
   Observability observable;
   std::vector<PoseCandidate> candidates;
+  /// Admissible slide of the model centre along the axis (mm, relative to position_mm); a
+  /// zero-width interval when the slide is observable.
+  double axial_min_mm = 0.0;
+  double axial_max_mm = 0.0;
+  double type_confidence = 1.0;  ///< posterior of this type among the catalog types
+  int runner_up_obj_id = 0;      ///< 0 when the catalog has one type
+  double runner_up_confidence = 0.0;
+  int segment_label = 0;         ///< label of the segment this detection explains
+  int pixels = 0;                ///< valid depth pixels of that segment
+  double rms_mm = 0.0;           ///< RMS radial residual of the fit
 };
 
 }  // namespace excavision

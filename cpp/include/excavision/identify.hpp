@@ -1,0 +1,35 @@
+// Identify (issue 6, robust method): segments of a range image -> type, pose, covariance,
+// observability and the candidate poses of the hidden part.
+#pragma once
+#include <map>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "excavision/body_of_revolution.hpp"
+#include "excavision/camera.hpp"
+#include "excavision/config.hpp"
+#include "excavision/types.hpp"
+
+namespace excavision {
+
+struct IdentifyResult {
+  std::vector<Detection> detections;
+  cv::Mat labels;                          ///< CV_32SC1 segments (0 = background)
+  std::map<std::string, double> stage_ms;  ///< per-stage wall time
+  std::vector<std::string> notes;          ///< segments not fitted and why
+};
+
+/// World tangent basis of a unit axis, shared with the metal finder: e1 = z x u (horizontal,
+/// heading-like), e2 = u x e1 (inclination-like); e1 = x when u is vertical.
+void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Vector3d& e2);
+
+/// Fit every catalog type to every labelled segment of `depth_mm` (CV_32FC1 mm, NaN invalid) and
+/// keep the best type per segment. `labels` is CV_32SC1 of the depth's size (0 = background).
+/// Throws InvalidInput on bad depth, camera/size mismatch, an empty catalog or bad labels.
+IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
+                                 const std::vector<BodyOfRevolution>& catalog, const Config& config,
+                                 const cv::Mat& labels);
+
+}  // namespace excavision

@@ -1,0 +1,361 @@
+// Robust identify (issue 6): per segment and catalog type, a known-radius cylinder fit gives the
+// axis line; the profile then slides along it (paper 4.5) scored against the range data with
+// free-space terms; the cost curve over the slide and the nose direction gives observability,
+// the admissible interval and the candidates; the fit's normal matrix gives the covariance.
+#include "excavision/identify.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <sstream>
+
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+
+#include "excavision/cylinder_fit.hpp"
+#include "excavision/errors.hpp"
+
+namespace excavision {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// Points of one segment, and the other valid points of the window around it.
+struct SegmentData {
+  int label = 0;
+  std::vector<Eigen::Vector3d> seg, around;
+  bool touches_border = false;
+};
+
+// Axial coordinate s and distance to the axis rho of each point.
+struct Cyl {
+  std::vector<double> s, rho;
+};
+
+Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a) {
+  Cyl c;
+  c.s.reserve(X.size());
+  c.rho.reserve(X.size());
+  for (const auto& x : X) {
+    const Eigen::Vector3d v = x - p;
+    const double s = v.dot(a);
+    c.s.push_back(s);
+    c.rho.push_back((v - s * a).norm());
+  }
+  return c;
+}
+
+// Cost of the model with its base at axial coordinate `delta` and the nose towards sign * a
+// (paper 4.5, with the proposed end-of-model term and free space):
+//  - a segment point is explained when the profile radius at its axial position matches its
+//    distance to the axis (truncated quadratic in units of the noise); outside the model it
+//    costs the truncation (the model is too short or misplaced: the end term);
+//  - an observed point of the window lying inside the model's volume is impossible (the camera
+//    saw it, so nothing solid is in front of or around it): free-space violation.
+//    Observed soil above a buried model part is outside its volume and costs nothing.
+double slide_cost(const BodyOfRevolution& m, const Cyl& seg, const Cyl& around, double delta, int sign, double noise,
+                  double cap, int stride) {
+  const double L = m.length_mm();
+  double c = 0.0;
+  for (size_t i = 0; i < seg.s.size(); i += stride) {
+    const double z = sign * (seg.s[i] - delta);
+    if (z < 0.0 || z > L) {
+      c += cap;
+      continue;
+    }
+    const double e = (seg.rho[i] - m.radius_at(z)) / noise;
+    c += std::min(e * e, cap);
+  }
+  for (size_t j = 0; j < around.s.size(); j += stride) {
+    const double z = sign * (around.s[j] - delta);
+    if (z <= 0.0 || z >= L) continue;
+    if (around.rho[j] < m.radius_at(z) - 3.0 * noise) c += cap;
+  }
+  return c * stride;
+}
+
+struct TypeFit {
+  bool ok = false;
+  std::string why;
+  Cylinder cyl;
+  int sign = 1;
+  double delta = 0.0, cost = INFINITY;
+  double other_sign_cost = INFINITY, other_sign_delta = 0.0;
+  double lo = 0.0, hi = 0.0;  // admissible delta interval for the best sign
+  double axial_var = 0.0;
+  Eigen::Matrix4d cov4 = Eigen::Matrix4d::Identity();  // tilt (2), shift (2) in the fit's basis
+};
+
+// Normal matrix of the radial residuals at the fitted cylinder over its inliers: parameters are
+// the axis tilt (e1, e2) and the axis-point shift (e1, e2) in the world tangent basis.
+Eigen::Matrix4d fit_covariance(const Cylinder& c, const std::vector<Eigen::Vector3d>& X, double inflation) {
+  Eigen::Vector3d e1, e2;
+  axis_tangent_basis(c.axis, e1, e2);
+  Eigen::Matrix4d JtJ = Eigen::Matrix4d::Zero();
+  for (int i : c.inliers) {
+    const Eigen::Vector3d v = X[i] - c.point;
+    const double s = v.dot(c.axis);
+    const Eigen::Vector3d perp = v - s * c.axis;
+    const double d = std::max(perp.norm(), 1e-9);
+    const Eigen::Vector3d g = perp / d;
+    Eigen::Vector4d j(-s * g.dot(e1), -s * g.dot(e2), -g.dot(e1), -g.dot(e2));
+    JtJ += j * j.transpose();
+  }
+  const double sigma2 = std::max(c.rms_mm * c.rms_mm, 1e-6);
+  const Eigen::Matrix4d reg = 1e-9 * Eigen::Matrix4d::Identity();
+  return sigma2 * inflation * (JtJ + reg).inverse();
+}
+
+TypeFit fit_type(const BodyOfRevolution& m, const SegmentData& sd, const MatchConfig& mc, const Camera& cam) {
+  TypeFit f;
+  PointsXYZ P(sd.seg.size(), 3);
+  for (size_t i = 0; i < sd.seg.size(); ++i) P.row(i) = sd.seg[i].transpose();
+  CylinderFitOptions o;
+  o.radius_mm = m.max_radius_mm();
+  o.inlier_mm = std::max(1.0, 2.5 * mc.noise_mm);
+  try {
+    f.cyl = fit_cylinder(P, o);
+  } catch (const std::exception& e) {
+    f.why = e.what();
+    return f;
+  }
+  // A known-radius fit can also lie on the wrong side of a one-sided surface (a concave
+  // solution): the axis must be farther from the camera than the surface it explains.
+  const Eigen::Vector3d C = cam.center_world();
+  int wrong = 0;
+  for (int i : f.cyl.inliers) {
+    const Eigen::Vector3d v = sd.seg[i] - f.cyl.point;
+    const Eigen::Vector3d foot = f.cyl.point + v.dot(f.cyl.axis) * f.cyl.axis;
+    wrong += (foot - sd.seg[i]).dot(C - sd.seg[i]) > 0.0;
+  }
+  if (2 * wrong > static_cast<int>(f.cyl.inliers.size())) {
+    f.why = "cylinder fit is concave towards the camera";
+    return f;
+  }
+  const Cyl seg = cylindrical(sd.seg, f.cyl.point, f.cyl.axis);
+  const Cyl around = cylindrical(sd.around, f.cyl.point, f.cyl.axis);
+  const double L = m.length_mm();
+  const double smin = *std::min_element(seg.s.begin(), seg.s.end());
+  const double smax = *std::max_element(seg.s.begin(), seg.s.end());
+  const double cap = 9.0;
+  const int stride = std::max<int>(1, static_cast<int>((seg.s.size() + around.s.size()) / 6000));
+  // Coarse scan of both nose directions over every placement that overlaps the segment, then a
+  // fine scan around the best of each.
+  struct Best {
+    double delta = 0.0, cost = INFINITY;
+  } best[2];
+  std::vector<std::pair<double, double>> curve[2];  // (delta, cost), fine, per sign
+  for (int si = 0; si < 2; ++si) {
+    const int sign = si == 0 ? 1 : -1;
+    // sign +1: the model spans s in [delta, delta + L]; sign -1: [delta - L, delta].
+    const double d0 = sign > 0 ? smin - L : smin, d1 = sign > 0 ? smax : smax + L;
+    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) {
+      const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride);
+      if (c < best[si].cost) best[si] = {d, c};
+    }
+    const double fine = mc.slide_step_mm / 8.0;
+    for (double d = best[si].delta - 2 * mc.slide_step_mm; d <= best[si].delta + 2 * mc.slide_step_mm; d += fine) {
+      const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride);
+      if (c < best[si].cost) best[si] = {d, c};
+    }
+    // The admissible interval: every delta whose cost is within the threshold, scanned at the
+    // coarse step over the whole range (the cost may be flat over a long body part).
+    const double thr = best[si].cost + 4.0 * mc.correlation_px;
+    double lo = best[si].delta, hi = best[si].delta;
+    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm / 2) {
+      if (slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride) <= thr) {
+        lo = std::min(lo, d);
+        hi = std::max(hi, d);
+      }
+    }
+    curve[si] = {{lo, 0.0}, {hi, 0.0}};
+  }
+  const int bi = best[0].cost <= best[1].cost ? 0 : 1;
+  f.sign = bi == 0 ? 1 : -1;
+  f.delta = best[bi].delta;
+  f.cost = best[bi].cost;
+  f.other_sign_cost = best[1 - bi].cost;
+  f.other_sign_delta = best[1 - bi].delta;
+  f.lo = curve[bi][0].first;
+  f.hi = curve[bi][1].first;
+  // Axial variance: from the curvature of the cost at its minimum when the slide is observable,
+  // uniform over the admissible interval otherwise.
+  const double h = mc.slide_step_mm;
+  const double cm = slide_cost(m, seg, around, f.delta - h, f.sign, mc.noise_mm, cap, stride);
+  const double cp = slide_cost(m, seg, around, f.delta + h, f.sign, mc.noise_mm, cap, stride);
+  const double curv = (cm + cp - 2 * f.cost) / (h * h);  // d2C/dd2; C ~ chi2 * correlation
+  const double width = f.hi - f.lo;
+  f.axial_var = width > mc.axial_observable_mm || !(curv > 0) ? width * width / 12.0 + h * h
+                                                               : std::max(2.0 * mc.correlation_px / curv, 0.01);
+  f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
+  f.ok = true;
+  return f;
+}
+
+Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) {
+  // Position of the model centre = axis point + shift + lever * tilt + slide * a.
+  Eigen::Vector3d e1, e2;
+  axis_tangent_basis(f.cyl.axis, e1, e2);
+  Eigen::Matrix<double, 5, 5> J = Eigen::Matrix<double, 5, 5>::Zero();  // (pos 3, axis 2) <- (tilt 2, shift 2, slide)
+  J.block<3, 1>(0, 0) = lever_mm * e1;
+  J.block<3, 1>(0, 1) = lever_mm * e2;
+  J.block<3, 1>(0, 2) = e1;
+  J.block<3, 1>(0, 3) = e2;
+  J.block<3, 1>(0, 4) = f.cyl.axis;
+  J(3, 0) = 1.0;
+  J(4, 1) = 1.0;
+  Eigen::Matrix<double, 5, 5> S = Eigen::Matrix<double, 5, 5>::Zero();
+  S.block<4, 4>(0, 0) = f.cov4;
+  S(4, 4) = f.axial_var;
+  Eigen::Matrix<double, 5, 5> out = J * S * J.transpose();
+  return 0.5 * (out + out.transpose());
+}
+
+}  // namespace
+
+void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
+  e1 = Eigen::Vector3d::UnitZ().cross(u);
+  if (e1.norm() < 1e-6) e1 = Eigen::Vector3d::UnitX();
+  e1.normalize();
+  e2 = u.cross(e1);
+}
+
+IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
+                                 const Config& config, const cv::Mat& labels) {
+  const auto t0 = Clock::now();
+  config.validate();
+  cam.validate();
+  validate_depth(depth);
+  validate_catalog(catalog);
+  if (depth.cols != cam.width || depth.rows != cam.height) {
+    std::ostringstream s;
+    s << "depth is " << depth.cols << "x" << depth.rows << " but the camera is " << cam.width << "x" << cam.height;
+    throw InvalidInput(s.str());
+  }
+  if (labels.size() != depth.size() || labels.type() != CV_32SC1)
+    throw InvalidInput("labels must be int32 and of the depth image's size");
+  const MatchConfig& mc = config.match;
+  IdentifyResult out;
+  out.labels = labels;
+  // Gather each segment's points and its window's other points (world frame).
+  int max_label = 0;
+  for (int v = 0; v < labels.rows; ++v)
+    for (int u = 0; u < labels.cols; ++u) max_label = std::max(max_label, labels.at<int>(v, u));
+  std::vector<cv::Rect> box(max_label + 1, cv::Rect());
+  std::vector<int> count(max_label + 1, 0);
+  for (int v = 0; v < labels.rows; ++v)
+    for (int u = 0; u < labels.cols; ++u) {
+      const int l = labels.at<int>(v, u);
+      if (l < 0) throw InvalidInput("labels must be >= 0");
+      if (l == 0 || std::isnan(depth.at<float>(v, u))) continue;
+      box[l] = count[l] ? (box[l] | cv::Rect(u, v, 1, 1)) : cv::Rect(u, v, 1, 1);
+      ++count[l];
+    }
+  out.stage_ms["backproject"] = 0.0;
+  double t_fit = 0.0;
+  for (int l = 1; l <= max_label; ++l) {
+    if (count[l] == 0) continue;
+    if (count[l] < mc.min_segment_px) {
+      out.notes.push_back("segment " + std::to_string(l) + ": " + std::to_string(count[l]) +
+                          " px, below match.min_segment_px");
+      continue;
+    }
+    const auto tb = Clock::now();
+    SegmentData sd;
+    sd.label = l;
+    const cv::Rect win = (box[l] + cv::Size(2 * mc.window_margin_px, 2 * mc.window_margin_px)) -
+                         cv::Point(mc.window_margin_px, mc.window_margin_px);
+    const cv::Rect wclip = win & cv::Rect(0, 0, depth.cols, depth.rows);
+    sd.touches_border = box[l].x == 0 || box[l].y == 0 || box[l].br().x == depth.cols || box[l].br().y == depth.rows;
+    for (int v = wclip.y; v < wclip.br().y; ++v)
+      for (int u = wclip.x; u < wclip.br().x; ++u) {
+        const float z = depth.at<float>(v, u);
+        if (std::isnan(z)) continue;
+        const Eigen::Vector3d X = cam.camera_to_world(cam.backproject(u, v, z));
+        (labels.at<int>(v, u) == l ? sd.seg : sd.around).push_back(X);
+      }
+    out.stage_ms["backproject"] += ms_since(tb);
+    const auto tf = Clock::now();
+    std::vector<TypeFit> fits;
+    for (const auto& m : catalog) fits.push_back(fit_type(m, sd, mc, cam));
+    t_fit += ms_since(tf);
+    int best = -1;
+    for (size_t k = 0; k < fits.size(); ++k)
+      if (fits[k].ok && (best < 0 || fits[k].cost < fits[best].cost)) best = static_cast<int>(k);
+    if (best < 0) {
+      out.notes.push_back("segment " + std::to_string(l) + ": no catalog type fits (" + fits[0].why + ")");
+      continue;
+    }
+    const TypeFit& f = fits[best];
+    const BodyOfRevolution& m = catalog[best];
+    // Type posterior: costs are chi-square-like sums over correlated pixels.
+    std::vector<double> w(fits.size(), 0.0);
+    double wsum = 0.0;
+    for (size_t k = 0; k < fits.size(); ++k) {
+      w[k] = fits[k].ok ? std::exp(-(fits[k].cost - f.cost) / (2.0 * mc.correlation_px)) : 0.0;
+      wsum += w[k];
+    }
+    Detection d;
+    d.obj_id = m.id;
+    d.name = m.name;
+    d.type_confidence = w[best] / wsum;
+    for (size_t k = 0; k < fits.size(); ++k)
+      if (static_cast<int>(k) != best && w[k] / wsum >= d.runner_up_confidence && fits[k].ok) {
+        d.runner_up_confidence = w[k] / wsum;
+        d.runner_up_obj_id = catalog[k].id;
+      }
+    const Eigen::Vector3d a = f.cyl.axis;
+    const Eigen::Vector3d nose = f.sign * a;
+    auto centre_of = [&](double delta, int sign) {
+      return Eigen::Vector3d(f.cyl.point + delta * a + 0.5 * m.length_mm() * sign * a);
+    };
+    const Eigen::Vector3d base = f.cyl.point + f.delta * a;
+    const Pose m2w = Pose::from_axis(base, nose);
+    d.pose_m2c = Pose{cam.R_w2c * m2w.R, cam.R_w2c * m2w.t + cam.t_w2c};
+    d.position_mm = centre_of(f.delta, f.sign);
+    d.axis = nose;
+    d.rms_mm = f.cyl.rms_mm;
+    d.segment_label = l;
+    d.pixels = count[l];
+    const double lever = (d.position_mm - f.cyl.point).dot(a);
+    d.covariance = world_covariance(f, lever);
+    // Observability of the slide and of the nose direction, and the candidates they imply.
+    d.axial_min_mm = f.sign * (f.lo - f.delta);
+    d.axial_max_mm = f.sign * (f.hi - f.delta);
+    if (d.axial_min_mm > d.axial_max_mm) std::swap(d.axial_min_mm, d.axial_max_mm);
+    d.observable.axial = (f.hi - f.lo) <= mc.axial_observable_mm;
+    if (d.observable.axial) d.axial_min_mm = d.axial_max_mm = 0.0;
+    d.observable.nose_sign = f.other_sign_cost > f.cost + 4.0 * mc.correlation_px;
+    const double p_other =
+        d.observable.nose_sign ? 0.0 : 1.0 / (1.0 + std::exp(-(f.other_sign_cost - f.cost) / (2.0 * mc.correlation_px)));
+    const double p_this = 1.0 - p_other;
+    auto add = [&](double delta, int sign, double weight) {
+      PoseCandidate c;
+      c.position_mm = centre_of(delta, sign);
+      c.axis = sign * a;
+      c.weight = weight;
+      d.candidates.push_back(c);
+    };
+    if (d.observable.axial) {
+      add(f.delta, f.sign, p_this);
+    } else {
+      add(f.lo, f.sign, p_this / 3.0);
+      add(0.5 * (f.lo + f.hi), f.sign, p_this / 3.0);
+      add(f.hi, f.sign, p_this / 3.0);
+    }
+    if (!d.observable.nose_sign) add(f.other_sign_delta, -f.sign, p_other);
+    d.score = d.type_confidence * std::exp(-f.cost / std::max<double>(1.0, 9.0 * sd.seg.size()));
+    if (!(d.position_mm.allFinite() && d.axis.allFinite() && d.covariance.allFinite())) {
+      out.notes.push_back("segment " + std::to_string(l) + ": fit produced non-finite values; not reported");
+      continue;
+    }
+    if (sd.touches_border) out.notes.push_back("segment " + std::to_string(l) + ": touches the image border");
+    out.detections.push_back(std::move(d));
+  }
+  out.stage_ms["fit_and_match"] = t_fit;
+  out.stage_ms["total"] = ms_since(t0);
+  return out;
+}
+
+}  // namespace excavision

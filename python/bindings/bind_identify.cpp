@@ -1,0 +1,36 @@
+// identify: depth + camera + catalog + config (+ labels) -> detections. Conversion only.
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "excavision/errors.hpp"
+#include "excavision/identify.hpp"
+#include "ndarray.hpp"
+
+namespace py = pybind11;
+using namespace excavision;
+
+void bind_identify(py::module_& m) {
+  py::class_<IdentifyResult>(m, "IdentifyResult")
+      .def_readonly("detections", &IdentifyResult::detections)
+      .def_readonly("stage_ms", &IdentifyResult::stage_ms)
+      .def_readonly("notes", &IdentifyResult::notes);
+  m.def("identify_segments", [](const py::array& depth, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
+                                const Config& config, const py::array& labels) {
+        py::array keep;
+        const cv::Mat d = py_conv::depth_view(depth, keep);
+        if (labels.ndim() != 2 || labels.shape(0) != d.rows || labels.shape(1) != d.cols)
+          throw InvalidInput("labels must be a 2-D array of the depth image's shape");
+        auto lab = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(labels);
+        if (!lab || labels.dtype().kind() == 'f') throw py::type_error("labels must be an integer array");
+        const cv::Mat l(d.rows, d.cols, CV_32SC1, const_cast<int32_t*>(lab.data()));
+        py::gil_scoped_release release;
+        return identify_segments(d, camera, catalog, config, l);
+      }, py::arg("depth_mm"), py::arg("camera"), py::arg("catalog"), py::arg("config"), py::arg("labels"));
+  m.def("axis_tangent_basis", [](const Eigen::Vector3d& u) {
+        Eigen::Vector3d e1, e2;
+        axis_tangent_basis(u, e1, e2);
+        return py::make_tuple(e1, e2);
+      }, py::arg("axis"));
+}

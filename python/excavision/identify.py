@@ -1,0 +1,80 @@
+"""`ev.identify`: range image -> which object, where, how sure (issue 6, robust method).
+
+Runs segmentation (unless labels are given), then the native per-segment fit
+(`_core.identify_segments`): known-radius cylinder per catalog type, profile slide with free
+space, observability, candidates, covariance. Returns a `Result`; `report_entry()` gives the
+JSON report's image record (CONTRACT §5).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _core
+from .catalog import Catalog
+from .config import Config
+from .errors import InvalidInputError
+from .types import Camera, Detection
+
+__all__ = ["Result", "identify", "detection_to_json"]
+
+
+@dataclass
+class Result:
+    detections: list[Detection]
+    labels: np.ndarray
+    stage_ms: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def report_entry(self, scene_id: int, im_id: int, camera: Camera) -> dict:
+        return {"scene_id": int(scene_id), "im_id": int(im_id), "stage_ms": dict(self.stage_ms),
+                "notes": list(self.notes),
+                "detections": [detection_to_json(d, f"{scene_id}/{im_id}/{n}", camera)
+                               for n, d in enumerate(self.detections)]}
+
+
+def detection_to_json(d: Detection, det_id: str, camera: Camera) -> dict:
+    theta, phi = _core.axis_angles(d.axis)
+    return {
+        "id": det_id, "obj_id": int(d.obj_id), "name": d.name, "score": float(d.score),
+        "R": [float(x) for x in np.asarray(d.pose_m2c.R).ravel()], "t": [float(x) for x in d.pose_m2c.t],
+        "position_mm": [float(x) for x in d.position_mm], "axis": [float(x) for x in d.axis],
+        "theta_deg": math.degrees(theta), "phi_deg": math.degrees(phi),
+        "covariance": np.asarray(d.covariance).tolist(),
+        "observable": {"axial": bool(d.observable.axial), "nose_sign": bool(d.observable.nose_sign)},
+        "axial_interval_mm": [float(d.axial_min_mm), float(d.axial_max_mm)],
+        "type_confidence": float(d.type_confidence),
+        "runner_up": {"obj_id": int(d.runner_up_obj_id), "confidence": float(d.runner_up_confidence)},
+        "rms_mm": float(d.rms_mm), "pixels": int(d.pixels),
+        "candidates": [{"position_mm": [float(x) for x in c.position_mm], "axis": [float(x) for x in c.axis],
+                        "weight": float(c.weight)} for c in d.candidates],
+    }
+
+
+def identify(depth_mm: np.ndarray, camera: Camera, catalog: Catalog | None = None, config: Config | None = None,
+             labels: np.ndarray | None = None) -> Result:
+    """Identify every object in a depth image (mm, NaN invalid) seen by `camera`.
+
+    `labels` (int, 0 = background) skips segmentation, e.g. for a segmentation of your own.
+    """
+    catalog = catalog or Catalog.builtin()
+    config = config or Config()
+    if len(catalog) == 0:
+        raise InvalidInputError("catalog is empty")
+    native = config.to_native()
+    stage: dict[str, float] = {}
+    if labels is None:
+        from .segment import segment  # issue 4
+
+        t0 = time.perf_counter()
+        labels = segment(depth_mm, config)
+        stage["segment"] = 1e3 * (time.perf_counter() - t0)
+    labels = np.ascontiguousarray(labels)
+    if labels.dtype.kind not in "iu":
+        raise InvalidInputError(f"labels must be an integer array, got {labels.dtype}")
+    r = _core.identify_segments(depth_mm, camera, catalog.models, native, labels.astype(np.int32, copy=False))
+    stage.update(r.stage_ms)
+    return Result(list(r.detections), labels, stage, list(r.notes))
