@@ -41,6 +41,15 @@ void Config::validate() const {
           "must be > stereo.min_depth_mm");
   require(stereo.subpixel == "equiangular" || stereo.subpixel == "parabola" || stereo.subpixel == "none",
           "stereo.subpixel", "must be 'equiangular', 'parabola' or 'none'");
+  require(stereo.prefilter == "sobel" || stereo.prefilter == "none", "stereo.prefilter", "must be 'sobel' or 'none'");
+  require(stereo.prefilter_cap >= 1 && stereo.prefilter_cap <= 127, "stereo.prefilter_cap", "must be in [1, 127]");
+  require(stereo.texture_threshold >= 0, "stereo.texture_threshold", "must be >= 0");
+  require(stereo.uniqueness_ratio >= 0 && stereo.uniqueness_ratio <= 99, "stereo.uniqueness_ratio",
+          "must be in [0, 99]");
+  require(stereo.lr_max_diff >= -1, "stereo.lr_max_diff", "must be >= 0, or -1 to disable");
+  require(stereo.speckle_window_px >= 0, "stereo.speckle_window_px", "must be >= 0");
+  require(std::isfinite(stereo.speckle_range_px) && stereo.speckle_range_px >= 0.0, "stereo.speckle_range_px",
+          "must be finite and >= 0");
 }
 
 }  // namespace excavision

@@ -175,7 +175,14 @@ void bind_types(py::module_& m) {
       .def_readwrite("block_size", &StereoConfig::block_size)
       .def_readwrite("min_depth_mm", &StereoConfig::min_depth_mm)
       .def_readwrite("max_depth_mm", &StereoConfig::max_depth_mm)
-      .def_readwrite("subpixel", &StereoConfig::subpixel);
+      .def_readwrite("subpixel", &StereoConfig::subpixel)
+      .def_readwrite("prefilter", &StereoConfig::prefilter)
+      .def_readwrite("prefilter_cap", &StereoConfig::prefilter_cap)
+      .def_readwrite("texture_threshold", &StereoConfig::texture_threshold)
+      .def_readwrite("uniqueness_ratio", &StereoConfig::uniqueness_ratio)
+      .def_readwrite("lr_max_diff", &StereoConfig::lr_max_diff)
+      .def_readwrite("speckle_window_px", &StereoConfig::speckle_window_px)
+      .def_readwrite("speckle_range_px", &StereoConfig::speckle_range_px);
   py::class_<Config>(m, "Config")
       .def(py::init<>())
       .def_readwrite("segment", &Config::segment)

@@ -27,7 +27,14 @@ struct StereoConfig {
   int block_size = 15;               ///< paper 4.1: SAD 15 x 15
   double min_depth_mm = 400.0;       ///< disparity range from a depth range
   double max_depth_mm = 900.0;
-  std::string subpixel = "equiangular";
+  std::string subpixel = "equiangular";  ///< "equiangular" (no pixel-locking) | "parabola" | "none"
+  std::string prefilter = "sobel";   ///< derivative along each baseline, clipped (StereoBM XSOBEL) | "none"
+  int prefilter_cap = 31;            ///< clip of that derivative (StereoBM preFilterCap)
+  int texture_threshold = 10;        ///< min window sum of |derivative| (StereoBM textureThreshold)
+  int uniqueness_ratio = 10;         ///< percent margin of the best over the second best (StereoBM)
+  int lr_max_diff = 1;               ///< reference-back consistency along the horizontal pair, px; -1 off
+  int speckle_window_px = 100;       ///< speckle filter region size (cv::filterSpeckles); 0 off
+  double speckle_range_px = 2.0;     ///< max disparity step inside one region
 };
 
 struct Config {

@@ -6,6 +6,8 @@
 #include "excavision/errors.hpp"
 #include "excavision/io.hpp"
 #include "excavision/pose.hpp"
+#include "excavision/rig.hpp"
+#include "excavision/stereo.hpp"
 #include "excavision/types.hpp"
 
 namespace excavision {

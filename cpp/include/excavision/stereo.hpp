@@ -1,0 +1,62 @@
+// Multiple-baseline SAD stereo (paper Sections 4.1-4.2; Okutomi & Kanade 1993, "A multiple-baseline
+// stereo", IEEE PAMI 15(4)): the costs of every pair are summed on one inverse-depth axis before the
+// winner-take-all, so the vertical pair decides where the horizontal pair is ambiguous (edges
+// parallel to the horizontal baseline) and vice versa. Binocular mode is the same matcher with one
+// pair, so it can be compared with OpenCV StereoBM on the same data.
+#pragma once
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "excavision/config.hpp"
+
+namespace excavision {
+
+/// Where a target camera sees the reference pixel (u, v) at common-axis disparity d:
+/// Horizontal: (u - scale*d, v); Vertical: (u, v - scale*d). Images are rectified to the reference.
+enum class PairDirection { Horizontal, Vertical };
+
+struct StereoPair {
+  cv::Mat target;                 ///< CV_8UC1, same size as the reference
+  PairDirection direction = PairDirection::Horizontal;
+  double scale = 1.0;             ///< this pair's disparity per unit of the common axis (B_k f_k / B_0 f_0)
+};
+
+/// Matcher settings. Defaults follow the paper (15 x 15 SAD) and OpenCV StereoBM's validation.
+struct MatchOptions {
+  int block_size = 15;
+  std::string subpixel = "equiangular";  ///< "equiangular" | "parabola" | "none"
+  std::string prefilter = "sobel";       ///< "sobel" (derivative along each pair's baseline, clipped) | "none"
+  int prefilter_cap = 31;                ///< clip of the Sobel prefilter (StereoBM's preFilterCap)
+  int texture_threshold = 10;            ///< min window sum of |clipped derivative| (StereoBM semantics)
+  int uniqueness_ratio = 10;             ///< percent; second best outside +-1 must be this much worse (StereoBM rule)
+  int lr_max_diff = 1;                   ///< reference-back consistency (px); < 0 disables
+  int speckle_window_px = 100;           ///< cv::filterSpeckles region size; 0 disables
+  double speckle_range_px = 2.0;         ///< max disparity step inside a speckle region
+  int threads = 0;                       ///< OpenMP threads; 0 = runtime default
+};
+
+/// Options from the configuration section (block size, sub-pixel, validation).
+MatchOptions match_options_from(const StereoConfig& config);
+
+/// Multiple-baseline SAD on a common disparity axis d in [min_disparity, min_disparity + num_disparities),
+/// in units of a pair with scale 1. Returns CV_32FC1 disparities (sub-pixel), NaN where invalid.
+/// A pixel uses every pair whose window stays in view over the whole range; near the borders that
+/// is one pair alone; with none, the pixel is invalid. Throws InvalidInput on bad input.
+cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPair>& pairs, int min_disparity,
+                            int num_disparities, const MatchOptions& options = {});
+
+/// Binocular mode: rectified left/right (right sees the left pixel at u - d). Same matcher.
+cv::Mat match_pair(const cv::Mat& left, const cv::Mat& right, int min_disparity, int num_disparities,
+                   const MatchOptions& options = {});
+
+/// Disparity range [min, min + num) covering the depths [min_depth_mm, max_depth_mm] for f*B (px*mm).
+void disparity_range_for_depth(double focal_baseline_px_mm, double min_depth_mm, double max_depth_mm,
+                               int& min_disparity, int& num_disparities);
+
+/// Histogram of the fractional parts d - floor(d) of the finite disparities, `bins` equal bins on [0, 1)
+/// (counts). A pixel-locking sub-pixel method piles them up near 0 and 1.
+std::vector<double> subpixel_histogram(const cv::Mat& disparity, int bins = 10);
+
+}  // namespace excavision

@@ -1,0 +1,326 @@
+// Multiple-baseline SAD stereo: input checks, prefilter, target layout, the split of the image into
+// cells by which pairs see a pixel, OpenMP over row bands, speckle filter. The aggregation itself is
+// in stereo_kernel.inl.
+#include "excavision/stereo.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#include "excavision/errors.hpp"
+#include "stereo_kernel.hpp"
+
+namespace excavision {
+namespace {
+
+using stereo_detail::KernelBand;
+using stereo_detail::KernelPair;
+
+void check_image(const cv::Mat& m, const std::string& what) {
+  if (m.empty()) throw InvalidInput(what + " is empty");
+  if (m.type() != CV_8UC1)
+    throw InvalidInput(what + " must be an 8-bit single-channel (grey) image, got OpenCV type " +
+                       std::to_string(m.type()));
+}
+
+void check_options(const MatchOptions& o) {
+  if (o.block_size < 3 || o.block_size % 2 == 0)
+    throw InvalidInput("block_size must be odd and >= 3, got " + std::to_string(o.block_size));
+  if (o.subpixel != "equiangular" && o.subpixel != "parabola" && o.subpixel != "none")
+    throw InvalidInput("subpixel must be 'equiangular', 'parabola' or 'none', got '" + o.subpixel + "'");
+  if (o.prefilter != "sobel" && o.prefilter != "none")
+    throw InvalidInput("prefilter must be 'sobel' or 'none', got '" + o.prefilter + "'");
+  if (o.prefilter_cap < 1 || o.prefilter_cap > 127)
+    throw InvalidInput("prefilter_cap must be in [1, 127], got " + std::to_string(o.prefilter_cap));
+  if (o.texture_threshold < 0) throw InvalidInput("texture_threshold must be >= 0");
+  if (o.uniqueness_ratio < 0 || o.uniqueness_ratio > 99) throw InvalidInput("uniqueness_ratio must be in [0, 99]");
+  if (o.speckle_window_px < 0) throw InvalidInput("speckle_window_px must be >= 0");
+  if (!std::isfinite(o.speckle_range_px) || o.speckle_range_px < 0) throw InvalidInput("speckle_range_px must be >= 0");
+  if (o.threads < 0) throw InvalidInput("threads must be >= 0");
+}
+
+/// Derivative along the pair's baseline, clipped and offset (StereoBM's XSOBEL prefilter, and its
+/// transpose for the vertical pair): removes the brightness offset between cameras and keeps the
+/// texture that can be matched along that epipolar direction.
+cv::Mat derivative(const cv::Mat& img, bool vertical, int cap) {
+  cv::Mat d;
+  cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+  cv::Mat clipped = cv::max(cv::min(d, cap), -cap);
+  return clipped;
+}
+
+cv::Mat prefiltered(const cv::Mat& img, bool vertical, const MatchOptions& o) {
+  if (o.prefilter == "none") return img;
+  cv::Mat out;
+  derivative(img, vertical, o.prefilter_cap).convertTo(out, CV_8U, 1.0, o.prefilter_cap);
+  return out;
+}
+
+cv::Mat texture_map(const cv::Mat& img, bool vertical, const MatchOptions& o) {
+  cv::Mat a = cv::abs(derivative(img, vertical, o.prefilter_cap)), f;
+  a.convertTo(f, CV_32F);
+  cv::Mat t;
+  cv::boxFilter(f, t, CV_32F, cv::Size(o.block_size, o.block_size), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+  return t;
+}
+
+struct PairPrep {
+  cv::Mat ref, tgt, texture;
+  bool vertical = false;
+  double scale = 1.0;
+  int jmin = 0, D = 0;
+  std::vector<int> idx;
+  std::vector<float> w;
+  bool identity = true;
+  int lo = 0, hi = -1;  ///< valid pixel centres along the baseline direction (x or y), inclusive
+};
+
+}  // namespace
+
+MatchOptions match_options_from(const StereoConfig& c) {
+  MatchOptions o;
+  o.block_size = c.block_size;
+  o.subpixel = c.subpixel;
+  o.prefilter = c.prefilter;
+  o.prefilter_cap = c.prefilter_cap;
+  o.texture_threshold = c.texture_threshold;
+  o.uniqueness_ratio = c.uniqueness_ratio;
+  o.lr_max_diff = c.lr_max_diff;
+  o.speckle_window_px = c.speckle_window_px;
+  o.speckle_range_px = c.speckle_range_px;
+  return o;
+}
+
+namespace stereo_detail {
+std::size_t kernel_workspace_bytes(const KernelBand& b) {
+  const std::size_t ncols = b.x1 - b.x0 + 2 * b.r, n = b.x1 - b.x0, cs = b.wide ? 4 : 2;
+  std::size_t bytes = 0;
+  auto add = [&bytes](std::size_t x) { bytes += (x + 63) & ~std::size_t(63); };
+  const int nacc = b.fused ? 1 : b.np;
+  for (int a = 0; a < nacc; ++a) {
+    const std::size_t D = b.fused ? b.Dc : b.pairs[a].D;
+    add(cs * ncols * D);
+    add(cs * D);
+  }
+  add(4 * static_cast<std::size_t>(b.Dc));
+  add(4 * n);
+  add(4 * n);
+  add(4 * static_cast<std::size_t>(b.W));
+  add(4 * static_cast<std::size_t>(b.W));
+  return bytes;
+}
+}  // namespace stereo_detail
+
+cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPair>& pairs, int min_disparity,
+                            int num_disparities, const MatchOptions& o) {
+  check_options(o);
+  check_image(reference, "reference image");
+  if (pairs.empty() || pairs.size() > 2)
+    throw InvalidInput("need 1 or 2 stereo pairs (binocular or L-shaped trinocular), got " +
+                       std::to_string(pairs.size()));
+  const int W = reference.cols, H = reference.rows, r = o.block_size / 2;
+  if (o.block_size > W || o.block_size > H)
+    throw InvalidInput("block_size " + std::to_string(o.block_size) + " exceeds the image size " +
+                       std::to_string(W) + "x" + std::to_string(H));
+  if (num_disparities < 1) throw InvalidInput("num_disparities must be >= 1, got " + std::to_string(num_disparities));
+  const int dmin = min_disparity, Dc = num_disparities;
+
+  std::vector<PairPrep> prep(pairs.size());
+  for (std::size_t p = 0; p < pairs.size(); ++p) {
+    const StereoPair& sp = pairs[p];
+    const std::string name = "target image " + std::to_string(p + 1);
+    check_image(sp.target, name);
+    if (sp.target.size() != reference.size())
+      throw InvalidInput(name + " is " + std::to_string(sp.target.cols) + "x" + std::to_string(sp.target.rows) +
+                         ", the reference " + std::to_string(W) + "x" + std::to_string(H));
+    if (!std::isfinite(sp.scale) || sp.scale <= 0.0)
+      throw InvalidInput(name + ": disparity scale must be finite and > 0");
+    PairPrep& q = prep[p];
+    q.vertical = sp.direction == PairDirection::Vertical;
+    q.scale = sp.scale;
+    const double lo = sp.scale * dmin, hi = sp.scale * (dmin + Dc - 1);
+    q.identity = sp.scale == 1.0;
+    q.jmin = q.identity ? dmin : static_cast<int>(std::floor(lo));
+    const int jmax = q.identity ? dmin + Dc - 1 : static_cast<int>(std::ceil(hi));
+    q.D = std::max(jmax - q.jmin + 1, 2);
+    const int extent = q.vertical ? H : W;
+    // The pixel range whose window stays inside the target over the whole disparity range.
+    q.lo = r + std::max(q.jmin + q.D - 1, 0);
+    q.hi = extent - 1 - r + std::min(q.jmin, 0);
+    if (q.hi < q.lo) {
+      std::ostringstream s;
+      s << "disparity range [" << dmin << ", " << dmin + Dc << ") (x" << sp.scale << " for " << name
+        << ") with block_size " << o.block_size << " exceeds the image " << (q.vertical ? "height " : "width ")
+        << extent;
+      throw InvalidInput(s.str());
+    }
+    if (!q.identity) {
+      q.idx.resize(Dc);
+      q.w.resize(Dc);
+      for (int k = 0; k < Dc; ++k) {
+        const double j = sp.scale * (dmin + k) - q.jmin;
+        int i0 = std::min(static_cast<int>(std::floor(j)), q.D - 2);
+        q.idx[k] = i0;
+        q.w[k] = static_cast<float>(j - i0);
+      }
+    }
+    q.ref = prefiltered(reference, q.vertical, o);
+    const cv::Mat t = prefiltered(sp.target, q.vertical, o);
+    if (q.vertical) {
+      cv::Mat tt;
+      cv::transpose(t, tt);
+      cv::flip(tt, q.tgt, 1);
+    } else {
+      cv::flip(t, q.tgt, 1);
+    }
+    q.texture = texture_map(reference, q.vertical, o);
+  }
+  const int max_ad = o.prefilter == "sobel" ? 2 * o.prefilter_cap : 255;
+  const bool wide = static_cast<long long>(o.block_size) * o.block_size * max_ad * static_cast<long long>(pairs.size()) > 65535;
+
+  // Cells: x split where a horizontal pair comes into view, y where a vertical one does.
+  std::vector<int> xs{r, W - r}, ys{r, H - r};
+  for (const PairPrep& q : prep) {
+    auto& v = q.vertical ? ys : xs;
+    v.push_back(q.lo);
+    v.push_back(q.hi + 1);
+  }
+  auto tidy = [](std::vector<int>& v, int a, int b) {
+    for (int& x : v) x = std::clamp(x, a, b);
+    std::sort(v.begin(), v.end());
+    v.erase(std::unique(v.begin(), v.end()), v.end());
+  };
+  tidy(xs, r, W - r);
+  tidy(ys, r, H - r);
+
+  cv::Mat out(H, W, CV_32FC1, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  int threads = o.threads;
+#ifdef _OPENMP
+  if (threads == 0) threads = omp_get_max_threads();
+#else
+  threads = 1;
+#endif
+  std::vector<KernelBand> tasks;
+  for (std::size_t iy = 0; iy + 1 < ys.size(); ++iy) {
+    for (std::size_t ix = 0; ix + 1 < xs.size(); ++ix) {
+      KernelBand b;
+      b.W = W;
+      b.H = H;
+      b.x0 = xs[ix];
+      b.x1 = xs[ix + 1];
+      b.r = r;
+      b.dmin = dmin;
+      b.Dc = Dc;
+      b.fused = 1;
+      b.wide = wide;
+      b.subpixel = o.subpixel == "equiangular" ? 1 : o.subpixel == "parabola" ? 2 : 0;
+      b.uniqueness = o.uniqueness_ratio;
+      b.texture_threshold = static_cast<float>(o.texture_threshold);
+      b.lr_max_diff = o.lr_max_diff;
+      b.out = out.ptr<float>(0);
+      b.out_step = static_cast<std::ptrdiff_t>(out.step1());
+      for (const PairPrep& q : prep) {
+        const int at = q.vertical ? ys[iy] : xs[ix];
+        if (at < q.lo || at > q.hi) continue;
+        KernelPair& kp = b.pairs[b.np];
+        kp.ref = q.ref.ptr<uint8_t>(0);
+        kp.ref_step = static_cast<std::ptrdiff_t>(q.ref.step);
+        kp.tgt = q.tgt.ptr<uint8_t>(0);
+        kp.tgt_step = static_cast<std::ptrdiff_t>(q.tgt.step);
+        kp.vertical = q.vertical;
+        kp.jmin = q.jmin;
+        kp.D = q.D;
+        kp.idx = q.identity ? nullptr : q.idx.data();
+        kp.w = q.identity ? nullptr : q.w.data();
+        kp.texture = q.texture.ptr<float>(0);
+        kp.texture_step = static_cast<std::ptrdiff_t>(q.texture.step1());
+        kp.scale = q.scale;
+        if (!q.vertical) b.lr_pair = b.np;
+        b.fused = b.fused && q.identity;
+        ++b.np;
+      }
+      if (b.np == 0) continue;  // seen by the reference alone: no depth
+      // Row bands: one per thread, each re-initialising its column sums (2r+1 rows of overhead).
+      const int rows = ys[iy + 1] - ys[iy];
+      const int nb = std::max(1, std::min(threads, rows / (4 * (2 * r + 1))));
+      for (int k = 0; k < nb; ++k) {
+        KernelBand t = b;
+        t.y0 = ys[iy] + static_cast<int>(static_cast<long long>(rows) * k / nb);
+        t.y1 = ys[iy] + static_cast<int>(static_cast<long long>(rows) * (k + 1) / nb);
+        if (t.y1 > t.y0) tasks.push_back(t);
+      }
+    }
+  }
+  const bool avx2 =
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+      __builtin_cpu_supports("avx2");
+#else
+      false;
+#endif
+  const int ntasks = static_cast<int>(tasks.size());
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+  for (int i = 0; i < ntasks; ++i) {
+    KernelBand t = tasks[i];
+    std::vector<char> ws(stereo_detail::kernel_workspace_bytes(t));
+    t.workspace = ws.data();
+    if (avx2) stereo_detail::run_band_avx2(t);
+    else stereo_detail::run_band_baseline(t);
+  }
+
+  if (o.speckle_window_px > 0) {
+    // cv::filterSpeckles on 1/16-px fixed point, as StereoBM's output; removed pixels -> NaN.
+    cv::Mat fixed, finite;
+    out.convertTo(fixed, CV_16S, 16.0);
+    cv::compare(out, out, finite, cv::CMP_EQ);  // false exactly at NaN
+    const short bad = std::numeric_limits<short>::min();
+    fixed.setTo(bad, ~finite);
+    cv::filterSpeckles(fixed, bad, o.speckle_window_px, o.speckle_range_px * 16.0);
+    cv::Mat removed;
+    cv::compare(fixed, bad, removed, cv::CMP_EQ);
+    out.setTo(std::numeric_limits<float>::quiet_NaN(), removed);
+  }
+  return out;
+}
+
+cv::Mat match_pair(const cv::Mat& left, const cv::Mat& right, int min_disparity, int num_disparities,
+                   const MatchOptions& options) {
+  check_image(left, "left image");
+  return match_multibaseline(left, {StereoPair{right, PairDirection::Horizontal, 1.0}}, min_disparity,
+                             num_disparities, options);
+}
+
+void disparity_range_for_depth(double fb, double min_depth_mm, double max_depth_mm, int& min_disparity,
+                               int& num_disparities) {
+  if (!std::isfinite(fb) || fb <= 0.0) throw InvalidInput("focal length x baseline must be finite and > 0");
+  if (!std::isfinite(min_depth_mm) || !std::isfinite(max_depth_mm) || min_depth_mm <= 0.0 ||
+      max_depth_mm <= min_depth_mm)
+    throw InvalidInput("depth range must satisfy 0 < min_depth_mm < max_depth_mm");
+  // One disparity of margin each side, so the sub-pixel fit has neighbours at the range ends.
+  min_disparity = static_cast<int>(std::floor(fb / max_depth_mm)) - 1;
+  const int dmax = static_cast<int>(std::ceil(fb / min_depth_mm)) + 1;
+  num_disparities = dmax - min_disparity + 1;
+}
+
+std::vector<double> subpixel_histogram(const cv::Mat& disparity, int bins) {
+  if (disparity.empty() || disparity.type() != CV_32FC1) throw InvalidInput("disparity must be a non-empty float32 image");
+  if (bins < 1) throw InvalidInput("bins must be >= 1");
+  std::vector<double> h(bins, 0.0);
+  for (int y = 0; y < disparity.rows; ++y) {
+    const float* d = disparity.ptr<float>(y);
+    for (int x = 0; x < disparity.cols; ++x) {
+      if (!std::isfinite(d[x])) continue;
+      const double f = d[x] - std::floor(d[x]);
+      h[std::min(static_cast<int>(f * bins), bins - 1)] += 1.0;
+    }
+  }
+  return h;
+}
+
+}  // namespace excavision
