@@ -110,6 +110,8 @@ template <class T>
 float finish(const T* c, int D, int best, const KernelBand& b, float& minc) {
   const T m = c[best];
   minc = static_cast<float>(m);
+  // A minimum on the first or last disparity may be a slope towards one outside the range.
+  if (best == 0 || best == D - 1) return __builtin_nanf("");
   if (b.uniqueness > 0) {
     // One masked pass (no short ranges with scalar tails): the best outside best +- 1.
     T second;

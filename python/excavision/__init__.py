@@ -20,6 +20,7 @@ from .types import Camera, Pose, BodyOfRevolution, Detection, axis_angles, axis_
 from .config import Config
 from .catalog import Catalog
 from . import io
+from . import stereo
 
 __version__: str = _core.__version__
 
@@ -37,4 +38,5 @@ __all__ = [
     "axis_angles",
     "axis_from_angles",
     "io",
+    "stereo",
 ]

@@ -56,7 +56,7 @@ class StereoConfig(_Section):
     prefilter: Literal["sobel", "none"] = "sobel"
     prefilter_cap: int = Field(31, ge=1, le=127)
     texture_threshold: int = Field(10, ge=0)
-    uniqueness_ratio: int = Field(10, ge=0, le=99)
+    uniqueness_ratio: int = Field(11, ge=0, le=99)
     lr_max_diff: int = Field(1, ge=-1)
     speckle_window_px: int = Field(100, ge=0)
     speckle_range_px: float = Field(2.0, ge=0.0)

@@ -31,7 +31,7 @@ struct StereoConfig {
   std::string prefilter = "sobel";   ///< derivative along each baseline, clipped (StereoBM XSOBEL) | "none"
   int prefilter_cap = 31;            ///< clip of that derivative (StereoBM preFilterCap)
   int texture_threshold = 10;        ///< min window sum of |derivative| (StereoBM textureThreshold)
-  int uniqueness_ratio = 10;         ///< percent margin of the best over the second best (StereoBM)
+  int uniqueness_ratio = 11;         ///< percent margin of the best over the second best (StereoBM)
   int lr_max_diff = 1;               ///< reference-back consistency along the horizontal pair, px; -1 off
   int speckle_window_px = 100;       ///< speckle filter region size (cv::filterSpeckles); 0 off
   double speckle_range_px = 2.0;     ///< max disparity step inside one region

@@ -30,7 +30,7 @@ struct MatchOptions {
   std::string prefilter = "sobel";       ///< "sobel" (derivative along each pair's baseline, clipped) | "none"
   int prefilter_cap = 31;                ///< clip of the Sobel prefilter (StereoBM's preFilterCap)
   int texture_threshold = 10;            ///< min window sum of |clipped derivative| (StereoBM semantics)
-  int uniqueness_ratio = 10;             ///< percent; second best outside +-1 must be this much worse (StereoBM rule)
+  int uniqueness_ratio = 11;             ///< percent; second best outside +-1 must be this much worse (StereoBM rule)
   int lr_max_diff = 1;                   ///< reference-back consistency (px); < 0 disables
   int speckle_window_px = 100;           ///< cv::filterSpeckles region size; 0 disables
   double speckle_range_px = 2.0;         ///< max disparity step inside a speckle region

@@ -1,0 +1,76 @@
+"""Speed of the trinocular SAD matcher against OpenCV StereoBM, measured in the same run.
+
+640 x 480, 64 disparities, 15 x 15 window, one thread on both sides (cv2.setNumThreads(1) and
+MatchOptions.threads = 1): trinocular (both pairs summed, Okutomi-Kanade) vs StereoBM on one pair
+(goal: ratio <= 1.0), our binocular mode vs StereoBM, and two-thread scaling. Prints ratios only;
+timings on a shared machine are noisy, so each figure is the best of several runs.
+
+    .venv/bin/python bench/bench_stereo.py [--repeats 7]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+
+import excavision as ev
+from excavision import _core
+
+
+def scene(w: int = 640, h: int = 480, d: int = 40, seed: int = 0):
+    """A random-texture fronto-parallel scene: camera 1 sees it at u - d, camera 2 at v - d."""
+    rng = np.random.default_rng(seed)
+    big = cv2.GaussianBlur(rng.integers(0, 256, (h + d, w + d)).astype(np.float32), (0, 0), 1.2)
+    big = cv2.normalize(big, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    ref = big[:h, :w].copy()
+    horiz = big[:h, d:d + w].copy()   # horiz(u - d) = ref(u)
+    vert = big[d:d + h, :w].copy()    # vert(v - d) = ref(v)
+    return ref, horiz, vert
+
+
+def best_of(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.process_time()
+        fn()
+        times.append(time.process_time() - t)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    ref, horiz, vert = scene()
+    nd, block = 64, 15
+    cv2.setNumThreads(1)
+    bm = cv2.StereoBM_create(numDisparities=nd, blockSize=block)
+    t_bm = best_of(lambda: bm.compute(ref, horiz), args.repeats)
+
+    def opts(threads: int) -> _core.MatchOptions:
+        o = _core.MatchOptions()
+        o.block_size = block
+        o.threads = threads
+        return o
+
+    def tri(threads: int):
+        return lambda: _core.match_multibaseline(ref, [horiz, vert], ["horizontal", "vertical"], [1.0, 1.0],
+                                                 0, nd, opts(threads))
+
+    t_tri1 = best_of(tri(1), args.repeats)
+    t_bin1 = best_of(lambda: ev.stereo.match_pair(ref, horiz, 0, nd, block_size=block, threads=1), args.repeats)
+    t_tri2 = best_of(tri(2), args.repeats)
+    print(f"640x480, {nd} disparities, {block}x{block}, best of {args.repeats}")
+    print(f"cv2.StereoBM one pair, 1 thread      : {t_bm * 1e3:7.2f} ms")
+    print(f"ours binocular, 1 thread             : {t_bin1 * 1e3:7.2f} ms   ratio to StereoBM {t_bin1 / t_bm:5.2f}")
+    print(f"ours trinocular (both pairs), 1 thr. : {t_tri1 * 1e3:7.2f} ms   ratio to StereoBM {t_tri1 / t_bm:5.2f}"
+          "   (goal <= 1.0)")
+    print(f"ours trinocular, 2 threads           : {t_tri2 * 1e3:7.2f} ms   scaling {t_tri1 / t_tri2:5.2f}x"
+          "   (goal >= 1.7)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""Analytic trinocular renders for the stereo tests: a textured soil plane and a partly buried
+textured cylinder (a shell body), ray-cast exactly into the three cameras of the paper's rig, with
+band-limited (sum-of-sinusoids) texture so that sub-pixel shifts are exact, 2 x 2 supersampled.
+The real simulator (issue 3) comes later; this is an independent ground truth."""
+from __future__ import annotations
+
+import numpy as np
+
+import excavision as ev
+
+
+def paper_trinocular(baseline_mm: float = 100.0) -> list[ev.Camera]:
+    """Reference camera of the paper rig plus +x (horizontal) and +y (vertical) image offsets."""
+    cam = ev.Camera.paper_rig()
+    return [cam] + [ev.Camera(cam.K, cam.width, cam.height, cam.R_w2c, cam.t_w2c - np.asarray(o))
+                    for o in ([baseline_mm, 0.0, 0.0], [0.0, baseline_mm, 0.0])]
+
+
+class Texture:
+    """Sum of random sinusoids, wavelengths in [lo, hi] mm: smooth, so exact to resample."""
+
+    def __init__(self, seed: int, n: int = 24, lo: float = 3.0, hi: float = 25.0, contrast: float = 1.0):
+        rng = np.random.default_rng(seed)
+        lam = np.exp(rng.uniform(np.log(lo), np.log(hi), n))
+        ang = rng.uniform(0, np.pi, n)
+        self.k = (2 * np.pi / lam)[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+        self.phase = rng.uniform(0, 2 * np.pi, n)
+        self.amp = contrast * 110.0 / np.sqrt(n / 2.0)
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        out = np.zeros(a.shape)
+        for (ka, kb), ph in zip(self.k, self.phase):
+            out += np.sin(ka * a + kb * b + ph)
+        return 128.0 + self.amp * out
+
+
+def render(cameras: list[ev.Camera], radius: float = 37.5, axis_z: float = 10.0, length: float = 280.0,
+           cylinder_contrast: float = 1.0, shading: float = 0.0, ss: int = 2, seed: int = 1):
+    """Images (uint8, one per camera) and the reference camera's z-depth (mm) and object id
+    (0 soil, 1 cylinder) at the pixel centres. The cylinder axis runs along world x (the image x
+    axis), so its long silhouettes are parallel to the horizontal baseline."""
+    soil, shell, cap = Texture(seed), Texture(seed + 1, contrast=cylinder_contrast), Texture(seed + 2)
+    images, depth, label = [], None, None
+    for ci, cam in enumerate(cameras):
+        w, h = cam.width, cam.height
+        offs = (np.arange(ss) + 0.5) / ss - 0.5 if ss > 1 else np.zeros(1)
+        acc = np.zeros((h, w))
+        samples = [(0.0, 0.0)] if ci == 0 else []
+        samples += [(ox, oy) for oy in offs for ox in offs]
+        for si, (ox, oy) in enumerate(samples):
+            u, v = np.meshgrid(np.arange(w) + ox, np.arange(h) + oy)
+            ray_c = np.stack([(u - cam.K[0, 2]) / cam.K[0, 0], (v - cam.K[1, 2]) / cam.K[1, 1], np.ones_like(u)], -1)
+            d = ray_c @ cam.R_w2c  # world direction: R^T r, row-vector form
+            c = cam.center_world
+            t_best = np.full((h, w), np.inf)
+            val = np.zeros((h, w))
+            obj = np.zeros((h, w), np.int32)
+            # soil plane z = 0 (texture evaluated last, only where the soil is the first hit)
+            t = -c[2] / d[..., 2]
+            p = c + t[..., None] * d
+            ok = t > 0
+            t_best[ok] = t[ok]
+            val[ok] = soil(p[..., 0][ok], p[..., 1][ok])
+            # cylinder side: y^2 + (z - zc)^2 = R^2, |x| <= L/2, above the soil
+            a = d[..., 1] ** 2 + d[..., 2] ** 2
+            b = 2 * (c[1] * d[..., 1] + (c[2] - axis_z) * d[..., 2])
+            cc = c[1] ** 2 + (c[2] - axis_z) ** 2 - radius ** 2
+            disc = b * b - 4 * a * cc
+            with np.errstate(invalid="ignore"):
+                t = (-b - np.sqrt(disc)) / (2 * a)
+            p = c + t[..., None] * d
+            ok = (disc > 0) & (t > 0) & (np.abs(p[..., 0]) <= length / 2) & (p[..., 2] >= 0) & (t < t_best)
+            ang = np.arctan2(p[..., 2] - axis_z, p[..., 1])
+            lum = 1.0 + shading * (np.sin(ang) - 0.5)
+            t_best[ok] = t[ok]
+            val[ok] = (shell(p[..., 0][ok], radius * ang[ok]) - 128.0) * lum[ok] + 128.0 * lum[ok]
+            obj[ok] = 1
+            # end caps x = +-L/2
+            for xc in (-length / 2, length / 2):
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t = (xc - c[0]) / d[..., 0]
+                p = c + t[..., None] * d
+                ok = (t > 0) & (p[..., 1] ** 2 + (p[..., 2] - axis_z) ** 2 <= radius ** 2) & (p[..., 2] >= 0) & (t < t_best)
+                t_best[ok] = t[ok]
+                val[ok] = cap(p[..., 1][ok], p[..., 2][ok])
+                obj[ok] = 1
+            if ci == 0 and si == 0:
+                depth = t_best * ray_c[..., 2] / np.linalg.norm(ray_c, axis=-1) * np.linalg.norm(ray_c, axis=-1)
+                label = obj
+                continue
+            acc += val
+        images.append(np.clip(np.rint(acc / (len(samples) - (1 if ci == 0 else 0))), 0, 255).astype(np.uint8))
+    return images, depth.astype(np.float32), label

@@ -1,0 +1,273 @@
+"""Trinocular / binocular SAD stereo against ground truth and an independent oracle (cv2.StereoBM):
+shared Middlebury pairs, analytic trinocular renders, sub-pixel statistics, rectification of a
+real OpenCV calibration, bad input."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from scipy import ndimage
+
+import excavision as ev
+from _stereo_scenes import paper_trinocular, render
+
+# Middlebury 2014 motorcycle calibration (scikit-image's docstring).
+MOTO_F, MOTO_B, MOTO_DOFFS = 994.978, 193.001, 31.086
+
+
+def _read_gray(path):
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    assert img is not None, path
+    return img
+
+
+def _stereobm(left, right, nd, block):
+    cv2.setNumThreads(1)
+    d = cv2.StereoBM_create(numDisparities=nd, blockSize=block).compute(left, right).astype(np.float32) / 16.0
+    d[d < 0] = np.nan  # StereoBM marks invalid with (minDisparity - 1) * 16
+    return d
+
+
+def _bad_rate(disp, gt, mask, thr=2.0):
+    valid = mask & np.isfinite(disp)
+    return int(valid.sum()), float((np.abs(disp - gt)[valid] > thr).mean())
+
+
+@pytest.fixture(scope="module")
+def cones(shared_data):
+    root = shared_data / "middlebury" / "cones"
+    gt = cv2.imread(str(root / "disp_left.tif"), cv2.IMREAD_UNCHANGED).astype(np.float32)
+    nonocc = _read_gray(root / "occlusion.png") == 255
+    return _read_gray(root / "left.png"), _read_gray(root / "right.png"), gt, nonocc & (gt > 0)
+
+
+@pytest.fixture(scope="module")
+def motorcycle(shared_data):
+    root = shared_data / "middlebury" / "motorcycle"
+    gt = np.load(root / "motorcycle_disp.npz")["arr_0"].astype(np.float32)
+    return (_read_gray(root / "motorcycle_left.png"), _read_gray(root / "motorcycle_right.png"), gt,
+            np.isfinite(gt))  # inf = unknown
+
+
+# ------------------------------------------------------------------ binocular vs StereoBM
+@pytest.mark.parametrize("name", ["cones", "motorcycle"])
+def test_binocular_beats_stereobm_on_middlebury(name, request):
+    left, right, gt, mask = request.getfixturevalue(name)
+    nd, block = 64, 15
+    ours = ev.stereo.match_pair(left, right, 0, nd, block_size=block)
+    assert ours.dtype == np.float32 and ours.shape == left.shape
+    n_bm, bad_bm = _bad_rate(_stereobm(left, right, nd, block), gt, mask)
+    n_ours, bad_ours = _bad_rate(ours, gt, mask)
+    assert n_ours >= n_bm, f"{name}: {n_ours} valid pixels vs StereoBM {n_bm}"
+    assert bad_ours <= bad_bm, f"{name}: bad-2.0 {bad_ours:.4f} vs StereoBM {bad_bm:.4f}"
+
+
+def test_motorcycle_disparity_to_depth_matches_calibration(motorcycle):
+    left, right, gt, mask = motorcycle
+    d = ev.stereo.match_pair(left, right, 0, 64)
+    z = ev.stereo.disparity_to_depth(d, MOTO_F, MOTO_B, MOTO_DOFFS)
+    z_gt = MOTO_F * MOTO_B / (gt.astype(np.float64) + MOTO_DOFFS)
+    # Closed form at one disparity, then the whole map against the ground-truth depth.
+    assert ev.stereo.disparity_to_depth(np.float32([[50.0]]), MOTO_F, MOTO_B, MOTO_DOFFS)[0, 0] == pytest.approx(
+        MOTO_F * MOTO_B / 81.086, rel=1e-6)
+    ok = mask & np.isfinite(z)
+    rel = np.abs(z[ok] - z_gt[ok]) / z_gt[ok]
+    assert 1500 < np.median(z_gt[ok]) < 3500  # the scene is 1.5-3.5 m away: units are mm
+    assert np.median(rel) < 0.005
+    assert np.mean(rel < 0.03) > 0.9
+
+
+# ------------------------------------------------------------------ trinocular renders
+@pytest.fixture(scope="module")
+def textured_scene():
+    cams = paper_trinocular()
+    images, depth, label = render(cams)
+    return cams, images, depth, label
+
+
+def _shell_stats(depth_est, depth, label, f=513.5, baseline=100.0):
+    shell = label == 1
+    valid = np.isfinite(depth_est)
+    err = np.abs(depth_est - depth)
+    disp_err = np.abs(f * baseline / depth_est - f * baseline / depth)
+    return (float(valid[shell].mean()), float(np.median(err[shell & valid])),
+            float((disp_err[shell & valid] > 1.0).mean()), float(np.median(err[~shell & valid])))
+
+
+def test_trinocular_depth_on_textured_shell(textured_scene):
+    cams, images, depth, label = textured_scene
+    z, valid = ev.stereo.range_from_trinocular(images, cams)
+    assert z.dtype == np.float32 and valid.dtype == bool and z.shape == depth.shape
+    np.testing.assert_array_equal(valid, np.isfinite(z))
+    cover, med, bad1, med_soil = _shell_stats(z, depth, label)
+    # Paper window (15 x 15): a convex shell biases the window average by ~ +0.3 mm.
+    assert cover > 0.85 and med < 0.8 and bad1 < 0.04 and med_soil < 0.5, (cover, med, bad1, med_soil)
+    # A 9 x 9 window on raw intensities meets the issue's 0.5 mm / 2 % on the shell.
+    cfg = ev.Config(stereo={"block_size": 9, "prefilter": "none"})
+    cover, med, bad1, _ = _shell_stats(ev.stereo.range_from_trinocular(images, ev.stereo.Rig.from_cameras(cams), cfg)[0],
+                                       depth, label)
+    assert cover > 0.9 and med <= 0.5 and bad1 <= 0.02, (cover, med, bad1)
+
+
+def test_trinocular_helps_at_silhouettes_parallel_to_horizontal_baseline(textured_scene):
+    cams, images, depth, label = textured_scene
+    f = cams[0].K[0, 0]
+    # Pixels within 5 mm (at their depth) of the shell's long, horizontal silhouettes.
+    edge = np.abs(np.diff(label, axis=0, prepend=label[:1])) > 0
+    dist_mm = ndimage.distance_transform_edt(~edge) * depth / f
+    u = np.arange(label.shape[1])[None, :]
+    band = (dist_mm <= 5.0) & (np.abs(u - cams[0].K[0, 2]) < 0.8 * 140 * f / 650)
+
+    def bad(z):  # wrong by more than 1 px, or missing
+        d_err = np.abs(f * 100 / z - f * 100 / depth)
+        return int((band & ~(d_err <= 1.0)).sum())
+
+    tri = bad(ev.stereo.range_from_trinocular(images, cams)[0])
+    hor = bad(ev.stereo.range_from_trinocular(images[:2], cams[:2])[0])
+    assert band.sum() > 1000
+    assert tri <= 0.75 * hor, (tri, hor)
+
+
+def test_rotated_rig_is_rectified(textured_scene):
+    cams, _, depth, label = textured_scene
+    # Cameras 1 and 2 turned 1.5 degrees about their optical axes (same centres): the common
+    # rectification must bring the result back to the aligned quality.
+    turned = [cams[0]]
+    for k, deg in ((1, 1.5), (2, -1.5)):
+        a = np.radians(deg)
+        Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        R = Rz @ cams[k].R_w2c
+        turned.append(ev.Camera(cams[k].K, cams[k].width, cams[k].height, R, -R @ cams[k].center_world))
+    rig = ev.stereo.Rig.from_cameras(turned)
+    assert not rig.rectify().aligned
+    images, _, _ = render(turned)
+    z, _ = ev.stereo.range_from_trinocular(images, rig)
+    cover, med, bad1, med_soil = _shell_stats(z, depth, label)
+    assert cover > 0.8 and med < 0.9 and bad1 < 0.06 and med_soil < 0.6, (cover, med, bad1, med_soil)
+
+
+# ------------------------------------------------------------------ sub-pixel
+def test_equiangular_does_not_pixel_lock_and_parabola_does():
+    # A slanted textured plane, binocular: disparity 20 -> 36 across the image, rendered exactly.
+    from _stereo_scenes import Texture
+    tex = Texture(11, lo=4.0, hi=20.0)
+    h, w = 240, 320
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    disp_of_x = lambda xl: 20.0 + 16.0 * xl / w  # noqa: E731
+    left = np.clip(np.rint(tex(x, y)), 0, 255).astype(np.uint8)
+    # right(x') shows left(x) with x' = x - d(x)  =>  x = (x' + 20) / (1 - 16 / w)
+    right = np.clip(np.rint(tex((x + 20.0) / (1 - 16.0 / w), y)), 0, 255).astype(np.uint8)
+    truth = disp_of_x(x)
+    shares = {}
+    for method in ("equiangular", "parabola"):
+        d = ev.stereo.match_pair(left, right, 0, 48, subpixel=method)
+        ok = np.isfinite(d)
+        assert ok.mean() > 0.6 and np.median(np.abs(d[ok] - truth[ok])) < 0.1, method
+        hist = ev.stereo.subpixel_histogram(d, bins=10)
+        assert hist.sum() == ok.sum()
+        shares[method] = hist / hist.sum()
+    eq, pa = shares["equiangular"], shares["parabola"]
+    # Uniform truth fractions: equiangular stays near 10 % per bin; parabola piles up at 0 and 1.
+    assert eq.max() < 0.16, eq
+    chi2_eq = float(((eq - 0.1) ** 2 / 0.1).sum())
+    chi2_pa = float(((pa - 0.1) ** 2 / 0.1).sum())
+    assert chi2_pa > 3 * chi2_eq, (chi2_eq, chi2_pa)
+    assert pa[0] + pa[-1] > eq[0] + eq[-1] + 0.05, (pa, eq)
+
+
+# ------------------------------------------------------------------ rig files
+def test_opencv_yaml_rig_reads_and_rectifies_a_real_calibration(shared_data, tmp_path):
+    # The shared stereo_calib.xml is OpenCV's image list; calibrate its 13 chessboard pairs here
+    # (9 x 6 inner corners), write the YAML a calibration tool writes, read it back, rectify.
+    root = shared_data / "opencv" / "stereo_calib"
+    fs = cv2.FileStorage(str(root / "stereo_calib.xml"), cv2.FILE_STORAGE_READ)
+    node = fs.getNode("imagelist")
+    names = [node.at(i).string() for i in range(node.size())]
+    fs.release()
+    pattern = (9, 6)
+    obj = np.zeros((54, 3), np.float32)
+    obj[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2) * 25.0
+    objs, pts_l, pts_r, first = [], [], [], None
+    for ln, rn in zip(names[0::2], names[1::2]):
+        li, ri = _read_gray(root / ln), _read_gray(root / rn)
+        okl, cl = cv2.findChessboardCorners(li, pattern)
+        okr, cr = cv2.findChessboardCorners(ri, pattern)
+        if not (okl and okr):
+            continue
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
+        cl = cv2.cornerSubPix(li, cl, (11, 11), (-1, -1), crit)
+        cr = cv2.cornerSubPix(ri, cr, (11, 11), (-1, -1), crit)
+        objs.append(obj)
+        pts_l.append(cl)
+        pts_r.append(cr)
+        first = first or (li, ri, cl, cr)
+    assert len(objs) >= 8
+    size = first[0].shape[::-1]
+    _, K1, D1, _, _ = cv2.calibrateCamera(objs, pts_l, size, None, None)
+    _, K2, D2, _, _ = cv2.calibrateCamera(objs, pts_r, size, None, None)
+    rms, K1, D1, K2, D2, R, T, _, _ = cv2.stereoCalibrate(objs, pts_l, pts_r, K1, D1, K2, D2, size,
+                                                          flags=cv2.CALIB_FIX_INTRINSIC)
+    assert rms < 1.0
+    path = tmp_path / "rig.yml"
+    out = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for key, value in (("K1", K1), ("D1", D1), ("K2", K2), ("D2", D2), ("R", R), ("T", T)):
+        out.write(key, value)
+    out.write("image_width", size[0])
+    out.write("image_height", size[1])
+    out.release()
+
+    rig = ev.stereo.Rig.from_opencv_yaml(path)
+    assert len(rig) == 2
+    np.testing.assert_allclose(np.linalg.norm(rig.baseline(1)), np.linalg.norm(T), rtol=1e-9)
+    rect = rig.rectify()
+    assert not rect.aligned and rect.baseline_h_mm == pytest.approx(np.linalg.norm(T), rel=0.02)
+    li, ri, cl, cr = first
+    rl, rr = rect.apply([li, ri])
+    okl, ql = cv2.findChessboardCorners(rl, pattern)
+    okr, qr = cv2.findChessboardCorners(rr, pattern)
+    assert okl and okr
+    cl, cr, ql, qr = (np.asarray(p).reshape(-1, 2) for p in (cl, cr, ql, qr))
+    before = np.abs(cl[:, 1] - cr[:, 1])
+    after = np.abs(ql[:, 1] - qr[:, 1])
+    assert np.median(after) < 1.0 and np.median(after) < np.median(before), (np.median(before), np.median(after))
+    assert np.all(ql[:, 0] - qr[:, 0] > 0)  # right camera sees the left pixel at u - d, d > 0
+    with pytest.raises(ev.FileFormatError):
+        ev.stereo.Rig.from_opencv_yaml(root / "stereo_calib.xml")  # an image list, not a calibration
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_input_raises_typed_errors():
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+    b = np.roll(a, -4, axis=1)
+    with pytest.raises(ev.InvalidInputError, match="is 159x120"):
+        ev.stereo.match_pair(a, b[:, :159].copy(), 0, 16)
+    with pytest.raises(ev.InvalidInputError, match="uint8"):
+        ev.stereo.match_pair(a, b.astype(np.float32), 0, 16)
+    with pytest.raises(ev.InvalidInputError, match="empty"):
+        ev.stereo.match_pair(np.zeros((0, 160), np.uint8), b, 0, 16)
+    with pytest.raises(ev.InvalidInputError, match="exceeds the image width"):
+        ev.stereo.match_pair(a, b, 0, 160)
+    with pytest.raises(ev.InvalidInputError, match="block_size"):
+        ev.stereo.match_pair(a, b, 0, 16, block_size=8)
+    cams = paper_trinocular()
+    imgs = [rng.integers(0, 256, (480, 640), dtype=np.uint8) for _ in range(3)]
+    with pytest.raises(ev.InvalidInputError, match="2 images for a rig of 3"):
+        ev.stereo.range_from_trinocular(imgs[:2], cams)
+    with pytest.raises(ev.InvalidInputError, match="image 2 is 320x480"):
+        ev.stereo.range_from_trinocular(imgs[:2] + [imgs[2][:, :320].copy()], cams)
+    with pytest.raises(ev.InvalidInputError, match="zero baseline"):
+        ev.stereo.Rig.from_cameras([cams[0], cams[0], cams[2]])
+    c0 = cams[0]
+    a10 = np.radians(10)
+    skew = ev.Camera(c0.K, 640, 480, c0.R_w2c, c0.t_w2c - np.array([-100 * np.sin(a10), 100 * np.cos(a10), 0]))
+    with pytest.raises(ev.InvalidInputError, match="not orthogonal"):
+        ev.stereo.Rig.from_cameras([c0, cams[1], skew])
+    with pytest.raises(ev.InvalidInputError, match="mismatched sizes"):
+        ev.stereo.Rig.from_cameras([c0, ev.Camera(c0.K, 320, 240, c0.R_w2c, cams[1].t_w2c), cams[2]])
+    K = c0.K.copy()
+    K[0, 0] = 0.0
+    with pytest.raises(ev.InvalidInputError):  # degenerate calibration: f = 0
+        ev.stereo.Rig.from_cameras([ev.Camera(K, 640, 480), cams[1], cams[2]])
+    with pytest.raises(ev.InvalidInputError, match="min_depth_mm"):
+        ev.stereo.range_from_trinocular(imgs, cams, ev.config.StereoConfig.model_construct(min_depth_mm=-1.0))
