@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Detection', 'FileFormatError', 'InvalidInputError', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'io', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Detection', 'FileFormatError', 'InvalidInputError', 'MatchOptions', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'builtin_catalog', 'io', 'match_multibaseline', 'match_pair', 'range_from_rig', 'rectify', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -231,6 +231,7 @@ class AxisConfig:
     def slice_step_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
 class StereoConfig:
+    prefilter: str
     subpixel: str
     def __init__(self) -> None:
         ...
@@ -239,6 +240,12 @@ class StereoConfig:
         ...
     @block_size.setter
     def block_size(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def lr_max_diff(self) -> int:
+        ...
+    @lr_max_diff.setter
+    def lr_max_diff(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def max_depth_mm(self) -> float:
@@ -252,6 +259,36 @@ class StereoConfig:
     @min_depth_mm.setter
     def min_depth_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
+    @property
+    def prefilter_cap(self) -> int:
+        ...
+    @prefilter_cap.setter
+    def prefilter_cap(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def speckle_range_px(self) -> float:
+        ...
+    @speckle_range_px.setter
+    def speckle_range_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def speckle_window_px(self) -> int:
+        ...
+    @speckle_window_px.setter
+    def speckle_window_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def texture_threshold(self) -> int:
+        ...
+    @texture_threshold.setter
+    def texture_threshold(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def uniqueness_ratio(self) -> int:
+        ...
+    @uniqueness_ratio.setter
+    def uniqueness_ratio(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
 class Config:
     axis: AxisConfig
     segment: SegmentConfig
@@ -259,6 +296,121 @@ class Config:
     def __init__(self) -> None:
         ...
     def validate(self) -> None:
+        ...
+class MatchOptions:
+    """
+    Settings of the SAD matcher (see StereoConfig)
+    """
+    prefilter: str
+    subpixel: str
+    @staticmethod
+    def from_config(stereo_config: StereoConfig) -> MatchOptions:
+        ...
+    def __init__(self) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    @property
+    def block_size(self) -> int:
+        ...
+    @block_size.setter
+    def block_size(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def lr_max_diff(self) -> int:
+        ...
+    @lr_max_diff.setter
+    def lr_max_diff(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def prefilter_cap(self) -> int:
+        ...
+    @prefilter_cap.setter
+    def prefilter_cap(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def speckle_range_px(self) -> float:
+        ...
+    @speckle_range_px.setter
+    def speckle_range_px(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def speckle_window_px(self) -> int:
+        ...
+    @speckle_window_px.setter
+    def speckle_window_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def texture_threshold(self) -> int:
+        ...
+    @texture_threshold.setter
+    def texture_threshold(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def threads(self) -> int:
+        ...
+    @threads.setter
+    def threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def uniqueness_ratio(self) -> int:
+        ...
+    @uniqueness_ratio.setter
+    def uniqueness_ratio(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+class Rig:
+    """
+    2 or 3 cameras: reference, horizontal (+x), vertical (+y)
+    """
+    @staticmethod
+    def from_opencv_file(path: str) -> Rig:
+        ...
+    def __init__(self, cameras: collections.abc.Sequence[Camera], distortion: collections.abc.Sequence[collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex]] = []) -> None:
+        ...
+    def __repr__(self) -> str:
+        ...
+    def baseline(self, k: typing.SupportsInt | typing.SupportsIndex) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        """
+        centre of camera k in the reference camera frame (mm)
+        """
+    def validate(self) -> None:
+        ...
+    @property
+    def cameras(self) -> list[Camera]:
+        ...
+    @property
+    def distortion(self) -> list[list[float]]:
+        ...
+class RectifiedRig:
+    """
+    Common rectification of a rig (read-only)
+    """
+    def __repr__(self) -> str:
+        ...
+    def apply(self, images: collections.abc.Sequence[numpy.ndarray]) -> list[numpy.ndarray]:
+        """
+        rectified copies of the raw images
+        """
+    @property
+    def K(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def R_rect_ref(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def aligned(self) -> bool:
+        ...
+    @property
+    def baseline_h_mm(self) -> float:
+        ...
+    @property
+    def baseline_v_mm(self) -> float:
+        ...
+    @property
+    def height(self) -> int:
+        ...
+    @property
+    def width(self) -> int:
         ...
 def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
     """
@@ -270,6 +422,18 @@ def builtin_catalog() -> list[BodyOfRevolution]:
     """
     The built-in 75 mm and 90 mm shells
     """
+def match_multibaseline(reference: numpy.ndarray, targets: collections.abc.Sequence[numpy.ndarray], directions: collections.abc.Sequence[str], scales: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], min_disparity: typing.SupportsInt | typing.SupportsIndex, num_disparities: typing.SupportsInt | typing.SupportsIndex, options: MatchOptions = ...) -> numpy.typing.NDArray[numpy.float32]:
+    ...
+def match_pair(left: numpy.ndarray, right: numpy.ndarray, min_disparity: typing.SupportsInt | typing.SupportsIndex, num_disparities: typing.SupportsInt | typing.SupportsIndex, options: MatchOptions = ...) -> numpy.typing.NDArray[numpy.float32]:
+    ...
+def range_from_rig(images: collections.abc.Sequence[numpy.ndarray], rig: Rig, config: StereoConfig, threads: typing.SupportsInt | typing.SupportsIndex = 0) -> tuple[numpy.typing.NDArray[numpy.float32], numpy.typing.NDArray[numpy.bool], numpy.typing.NDArray[numpy.float32]]:
+    """
+    (depth_mm, valid, disparity) of the reference camera
+    """
+def rectify(rig: Rig) -> RectifiedRig:
+    ...
+def subpixel_histogram(disparity: numpy.ndarray, bins: typing.SupportsInt | typing.SupportsIndex = 10) -> list[float]:
+    ...
 def validate_catalog(models: collections.abc.Sequence[BodyOfRevolution]) -> None:
     ...
 def validate_depth(depth_mm: numpy.ndarray) -> None:
