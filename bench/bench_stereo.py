@@ -3,7 +3,8 @@
 640 x 480, 64 disparities, 15 x 15 window, one thread on both sides (cv2.setNumThreads(1) and
 MatchOptions.threads = 1): trinocular (both pairs summed, Okutomi-Kanade) vs StereoBM on one pair
 (goal: ratio <= 1.0), our binocular mode vs StereoBM, and two-thread scaling. Prints ratios only;
-timings on a shared machine are noisy, so each figure is the best of several runs.
+timings on a shared machine are noisy, so each figure is the best of several runs (CPU time for
+the one-thread figures, wall time for the scaling).
 
     .venv/bin/python bench/bench_stereo.py [--repeats 7]
 """
@@ -30,13 +31,15 @@ def scene(w: int = 640, h: int = 480, d: int = 40, seed: int = 0):
     return ref, horiz, vert
 
 
-def best_of(fn, repeats: int) -> float:
+def best_of(fn, repeats: int, clock=time.process_time) -> float:
+    """Best time of `repeats` runs. One-thread figures use process CPU time (robust to other jobs
+    on a shared machine); the thread-scaling figures need wall time (CPU time sums the threads)."""
     fn()
     times = []
     for _ in range(repeats):
-        t = time.process_time()
+        t = clock()
         fn()
-        times.append(time.process_time() - t)
+        times.append(clock() - t)
     return min(times)
 
 
@@ -62,14 +65,15 @@ def main() -> None:
 
     t_tri1 = best_of(tri(1), args.repeats)
     t_bin1 = best_of(lambda: ev.stereo.match_pair(ref, horiz, 0, nd, block_size=block, threads=1), args.repeats)
-    t_tri2 = best_of(tri(2), args.repeats)
+    wall1 = best_of(tri(1), args.repeats, time.perf_counter)
+    wall2 = best_of(tri(2), args.repeats, time.perf_counter)
     print(f"640x480, {nd} disparities, {block}x{block}, best of {args.repeats}")
     print(f"cv2.StereoBM one pair, 1 thread      : {t_bm * 1e3:7.2f} ms")
     print(f"ours binocular, 1 thread             : {t_bin1 * 1e3:7.2f} ms   ratio to StereoBM {t_bin1 / t_bm:5.2f}")
     print(f"ours trinocular (both pairs), 1 thr. : {t_tri1 * 1e3:7.2f} ms   ratio to StereoBM {t_tri1 / t_bm:5.2f}"
           "   (goal <= 1.0)")
-    print(f"ours trinocular, 2 threads           : {t_tri2 * 1e3:7.2f} ms   scaling {t_tri1 / t_tri2:5.2f}x"
-          "   (goal >= 1.7)")
+    print(f"ours trinocular wall, 1 / 2 threads  : {wall1 * 1e3:7.2f} / {wall2 * 1e3:.2f} ms   scaling "
+          f"{wall1 / wall2:5.2f}x   (goal >= 1.7; needs two idle cores)")
 
 
 if __name__ == "__main__":

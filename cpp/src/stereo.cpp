@@ -114,6 +114,7 @@ std::size_t kernel_workspace_bytes(const KernelBand& b) {
   add(4 * n);
   add(4 * static_cast<std::size_t>(b.W));
   add(4 * static_cast<std::size_t>(b.W));
+  add(cs * (2 * static_cast<std::size_t>(b.Dc) + 32));
   return bytes;
 }
 }  // namespace stereo_detail

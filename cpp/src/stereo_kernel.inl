@@ -84,17 +84,46 @@ void horizontal(C* __restrict sad, const C* __restrict hs, int D, int i, int r, 
   }
 }
 
-/// Winner-take-all with the packed (cost, index) minimum, so the search is one vector reduction.
 template <class C>
-int argmin_packed(const C* __restrict c, int D) {
-  using K = typename std::conditional<sizeof(C) == 2, uint32_t, uint64_t>::type;
-  constexpr int shift = sizeof(C) * 8;
-  K m = ~K(0);
-  for (int k = 0; k < D; ++k) {
-    const K key = (static_cast<K>(c[k]) << shift) | static_cast<K>(k);
-    m = key < m ? key : m;
+C min_of(const C* __restrict c, int D) {
+#ifdef KERNEL_AVX2
+  if constexpr (sizeof(C) == 2) {
+    __m256i mn = _mm256_set1_epi16(-1);
+    int k = 0;
+    for (; k + 16 <= D; k += 16)
+      mn = _mm256_min_epu16(mn, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(c + k)));
+    __m128i m = _mm_min_epu16(_mm256_castsi256_si128(mn), _mm256_extracti128_si256(mn, 1));
+    C r = static_cast<C>(_mm_extract_epi16(_mm_minpos_epu16(m), 0));
+    for (; k < D; ++k) r = c[k] < r ? c[k] : r;
+    return r;
   }
-  return static_cast<int>(m & ((K(1) << shift) - 1));
+#endif
+  C r = c[0];
+  for (int k = 1; k < D; ++k) r = c[k] < r ? c[k] : r;
+  return r;
+}
+
+/// Winner-take-all: the first disparity with the minimum cost (vector minimum, then a vector search).
+template <class C>
+int argmin_first(const C* __restrict c, int D) {
+  const C m = min_of(c, D);
+#ifdef KERNEL_AVX2
+  if constexpr (sizeof(C) == 2) {
+    const __m256i mv = _mm256_set1_epi16(static_cast<short>(m));
+    int k = 0;
+    for (; k + 16 <= D; k += 16) {
+      const unsigned mask = static_cast<unsigned>(_mm256_movemask_epi8(
+          _mm256_cmpeq_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(c + k)), mv)));
+      if (mask) return k + __builtin_ctz(mask) / 2;
+    }
+    for (; k < D; ++k)
+      if (c[k] == m) return k;
+    return 0;
+  }
+#endif
+  for (int k = 0; k < D; ++k)
+    if (c[k] == m) return k;
+  return 0;
 }
 
 inline int argmin_scan(const float* c, int D) {
@@ -107,7 +136,7 @@ inline int argmin_scan(const float* c, int D) {
 /// Uniqueness, sub-pixel (paper 4.2 range by triangulation; equiangular fit, which does not
 /// pixel-lock on SAD's V-shaped cost the way a parabola does) -> disparity, or NaN.
 template <class T>
-float finish(const T* c, int D, int best, const KernelBand& b, float& minc) {
+float finish(const T* c, int D, int best, const KernelBand& b, float& minc, const T* umask) {
   const T m = c[best];
   minc = static_cast<float>(m);
   // A minimum on the first or last disparity may be a slope towards one outside the range.
@@ -120,12 +149,23 @@ float finish(const T* c, int D, int best, const KernelBand& b, float& minc) {
       for (int k = 0; k < D; ++k)
         if ((k < best - 1 || k > best + 1) && c[k] < second) second = c[k];
     } else {
-      // Branch-free so it vectorises: best-1..best+1 are OR-ed to the maximum.
+      // best-1..best+1 OR-ed to the maximum through a sliding mask window, so the minimum stays
+      // one straight vector loop (no compares, no stores into the cost vector).
+      const T* __restrict mask = umask + (D - best);
       second = static_cast<T>(~T(0));
-      const int lo = best - 1;
-      for (int k = 0; k < D; ++k) {
-        const T mask = static_cast<T>(0u - static_cast<T>(static_cast<unsigned>(k - lo) <= 2u));
-        const T v = static_cast<T>(c[k] | mask);
+      int k = 0;
+#ifdef KERNEL_AVX2
+      if constexpr (sizeof(T) == 2) {
+        __m256i mn = _mm256_set1_epi16(-1);
+        for (; k + 16 <= D; k += 16)
+          mn = _mm256_min_epu16(mn, _mm256_or_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(c + k)),
+                                                    _mm256_loadu_si256(reinterpret_cast<const __m256i*>(mask + k))));
+        const __m128i m8 = _mm_min_epu16(_mm256_castsi256_si128(mn), _mm256_extracti128_si256(mn, 1));
+        second = static_cast<T>(_mm_extract_epi16(_mm_minpos_epu16(m8), 0));
+      }
+#endif
+      for (; k < D; ++k) {
+        const T v = static_cast<T>(c[k] | mask[k]);
         second = v < second ? v : second;
       }
     }
@@ -169,7 +209,7 @@ void lr_check(const KernelBand& b, int y, const int* best_d, const float* cost, 
   float* out = b.out + y * b.out_step;
   for (int i = 0; i < n; ++i) {
     if (!(out[b.x0 + i] == out[b.x0 + i])) continue;
-    const int xr = b.x0 + i - static_cast<int>(s * best_d[i] + 0.5);
+    const int xr = b.x0 + i - (s == 1.0 ? best_d[i] : static_cast<int>(s * best_d[i] + 0.5));
     if (xr >= 0 && xr < b.W && cost[i] < lr_cost[xr]) {
       lr_cost[xr] = cost[i];
       lr_d[xr] = best_d[i];
@@ -177,7 +217,8 @@ void lr_check(const KernelBand& b, int y, const int* best_d, const float* cost, 
   }
   for (int i = 0; i < n; ++i) {
     if (!(out[b.x0 + i] == out[b.x0 + i])) continue;
-    const int xr = b.x0 + i - static_cast<int>(s * best_d[i] + 0.5);
+    const int xr = b.x0 + i - (s == 1.0 ? best_d[i] : static_cast<int>(s * best_d[i] + 0.5));
+    if (xr < 0 || xr >= b.W) continue;
     const int dd = lr_d[xr] - best_d[i];
     if (dd > b.lr_max_diff || -dd > b.lr_max_diff) out[b.x0 + i] = __builtin_nanf("");
   }
@@ -205,6 +246,8 @@ void run_band_t(const KernelBand& b) {
   float* best_c = reinterpret_cast<float*>(carve(sizeof(float) * n));
   float* lr_cost = reinterpret_cast<float*>(carve(sizeof(float) * b.W));
   int* lr_d = reinterpret_cast<int*>(carve(sizeof(int) * b.W));
+  C* umask = reinterpret_cast<C*>(carve(sizeof(C) * (2 * b.Dc + 32)));
+  for (int k = 0; k < 2 * b.Dc + 32; ++k) umask[k] = (k >= b.Dc - 1 && k <= b.Dc + 1) ? static_cast<C>(~C(0)) : C(0);
 
   for (int y = b.y0; y < b.y1; ++y) {
     if (b.fused) {
@@ -225,8 +268,8 @@ void run_band_t(const KernelBand& b) {
       }
       int best;
       if (b.fused) {
-        best = argmin_packed(sad[0], b.Dc);
-        out[x] = finish(sad[0], b.Dc, best, b, best_c[i]);
+        best = argmin_first(sad[0], b.Dc);
+        out[x] = finish(sad[0], b.Dc, best, b, best_c[i], umask);
       } else {
         for (int k = 0; k < b.Dc; ++k) comb[k] = 0.f;
         for (int a = 0; a < nacc; ++a) {
@@ -240,7 +283,7 @@ void run_band_t(const KernelBand& b) {
           }
         }
         best = argmin_scan(comb, b.Dc);
-        out[x] = finish(comb, b.Dc, best, b, best_c[i]);
+        out[x] = finish(comb, b.Dc, best, b, best_c[i], static_cast<const float*>(nullptr));
       }
       best_d[i] = b.dmin + best;
     }

@@ -8,11 +8,14 @@
 #include "stereo_kernel.hpp"
 
 #if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+#include <immintrin.h>
 #pragma GCC push_options
 #pragma GCC target("avx2")
 namespace excavision::stereo_detail {
 #define KERNEL_ENTRY run_band_avx2
+#define KERNEL_AVX2 1
 #include "stereo_kernel.inl"
+#undef KERNEL_AVX2
 #undef KERNEL_ENTRY
 }  // namespace excavision::stereo_detail
 #pragma GCC pop_options
