@@ -257,7 +257,8 @@ RangeImage range_from_rig(const std::vector<cv::Mat>& images, const Rig& rig, co
     if (im.empty()) throw InvalidInput("image " + std::to_string(k) + " is empty");
     if (im.type() != CV_8UC1) throw InvalidInput("image " + std::to_string(k) + " must be 8-bit grey");
     if (im.cols != rr.width || im.rows != rr.height)
-      throw InvalidInput("image " + std::to_string(k) + " is " + std::to_string(im.cols) + "x" + std::to_string(im.rows) +
+      throw InvalidInput("image " + std::to_string(k) + " is " + std::to_string(im.cols) + "x" +
+                         std::to_string(im.rows) +
                          ", its camera " + std::to_string(rr.width) + "x" + std::to_string(rr.height));
   }
   const std::vector<cv::Mat> rect = rr.apply(images);

@@ -184,7 +184,8 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     q.texture = texture_map(reference, q.vertical, o);
   }
   const int max_ad = o.prefilter == "sobel" ? 2 * o.prefilter_cap : 255;
-  const bool wide = static_cast<long long>(o.block_size) * o.block_size * max_ad * static_cast<long long>(pairs.size()) > 65535;
+  const bool wide =
+      static_cast<long long>(o.block_size) * o.block_size * max_ad * static_cast<long long>(pairs.size()) > 65535;
 
   // Cells: x split where a horizontal pair comes into view, y where a vertical one does.
   std::vector<int> xs{r, W - r}, ys{r, H - r};
@@ -310,7 +311,8 @@ void disparity_range_for_depth(double fb, double min_depth_mm, double max_depth_
 }
 
 std::vector<double> subpixel_histogram(const cv::Mat& disparity, int bins) {
-  if (disparity.empty() || disparity.type() != CV_32FC1) throw InvalidInput("disparity must be a non-empty float32 image");
+  if (disparity.empty() || disparity.type() != CV_32FC1)
+    throw InvalidInput("disparity must be a non-empty float32 image");
   if (bins < 1) throw InvalidInput("bins must be >= 1");
   std::vector<double> h(bins, 0.0);
   for (int y = 0; y < disparity.rows; ++y) {

@@ -22,7 +22,9 @@ inline const uint8_t* target_at(const KernelPair& p, int c, int y, int W, int H)
                     : p.tgt + static_cast<std::ptrdiff_t>(y) * p.tgt_step + (W - 1 - c + p.jmin);
 }
 
-inline uint8_t absdiff(uint8_t a, uint8_t b) { return a > b ? static_cast<uint8_t>(a - b) : static_cast<uint8_t>(b - a); }
+inline uint8_t absdiff(uint8_t a, uint8_t b) {
+  return a > b ? static_cast<uint8_t>(a - b) : static_cast<uint8_t>(b - a);
+}
 
 /// Column sums += AD(row ya) [- AD(row yb)] for NP pairs sharing one disparity axis of length D.
 template <class C, int NP, bool SUB>
@@ -254,7 +256,8 @@ void run_band_t(const KernelBand& b) {
       if (b.np == 1) update_rows<C, 1>(hs[0], ncols, c0, b.Dc, b.pairs, b.W, b.H, y, b.y0, r);
       else update_rows<C, 2>(hs[0], ncols, c0, b.Dc, b.pairs, b.W, b.H, y, b.y0, r);
     } else {
-      for (int a = 0; a < nacc; ++a) update_rows<C, 1>(hs[a], ncols, c0, b.pairs[a].D, &b.pairs[a], b.W, b.H, y, b.y0, r);
+      for (int a = 0; a < nacc; ++a)
+        update_rows<C, 1>(hs[a], ncols, c0, b.pairs[a].D, &b.pairs[a], b.W, b.H, y, b.y0, r);
     }
     float* out = b.out + y * b.out_step;
     for (int i = 0; i < n; ++i) {
@@ -279,7 +282,8 @@ void run_band_t(const KernelBand& b) {
             for (int k = 0; k < b.Dc; ++k) comb[k] += static_cast<float>(s[k]);
           } else {
             for (int k = 0; k < b.Dc; ++k)
-              comb[k] += (1.f - p.w[k]) * static_cast<float>(s[p.idx[k]]) + p.w[k] * static_cast<float>(s[p.idx[k] + 1]);
+              comb[k] += (1.f - p.w[k]) * static_cast<float>(s[p.idx[k]]) +
+                         p.w[k] * static_cast<float>(s[p.idx[k] + 1]);
           }
         }
         best = argmin_scan(comb, b.Dc);

@@ -24,7 +24,8 @@ PairDirection direction_from(const std::string& s) {
 
 /// Type/shape errors of images are InvalidInput too (the contract's typed error for bad images).
 cv::Mat image_view(const py::array& a, py::array& keep, const std::string& what) {
-  if (a.ndim() != 2) throw InvalidInput(what + " must be a 2-D grey image (H, W), got " + std::to_string(a.ndim()) + "-D");
+  if (a.ndim() != 2)
+    throw InvalidInput(what + " must be a 2-D grey image (H, W), got " + std::to_string(a.ndim()) + "-D");
   if (!py::dtype::of<uint8_t>().is(a.dtype()))
     throw InvalidInput(what + " must be uint8, got dtype " + std::string(py::str(a.dtype())));
   if (a.shape(0) == 0 || a.shape(1) == 0) throw InvalidInput(what + " is empty");
@@ -108,7 +109,8 @@ void bind_stereo(py::module_& m) {
         std::ostringstream s;
         s << "Rig(" << r.cameras.size() << " cameras, " << r.cameras[0].width << "x" << r.cameras[0].height
           << ", baselines_mm=[";
-        for (size_t k = 1; k < r.cameras.size(); ++k) s << (k > 1 ? ", " : "") << r.baseline(static_cast<int>(k)).norm();
+        for (size_t k = 1; k < r.cameras.size(); ++k)
+          s << (k > 1 ? ", " : "") << r.baseline(static_cast<int>(k)).norm();
         s << "])";
         return s.str();
       });

@@ -20,8 +20,8 @@ from .config import Config, StereoConfig
 from .errors import InvalidInputError
 from .types import Camera
 
-__all__ = ["Rig", "disparity_to_depth", "match_pair", "match_multibaseline", "range_from_trinocular", "subpixel_histogram",
-           "fraction_histogram"]
+__all__ = ["Rig", "disparity_to_depth", "fraction_histogram", "match_multibaseline", "match_pair",
+           "range_from_trinocular", "subpixel_histogram"]
 
 
 class Rig:

@@ -134,7 +134,8 @@ TEST(Stereo, VerticalPairResolvesHorizontalStripes) {
   const cv::Rect roi(40, 40, W - 50, H - 50);
   const cv::Mat h_only = match_pair(ref, horiz, 0, 24);
   EXPECT_LT(stats(h_only, d, roi).valid, 0.05);  // texture check: no x-derivative, no depth
-  const cv::Mat tri = match_multibaseline(ref, {{horiz, PairDirection::Horizontal, 1.0}, {vert, PairDirection::Vertical, 1.0}}, 0, 24);
+  const std::vector<StereoPair> pairs{{horiz, PairDirection::Horizontal, 1.0}, {vert, PairDirection::Vertical, 1.0}};
+  const cv::Mat tri = match_multibaseline(ref, pairs, 0, 24);
   const Stats s = stats(tri, d, roi);
   EXPECT_GT(s.valid, 0.9);
   EXPECT_NEAR(s.median, d, 0.1);

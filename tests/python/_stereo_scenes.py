@@ -80,7 +80,8 @@ def render(cameras: list[ev.Camera], radius: float = 37.5, axis_z: float = 10.0,
                 with np.errstate(divide="ignore", invalid="ignore"):
                     t = (xc - c[0]) / d[..., 0]
                 p = c + t[..., None] * d
-                ok = (t > 0) & (p[..., 1] ** 2 + (p[..., 2] - axis_z) ** 2 <= radius ** 2) & (p[..., 2] >= 0) & (t < t_best)
+                inside = p[..., 1] ** 2 + (p[..., 2] - axis_z) ** 2 <= radius ** 2
+                ok = (t > 0) & inside & (p[..., 2] >= 0) & (t < t_best)
                 t_best[ok] = t[ok]
                 val[ok] = cap(p[..., 1][ok], p[..., 2][ok])
                 obj[ok] = 1

@@ -104,8 +104,8 @@ def test_trinocular_depth_on_textured_shell(textured_scene):
     assert cover > 0.85 and med < 0.8 and bad1 < 0.04 and med_soil < 0.5, (cover, med, bad1, med_soil)
     # A 9 x 9 window on raw intensities meets the 0.5 mm / 2 % on the shell.
     cfg = ev.Config(stereo={"block_size": 9, "prefilter": "none"})
-    cover, med, bad1, _ = _shell_stats(ev.stereo.range_from_trinocular(images, ev.stereo.Rig.from_cameras(cams), cfg)[0],
-                                       depth, label)
+    z9, _ = ev.stereo.range_from_trinocular(images, ev.stereo.Rig.from_cameras(cams), cfg)
+    cover, med, bad1, _ = _shell_stats(z9, depth, label)
     assert cover > 0.9 and med <= 0.5 and bad1 <= 0.02, (cover, med, bad1)
 
 
