@@ -9,11 +9,12 @@ import numpy as np
 import excavision as ev
 
 
-def paper_trinocular(baseline_mm: float = 100.0) -> list[ev.Camera]:
+def paper_trinocular(baseline_mm: float = 100.0, vertical_mm: float | None = None) -> list[ev.Camera]:
     """Reference camera of the paper rig plus +x (horizontal) and +y (vertical) image offsets."""
     cam = ev.Camera.paper_rig()
+    bv = baseline_mm if vertical_mm is None else vertical_mm
     return [cam] + [ev.Camera(cam.K, cam.width, cam.height, cam.R_w2c, cam.t_w2c - np.asarray(o))
-                    for o in ([baseline_mm, 0.0, 0.0], [0.0, baseline_mm, 0.0])]
+                    for o in ([baseline_mm, 0.0, 0.0], [0.0, bv, 0.0])]
 
 
 class Texture:

@@ -146,6 +146,22 @@ def test_rotated_rig_is_rectified(textured_scene):
     assert cover > 0.8 and med < 0.9 and bad1 < 0.06 and med_soil < 0.6, (cover, med, bad1, med_soil)
 
 
+def test_unequal_baselines_share_one_inverse_depth_axis(textured_scene):
+    # Vertical baseline 70 mm, horizontal 100 mm: the vertical pair's costs are resampled onto the
+    # horizontal pair's disparity axis before the sum (Okutomi & Kanade's inverse-depth axis).
+    _, _, depth, label = textured_scene
+    cams = paper_trinocular(100.0, 70.0)
+    images, _, _ = render(cams)
+    z, _ = ev.stereo.range_from_trinocular(images, cams)
+    cover, med, bad1, med_soil = _shell_stats(z, depth, label)
+    assert cover > 0.85 and med < 0.8 and bad1 < 0.04 and med_soil < 0.5, (cover, med, bad1, med_soil)
+    # Near the left border only the vertical pair sees the point: depth still comes out.
+    left_strip = (slice(150, 400), slice(20, 120))
+    strip_ok = np.isfinite(z[left_strip])
+    assert strip_ok.mean() > 0.8
+    assert np.median(np.abs(z[left_strip][strip_ok] - depth[left_strip][strip_ok])) < 1.0
+
+
 # ------------------------------------------------------------------ sub-pixel
 def test_equiangular_does_not_pixel_lock_and_parabola_does():
     # A slanted textured plane, binocular: disparity 20 -> 36 across the image, rendered exactly.
