@@ -172,8 +172,21 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         q.w[k] = static_cast<float>(j - i0);
       }
     }
+  }
+  int threads = o.threads;
+#ifdef _OPENMP
+  if (threads == 0) threads = omp_get_max_threads();
+#else
+  threads = 1;
+#endif
+  // Per-pair images (prefilter, linearised target, texture): independent, so one thread per pair.
+  // All input checks are done above: nothing in this region throws on valid input.
+  const int npairs = static_cast<int>(pairs.size());
+#pragma omp parallel for num_threads(std::min(threads, npairs)) schedule(static)
+  for (int p = 0; p < npairs; ++p) {
+    PairPrep& q = prep[p];
     q.ref = prefiltered(reference, q.vertical, o);
-    const cv::Mat t = prefiltered(sp.target, q.vertical, o);
+    const cv::Mat t = prefiltered(pairs[p].target, q.vertical, o);
     if (q.vertical) {
       cv::Mat tt;
       cv::transpose(t, tt);
@@ -203,12 +216,6 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   tidy(ys, r, H - r);
 
   cv::Mat out(H, W, CV_32FC1, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
-  int threads = o.threads;
-#ifdef _OPENMP
-  if (threads == 0) threads = omp_get_max_threads();
-#else
-  threads = 1;
-#endif
   std::vector<KernelBand> tasks;
   for (std::size_t iy = 0; iy + 1 < ys.size(); ++iy) {
     for (std::size_t ix = 0; ix + 1 < xs.size(); ++ix) {
