@@ -23,6 +23,7 @@ from . import io
 from ._core import Cylinder, fit_cylinder
 from . import sim
 from .identify import Result, identify
+from . import stereo
 
 __version__: str = _core.__version__
 
@@ -45,4 +46,5 @@ __all__ = [
     "identify",
     "io",
     "sim",
+    "stereo",
 ]

@@ -8,6 +8,8 @@
 #include "excavision/io.hpp"
 #include "excavision/pose.hpp"
 #include "excavision/render.hpp"
+#include "excavision/rig.hpp"
+#include "excavision/stereo.hpp"
 #include "excavision/types.hpp"
 
 namespace excavision {
