@@ -20,6 +20,8 @@ from .types import Camera, Pose, BodyOfRevolution, Detection, axis_angles, axis_
 from .config import Config
 from .catalog import Catalog
 from . import io
+from . import segment as segmentation
+from .segment import segment, watershed
 
 __version__: str = _core.__version__
 
@@ -37,4 +39,7 @@ __all__ = [
     "axis_angles",
     "axis_from_angles",
     "io",
+    "segment",
+    "segmentation",
+    "watershed",
 ]

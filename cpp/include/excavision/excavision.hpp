@@ -3,10 +3,15 @@
 #include "excavision/body_of_revolution.hpp"
 #include "excavision/camera.hpp"
 #include "excavision/config.hpp"
+#include "excavision/dynamic_watershed.hpp"
 #include "excavision/errors.hpp"
 #include "excavision/io.hpp"
 #include "excavision/pose.hpp"
+#include "excavision/roi.hpp"
+#include "excavision/seeds.hpp"
+#include "excavision/segment.hpp"
 #include "excavision/types.hpp"
+#include "excavision/watershed.hpp"
 
 namespace excavision {
 /// Library version, "MAJOR.MINOR.PATCH".

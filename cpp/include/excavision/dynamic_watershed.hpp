@@ -1,0 +1,47 @@
+// The paper's dynamic-threshold watershed (Section 4.3 (2)) on a float depth image in mm.
+//
+// Convention (documented in /work/shared/DESIGN.md): altitude = distance from the camera, i.e. the
+// range image inverted. Read literally ("brightness is the altitude", bright = near), a seed on an
+// object would roll down onto the soil; with altitude = distance the seed descends to the nearest
+// point of its object, the water level is a distance threshold raised one level step (1 mm) at a
+// time, the region is the connected set of pixels below the level that holds the seed, and the
+// growth stops when one step adds >= max_area_step_px pixels -- which happens when the water
+// reaches the soil around the object.
+#pragma once
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "excavision/config.hpp"
+
+namespace excavision {
+
+struct DynamicWatershedResult {
+  cv::Mat labels;                    ///< CV_32S, after open/close, labelling and the area filter
+  cv::Mat grown;                     ///< CV_32S, region k = seed k (1-based) before smoothing
+  std::vector<cv::Point> minima;     ///< per seed: where the descent from the seed ended
+  std::vector<bool> kept;            ///< per seed: false when it was dropped (see below)
+  std::vector<double> level_mm;      ///< per seed: the water level (exclusive) its region stopped at
+  std::vector<int> grown_area_px;    ///< per seed: pixels of its region before smoothing
+};
+
+/// Paper 4.3 (2). `depth_mm` is CV_32FC1, NaN = invalid (never labelled). `seeds` are pixel
+/// positions on valid pixels. Uses cfg.level_step_mm, max_area_step_px, connectivity,
+/// smoothing_radius_px and min_region_area_px.
+///
+/// All seeds are grown in one pass over a component tree of the lower level sets of the depth
+/// quantised to level_step_mm (anchored at the image's nearest valid depth). A region never
+/// merges with another seed's region: its growth stops one level before it would. Seeds whose
+/// descent ends in the same component as another seed's are duplicates (kept = false); so is a
+/// seed whose starting component already holds another seed's minimum (it sits on a saddle).
+/// Throws InvalidInput on bad types, seeds outside the image or on NaN, or when the depth range
+/// needs more than 2^24 levels.
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg);
+
+/// The post-processing the paper applies after growing: per region a morphological opening then
+/// closing with a disc of `smoothing_radius_px` (0 = none), never onto invalid pixels; then each
+/// connected piece of each region is a label and pieces under `min_region_area_px` are dropped.
+/// Labels are renumbered 1..K by region and then raster order. `valid` is CV_8U (non-zero valid).
+cv::Mat smooth_and_filter_regions(const cv::Mat& regions, const cv::Mat& valid, const SegmentConfig& cfg);
+
+}  // namespace excavision

@@ -1,0 +1,36 @@
+// Paper Section 4.3 (1): seeds from the histogram of the range image. The objects stand out of
+// the soil, so the nearest part of the depth histogram is mostly object: threshold it to keep
+// the nearest `nearest_fraction` of the valid pixels, label the binary image, and take the centre
+// of gravity of every component larger than `min_seed_area_px` as a seed.
+#pragma once
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "excavision/config.hpp"
+
+namespace excavision {
+
+struct SeedResult {
+  cv::Mat histogram;              ///< CV_32S 1 x B: valid pixels per depth bin
+  double histogram_origin_mm = 0; ///< lower edge of bin 0 (the nearest valid depth)
+  double bin_width_mm = 0;        ///< = level_step_mm
+  double threshold_mm = 0;        ///< binary = valid depth < threshold_mm (upper edge of a bin)
+  double kept_fraction = 0;       ///< fraction of the valid pixels that the threshold keeps
+  cv::Mat binary;                 ///< CV_8U, 255 = near pixel
+  cv::Mat components;             ///< CV_32S connected components of `binary` (OpenCV labels)
+  std::vector<int> component_area_px;   ///< per component label (index 0 = background)
+  std::vector<int> seed_component;      ///< component label of each seed
+  std::vector<cv::Point2d> centroids;   ///< centre of gravity of each seed's component
+  std::vector<cv::Point> seeds;         ///< the seed pixel: the centroid, moved onto the component
+};
+
+/// Paper 4.3 (1) on `depth_mm` (CV_32FC1, NaN = invalid). Uses cfg.nearest_fraction,
+/// min_seed_area_px (strictly larger components give seeds), level_step_mm (histogram bin) and
+/// connectivity. The threshold is the upper edge of the first bin at which the cumulative count
+/// reaches nearest_fraction of the valid pixels, so at least that fraction is kept.
+/// All-NaN input gives an empty histogram, threshold NaN and no seeds. When the centroid of a
+/// component does not lie on it (a curved or ring-shaped component) the seed is the component's
+/// pixel nearest to the centroid, so that every seed lies on valid depth.
+SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg);
+
+}  // namespace excavision

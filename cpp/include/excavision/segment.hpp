@@ -1,0 +1,22 @@
+// Segmentation stage (paper Section 4.3): ROI -> histogram seeds -> region growing -> labels.
+#pragma once
+#include <opencv2/core.hpp>
+
+#include "excavision/config.hpp"
+#include "excavision/roi.hpp"
+
+namespace excavision {
+
+/// One label per object: CV_32S, 0 = background / invalid, 1..K objects.
+///
+/// cfg.method "paper": ROI, seeds (4.3 (1)), dynamic-threshold watershed (4.3 (2)), smoothing,
+/// labelling, area filter. "markers": the same seeds, but every seed's component is a marker of a
+/// Vincent-Soille flood of the depth itself (altitude = distance, as in "paper"), with one more
+/// marker for the background: the valid pixels at or beyond the histogram's mode (the soil) and
+/// beyond the seed threshold; the background label is dropped and the same smoothing, labelling
+/// and area filter follow. NaN pixels are never labelled.
+/// Throws InvalidInput on invalid depth (see validate_depth), config or ROI. All-NaN or constant
+/// depth gives a defined result (no object when there is nothing nearer than the rest).
+cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfig(), const Roi& roi = Roi());
+
+}  // namespace excavision

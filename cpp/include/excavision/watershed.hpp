@@ -1,0 +1,31 @@
+// Marker-based immersion watershed (Vincent & Soille 1991, reference [5] of the paper) with the
+// semantics of scikit-image's `segmentation.watershed`, so that the two can be compared pixel
+// for pixel: int labels, 0 = unlabelled, markers or (by default) the regional minima, 4- or
+// 8-connectivity, a mask, optional one-pixel watershed lines, float and integer images.
+#pragma once
+#include <opencv2/core.hpp>
+
+namespace excavision {
+
+/// Flood `image` from `markers`.
+///
+/// - `image`: single channel, any of CV_8U/8S/16U/16S/32S/32F/64F; values inside the mask must be
+///   finite. It is read as float64 (as scikit-image does).
+/// - `markers`: CV_32S of the same size, non-zero = marker label; empty = the regional minima of
+///   `image` (plateaus strictly lower than all their neighbours, computed on the whole image and
+///   then restricted to the mask), labelled 1..K in raster order.
+/// - `mask`: CV_8U of the same size, non-zero = pixel may be labelled; empty = every pixel.
+/// - `connectivity`: 1 (4-neighbourhood) or 2 (8-neighbourhood).
+/// - `watershed_line`: pixels that touch two different labels when they are reached stay 0.
+///
+/// Returns CV_32S labels. Ties (plateaus) are settled by the time of entry into the queue, which
+/// splits a plateau by geodesic distance to the competing markers and is fully deterministic.
+/// Throws InvalidInput on a bad type, size, connectivity or a non-finite value inside the mask.
+cv::Mat watershed(const cv::Mat& image, const cv::Mat& markers = cv::Mat(), const cv::Mat& mask = cv::Mat(),
+                  int connectivity = 1, bool watershed_line = false);
+
+/// The default markers of `watershed`: regional minima of `image` restricted to `mask`, labelled
+/// 1..K in raster order of their first pixel (scikit-image `local_minima` + `label`). CV_32S.
+cv::Mat regional_minima_markers(const cv::Mat& image, const cv::Mat& mask = cv::Mat(), int connectivity = 1);
+
+}  // namespace excavision

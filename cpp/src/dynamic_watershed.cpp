@@ -1,0 +1,274 @@
+// Paper Section 4.3 (2): the dynamic-threshold watershed, as a component tree.
+//
+// Raising a water level (a distance threshold) one step at a time and following the connected
+// set below the level that holds a seed visits exactly the nodes of the component tree of the
+// lower level sets {depth < level} on the path from the seed's minimum to the root. So the tree is
+// built once (union-find over the pixels sorted by level with a counting sort, Berger et al. 2007,
+// "Effective component tree computation"), and every seed then climbs its own path until one step
+// adds >= max_area_step_px pixels (an MSER-like area-stability rule) or the next node would hold
+// another seed's minimum (regions do not merge). No level is rescanned: O(N alpha(N)) in all.
+#include "excavision/dynamic_watershed.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <cstdint>
+#include <map>
+#include <string>
+
+#include "excavision/errors.hpp"
+
+namespace excavision {
+namespace {
+
+constexpr int64_t kMaxLevels = int64_t{1} << 24;
+// 4-neighbours first, then the diagonals: the order only fixes ties in the steepest descent.
+constexpr int kDx[8] = {1, -1, 0, 0, 1, -1, 1, -1};
+constexpr int kDy[8] = {0, 0, 1, -1, 1, -1, -1, 1};
+
+void check_config(const SegmentConfig& cfg) {
+  if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
+    throw InvalidInput("segment.level_step_mm must be finite and > 0");
+  if (cfg.max_area_step_px < 1) throw InvalidInput("segment.max_area_step_px must be >= 1");
+  if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
+  if (cfg.smoothing_radius_px < 0) throw InvalidInput("segment.smoothing_radius_px must be >= 0");
+  if (cfg.min_region_area_px < 1) throw InvalidInput("segment.min_region_area_px must be >= 1");
+}
+
+inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
+  while (zpar[p] != p) {
+    zpar[p] = zpar[zpar[p]];  // path halving
+    p = zpar[p];
+  }
+  return p;
+}
+
+}  // namespace
+
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg) {
+  if (depth.empty() || depth.type() != CV_32FC1)
+    throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  check_config(cfg);
+  const int rows = depth.rows, cols = depth.cols;
+  if (static_cast<int64_t>(rows) * cols > INT32_MAX) throw InvalidInput("dynamic_watershed: image too large");
+  const int n = rows * cols;
+  cv::Mat d = depth.isContinuous() ? depth : depth.clone();
+  const float* z = d.ptr<float>(0);
+
+  DynamicWatershedResult res;
+  res.grown = cv::Mat(rows, cols, CV_32S, cv::Scalar(0));
+  res.minima = seeds;
+  res.kept.assign(seeds.size(), false);
+  res.level_mm.assign(seeds.size(), std::nan(""));
+  res.grown_area_px.assign(seeds.size(), 0);
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    const cv::Point s = seeds[k];
+    if (s.x < 0 || s.y < 0 || s.x >= cols || s.y >= rows)
+      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
+                         ", y=" + std::to_string(s.y) + ") is outside the image");
+    if (!std::isfinite(z[s.y * cols + s.x]))
+      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
+                         ", y=" + std::to_string(s.y) + ") is on an invalid (NaN) depth pixel");
+  }
+
+  float dmin = INFINITY, dmax = -INFINITY;
+  int n_valid = 0;
+  for (int i = 0; i < n; ++i) {
+    if (!std::isfinite(z[i])) continue;
+    ++n_valid;
+    dmin = std::min(dmin, z[i]);
+    dmax = std::max(dmax, z[i]);
+  }
+  cv::Mat valid(rows, cols, CV_8U, cv::Scalar(0));
+  if (n_valid == 0) {
+    res.labels = res.grown.clone();
+    return res;
+  }
+  for (int i = 0; i < n; ++i) valid.data[i] = std::isfinite(z[i]) ? 1 : 0;
+  const double step = cfg.level_step_mm;
+  const double span = (static_cast<double>(dmax) - dmin) / step;
+  if (span >= static_cast<double>(kMaxLevels))
+    throw InvalidInput("dynamic_watershed: depth range " + std::to_string(dmax - dmin) + " mm / level_step_mm " +
+                       std::to_string(step) + " needs more than 2^24 levels");
+  const int32_t n_levels = static_cast<int32_t>(span) + 1;
+
+  // Levels, and the valid pixels sorted by level (counting sort, stable in raster order).
+  std::vector<int32_t> level(n, -1), order(n_valid);
+  {
+    std::vector<int32_t> start(static_cast<size_t>(n_levels) + 1, 0);
+    for (int i = 0; i < n; ++i) {
+      if (!valid.data[i]) continue;
+      const int32_t l = std::min<int32_t>(n_levels - 1, static_cast<int32_t>((z[i] - dmin) / step));
+      level[i] = l;
+      ++start[l + 1];
+    }
+    for (int32_t l = 0; l < n_levels; ++l) start[l + 1] += start[l];
+    for (int i = 0; i < n; ++i)
+      if (level[i] >= 0) order[start[level[i]]++] = i;
+  }
+
+  const int nn = cfg.connectivity == 8 ? 8 : 4;
+  // Union-find: `parent` keeps the tree (a parent is always processed later), `zpar` is the
+  // compressed forest used only to find the current root of a neighbour's component.
+  std::vector<int32_t> parent(n, -1), zpar(n, -1), area(n, 0);
+  for (int32_t p : order) {
+    parent[p] = p;
+    zpar[p] = p;
+    const int y = p / cols, x = p % cols;
+    for (int k = 0; k < nn; ++k) {
+      const int yy = y + kDy[k], xx = x + kDx[k];
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t q = yy * cols + xx;
+      if (parent[q] < 0) continue;  // invalid or not yet flooded
+      const int32_t r = find_root(zpar, q);
+      if (r != p) {
+        parent[r] = p;
+        zpar[r] = p;
+      }
+    }
+  }
+  for (int32_t p : order) {
+    ++area[p];
+    if (parent[p] != p) area[parent[p]] += area[p];
+  }
+  // Canonical form: every pixel points to the representative of its node (the last pixel of its
+  // level flooded in that component), and a representative to its parent node.
+  for (int i = n_valid - 1; i >= 0; --i) {
+    const int32_t p = order[i], q = parent[p];
+    if (level[parent[q]] == level[q]) parent[p] = parent[q];
+  }
+  auto is_node = [&](int32_t p) { return parent[p] == p || level[parent[p]] != level[p]; };
+  auto node_of = [&](int32_t p) { return is_node(p) ? p : parent[p]; };
+
+  // Paper: "descend to the local minimum" -- steepest descent in distance from the seed.
+  std::vector<int32_t> start(seeds.size(), -1);
+  std::map<int32_t, size_t> first_at;
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    int32_t p = seeds[k].y * cols + seeds[k].x;
+    while (true) {
+      const int y = p / cols, x = p % cols;
+      int32_t best = p;
+      for (int j = 0; j < nn; ++j) {
+        const int yy = y + kDy[j], xx = x + kDx[j];
+        if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+        const int32_t q = yy * cols + xx;
+        if (valid.data[q] && z[q] < z[best]) best = q;
+      }
+      if (best == p) break;
+      p = best;
+    }
+    res.minima[k] = cv::Point(p % cols, p / cols);
+    start[k] = node_of(p);
+    if (first_at.emplace(start[k], k).second) res.kept[k] = true;  // else: same component as an earlier seed
+  }
+
+  // How many seed minima each node holds (children are processed before their parents).
+  std::vector<int32_t> held(n, 0);
+  auto count_held = [&]() {
+    std::fill(held.begin(), held.end(), 0);
+    for (size_t k = 0; k < seeds.size(); ++k)
+      if (res.kept[k]) held[start[k]] = 1;
+    for (int32_t p : order)
+      if (is_node(p) && parent[p] != p) held[parent[p]] += held[p];
+  };
+  count_held();
+  for (size_t k = 0; k < seeds.size(); ++k)
+    if (res.kept[k] && held[start[k]] > 1) res.kept[k] = false;  // starts on a saddle above other minima
+  count_held();
+
+  // Climb: raise the level while one step adds < max_area_step_px and no other seed is reached.
+  std::vector<int32_t> label(n, 0);
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    if (!res.kept[k]) continue;
+    int32_t node = start[k];
+    while (true) {
+      const int32_t up = parent[node];
+      if (up == node) break;                                      // the whole connected valid set
+      if (held[up] > 1) break;                                    // regions do not merge
+      if (area[up] - area[node] >= cfg.max_area_step_px) break;   // the water reached the soil
+      node = up;
+    }
+    label[node] = static_cast<int32_t>(k) + 1;
+    res.level_mm[k] = dmin + (level[node] + 1) * step;
+    res.grown_area_px[k] = area[node];
+  }
+  // Every node below a region's top node belongs to it (parents are visited before children).
+  for (int i = n_valid - 1; i >= 0; --i) {
+    const int32_t p = order[i];
+    if (is_node(p) && label[p] == 0 && parent[p] != p) label[p] = label[parent[p]];
+  }
+  int32_t* g = res.grown.ptr<int32_t>(0);
+  for (int32_t p : order) g[p] = label[node_of(p)];
+
+  res.labels = smooth_and_filter_regions(res.grown, valid, cfg);
+  return res;
+}
+
+cv::Mat smooth_and_filter_regions(const cv::Mat& regions, const cv::Mat& valid, const SegmentConfig& cfg) {
+  check_config(cfg);
+  if (regions.empty() || regions.type() != CV_32SC1)
+    throw InvalidInput("smooth_and_filter_regions: regions must be a non-empty CV_32SC1 image");
+  if (valid.size() != regions.size() || valid.type() != CV_8UC1)
+    throw InvalidInput("smooth_and_filter_regions: valid must be CV_8UC1 of the same size as regions");
+  const cv::Rect image_rect(0, 0, regions.cols, regions.rows);
+  std::map<int32_t, cv::Rect> boxes;
+  for (int y = 0; y < regions.rows; ++y) {
+    const int32_t* r = regions.ptr<int32_t>(y);
+    for (int x = 0; x < regions.cols; ++x) {
+      if (r[x] <= 0) continue;
+      auto it = boxes.find(r[x]);
+      if (it == boxes.end()) boxes.emplace(r[x], cv::Rect(x, y, 1, 1));
+      else it->second |= cv::Rect(x, y, 1, 1);
+    }
+  }
+  cv::Mat work = regions.clone();
+  work.setTo(0, regions < 0);
+  const int rad = cfg.smoothing_radius_px;
+  const int pad = 2 * rad + 1;
+  if (rad > 0) {
+    // Opening removes spurs and one-pixel bridges, closing fills notches (paper 4.3 (2): the
+    // regions are smoothed before labelling). Closing never takes a pixel of another region.
+    const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
+    for (auto& [k, box] : boxes) {
+      box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & image_rect;
+      cv::Mat w = work(box);
+      cv::Mat m = (w == k), sm;
+      cv::morphologyEx(m, sm, cv::MORPH_OPEN, disc);
+      cv::morphologyEx(sm, sm, cv::MORPH_CLOSE, disc);
+      const cv::Mat v = valid(box);
+      for (int y = 0; y < w.rows; ++y) {
+        int32_t* wr = w.ptr<int32_t>(y);
+        const uint8_t* sr = sm.ptr<uint8_t>(y);
+        const uint8_t* vr = v.ptr<uint8_t>(y);
+        for (int x = 0; x < w.cols; ++x) {
+          if (wr[x] == k && !sr[x]) wr[x] = 0;
+          else if (sr[x] && wr[x] == 0 && vr[x]) wr[x] = k;
+        }
+      }
+    }
+  }
+  // Labelling and the area filter: each connected piece of a region is its own label.
+  cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
+  int32_t next = 0;
+  const int conn = cfg.connectivity == 8 ? 8 : 4;
+  for (const auto& [k, box_in] : boxes) {
+    const cv::Rect box = rad > 0 ? box_in : (box_in & image_rect);
+    const cv::Mat m = (work(box) == k);
+    cv::Mat cc, stats, centroids;
+    const int nc = cv::connectedComponentsWithStats(m, cc, stats, centroids, conn, CV_32S);
+    std::vector<int32_t> new_label(nc, 0);
+    for (int c = 1; c < nc; ++c)
+      if (stats.at<int>(c, cv::CC_STAT_AREA) >= cfg.min_region_area_px) new_label[c] = ++next;
+    cv::Mat o = out(box);
+    for (int y = 0; y < box.height; ++y) {
+      const int32_t* cr = cc.ptr<int32_t>(y);
+      int32_t* orow = o.ptr<int32_t>(y);
+      for (int x = 0; x < box.width; ++x)
+        if (cr[x] > 0 && new_label[cr[x]]) orow[x] = new_label[cr[x]];
+    }
+  }
+  return out;
+}
+
+}  // namespace excavision

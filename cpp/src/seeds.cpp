@@ -1,0 +1,114 @@
+// Paper Section 4.3 (1): histogram threshold, binary image, labelling, centres of gravity.
+// OpenCV does the labelling (connectedComponentsWithStats): it is exactly the paper's step.
+#include "excavision/seeds.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+
+#include "excavision/errors.hpp"
+
+namespace excavision {
+
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
+  if (depth.empty() || depth.type() != CV_32FC1)
+    throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
+    throw InvalidInput("segment.nearest_fraction must be in (0, 1]");
+  if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
+    throw InvalidInput("segment.level_step_mm must be finite and > 0");
+  if (cfg.min_seed_area_px < 1) throw InvalidInput("segment.min_seed_area_px must be >= 1");
+  if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
+
+  SeedResult r;
+  r.bin_width_mm = cfg.level_step_mm;
+  r.binary = cv::Mat(depth.size(), CV_8U, cv::Scalar(0));
+  float dmin = INFINITY, dmax = -INFINITY;
+  int64_t n_valid = 0;
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* row = depth.ptr<float>(y);
+    for (int x = 0; x < depth.cols; ++x) {
+      if (!std::isfinite(row[x])) continue;
+      ++n_valid;
+      dmin = std::min(dmin, row[x]);
+      dmax = std::max(dmax, row[x]);
+    }
+  }
+  if (n_valid == 0) {
+    r.histogram = cv::Mat(1, 0, CV_32S);
+    r.histogram_origin_mm = r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
+    r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+    r.component_area_px = {static_cast<int>(depth.total())};
+    return r;
+  }
+  const double step = cfg.level_step_mm;
+  const double span = (static_cast<double>(dmax) - dmin) / step;
+  if (span >= double(1 << 24))
+    throw InvalidInput("find_seeds: depth range / level_step_mm needs more than 2^24 histogram bins");
+  const int bins = static_cast<int>(span) + 1;
+  r.histogram_origin_mm = dmin;
+  r.histogram = cv::Mat(1, bins, CV_32S, cv::Scalar(0));
+  int32_t* h = r.histogram.ptr<int32_t>(0);
+  auto bin_of = [&](float z) { return std::min(bins - 1, static_cast<int>((z - dmin) / step)); };
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* row = depth.ptr<float>(y);
+    for (int x = 0; x < depth.cols; ++x)
+      if (std::isfinite(row[x])) ++h[bin_of(row[x])];
+  }
+  const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
+  int last = 0;
+  int64_t cum = 0;
+  for (; last < bins; ++last) {
+    cum += h[last];
+    if (static_cast<double>(cum) >= wanted - 1e-9) break;
+  }
+  last = std::min(last, bins - 1);
+  r.threshold_mm = dmin + (last + 1) * step;
+  r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* row = depth.ptr<float>(y);
+    uint8_t* b = r.binary.ptr<uint8_t>(y);
+    for (int x = 0; x < depth.cols; ++x)
+      if (std::isfinite(row[x]) && bin_of(row[x]) <= last) b[x] = 255;
+  }
+
+  cv::Mat stats, centroids;
+  const int nc = cv::connectedComponentsWithStats(r.binary, r.components, stats, centroids,
+                                                  cfg.connectivity, CV_32S);
+  r.component_area_px.resize(nc);
+  for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
+  for (int c = 1; c < nc; ++c) {
+    if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
+    const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));
+    cv::Point s(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));
+    s.x = std::clamp(s.x, 0, depth.cols - 1);
+    s.y = std::clamp(s.y, 0, depth.rows - 1);
+    if (r.components.at<int32_t>(s) != c) {
+      // The centre of gravity is off the component: take its nearest pixel (raster order on ties).
+      const cv::Rect box(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
+                         stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
+      double best = INFINITY;
+      for (int y = box.y; y < box.y + box.height; ++y) {
+        const int32_t* cr = r.components.ptr<int32_t>(y);
+        for (int x = box.x; x < box.x + box.width; ++x) {
+          if (cr[x] != c) continue;
+          const double d2 = (x - g.x) * (x - g.x) + (y - g.y) * (y - g.y);
+          if (d2 < best) {
+            best = d2;
+            s = cv::Point(x, y);
+          }
+        }
+      }
+    }
+    r.seed_component.push_back(c);
+    r.centroids.push_back(g);
+    r.seeds.push_back(s);
+  }
+  return r;
+}
+
+}  // namespace excavision

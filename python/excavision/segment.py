@@ -1,0 +1,159 @@
+"""Segmentation, paper Section 4.3: ROI, histogram seeds, the dynamic-threshold watershed and a
+Vincent-Soille watershed with scikit-image semantics. All loops run in the native core.
+
+Convention (DESIGN.md, "Reading the paper's watershed"): altitude = distance from the camera. A seed
+descends to the nearest point of its object, the water level is a distance threshold raised by
+`level_step_mm`, and a region stops growing when one step adds >= `max_area_step_px` pixels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from . import _core
+from .config import Config, SegmentConfig
+from .errors import InvalidInputError
+
+__all__ = ["Seeds", "Roi", "roi_mask", "seeds", "dynamic_watershed", "segment", "watershed", "regional_minima"]
+
+Roi = _core.segment.Roi
+RoiLike = "None | Roi | tuple[int, int, int, int] | np.ndarray"
+
+
+@dataclass(frozen=True)
+class Seeds:
+    """Intermediate products of paper 4.3 (1), for figures and tests."""
+
+    histogram: np.ndarray          # (B,) int32 valid pixels per depth bin
+    histogram_origin_mm: float     # lower edge of bin 0
+    bin_width_mm: float
+    threshold_mm: float            # binary = depth < threshold_mm
+    kept_fraction: float           # share of valid pixels the threshold keeps (>= nearest_fraction)
+    binary: np.ndarray             # (H, W) uint8, 255 = near
+    components: np.ndarray         # (H, W) int32 connected components of `binary`
+    component_area_px: np.ndarray  # (C,) int32, index 0 = background
+    seed_component: np.ndarray     # (K,) int32 component of each seed
+    centroids: np.ndarray          # (K, 2) float64 centre of gravity (x, y) of each seed's component
+    points: np.ndarray             # (K, 2) int32 seed pixels (x, y), on the component
+
+
+def _native_segment_config(config: Config | SegmentConfig | None) -> "_core.SegmentConfig":
+    if config is None:
+        config = SegmentConfig()
+    elif isinstance(config, Config):
+        config = config.segment
+    elif not isinstance(config, SegmentConfig):
+        raise InvalidInputError(f"config must be a Config or SegmentConfig, got {type(config).__name__}")
+    native = _core.SegmentConfig()
+    for key, value in config.model_dump().items():
+        setattr(native, key, value)
+    return native
+
+
+def _as_roi(roi) -> "_core.segment.Roi":
+    if roi is None:
+        return Roi()
+    if isinstance(roi, Roi):
+        return roi
+    arr = np.asarray(roi)
+    if arr.ndim == 1 and arr.shape[0] == 4:
+        x, y, w, h = (int(v) for v in arr)
+        return Roi.rectangle(x, y, w, h)
+    if arr.ndim == 2 and arr.shape[1] == 2:
+        return Roi.polygon(np.ascontiguousarray(np.rint(arr), dtype=np.int32))
+    raise InvalidInputError("roi must be None, a Roi, (x, y, width, height) or an (N, 2) polygon of (x, y) pixels")
+
+
+def roi_mask(shape: Sequence[int], roi) -> np.ndarray:
+    """(H, W) bool: True inside the ROI (the part of the image that is segmented)."""
+    h, w = (int(v) for v in shape[:2])
+    return _core.segment.roi_mask(h, w, _as_roi(roi)).astype(bool)
+
+
+def _depth(depth_mm) -> np.ndarray:
+    d = np.asarray(depth_mm)
+    if d.ndim != 2:
+        raise InvalidInputError(f"depth_mm must be a 2-D (H, W) array, got shape {d.shape}")
+    if d.dtype.kind != "f":
+        raise InvalidInputError(f"depth_mm must be floating point (mm, NaN invalid), got {d.dtype}")
+    return d
+
+
+def seeds(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> Seeds:
+    """Paper 4.3 (1): histogram threshold keeping the nearest fraction, binary image, connected
+    components, centres of gravity of the components larger than `min_seed_area_px`."""
+    d = _depth(depth_mm)
+    _core.validate_depth(d)
+    r = _as_roi(roi)
+    if r.kind != "none":
+        d = np.where(roi_mask(d.shape, r), d, np.nan).astype(np.float32)
+    out = _core.segment.find_seeds(d, _native_segment_config(config))
+    points = out.pop("seeds")
+    return Seeds(points=points, **out)
+
+
+def dynamic_watershed(depth_mm: np.ndarray, seed_points: np.ndarray,
+                      config: Config | SegmentConfig | None = None) -> dict:
+    """Paper 4.3 (2) from given seed pixels (K, 2) of (x, y). Returns a dict: `labels` (final),
+    `grown` (region k = seed k before smoothing), `minima`, `kept`, `level_mm`, `grown_area_px`."""
+    d = _depth(depth_mm)
+    pts = np.asarray(seed_points, dtype=np.int64).reshape(-1, 2)
+    return _core.segment.dynamic_watershed(d, pts.astype(np.int32), _native_segment_config(config))
+
+
+def segment(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> np.ndarray:
+    """Labels (H, W) int32, 0 = background/invalid: ROI -> seeds -> `config.segment.method`
+    ("paper": dynamic-threshold watershed; "markers": seeds + Vincent-Soille on the depth)."""
+    d = _depth(depth_mm)
+    return _core.segment.segment(d, _native_segment_config(config), _as_roi(roi))
+
+
+def _image_2d(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise InvalidInputError(f"image must be 2-D, got shape {img.shape}")
+    if img.dtype.kind not in "biuf":
+        raise InvalidInputError(f"image must be a real numeric array, got dtype {img.dtype}")
+    return np.ascontiguousarray(img, dtype=np.float64)  # scikit-image floods float64 as well
+
+
+def _mask_2d(mask, shape) -> np.ndarray | None:
+    if mask is None:
+        return None
+    m = np.asarray(mask)
+    if m.shape != shape:
+        raise InvalidInputError(f"mask (shape {m.shape}) must have the same shape as image (shape {shape})")
+    return np.ascontiguousarray(m != 0, dtype=np.uint8)
+
+
+def watershed(image: np.ndarray, markers: np.ndarray | None = None, connectivity: int = 1,
+              mask: np.ndarray | None = None, watershed_line: bool = False) -> np.ndarray:
+    """Vincent-Soille immersion watershed with the semantics of `skimage.segmentation.watershed`
+    (2-D): int labels, 0 = unlabelled; markers=None floods from the regional minima (labelled in
+    raster order); connectivity 1 (4-neighbourhood) or 2 (8); `mask` limits the flood;
+    `watershed_line=True` leaves a one-pixel line of 0 between regions. Plateaus are split by
+    queue entry time (geodesic distance), deterministically. Returns int32 (scikit-image returns
+    the markers' dtype). Marker counts and footprint arrays are not supported."""
+    img = _image_2d(image)
+    if connectivity not in (1, 2):
+        raise InvalidInputError(f"connectivity must be 1 or 2, got {connectivity!r}")
+    m = _mask_2d(mask, img.shape)
+    k = None
+    if markers is not None:
+        k = np.asarray(markers)
+        if k.shape != img.shape:
+            raise InvalidInputError(f"markers (shape {k.shape}) must have the same shape as image (shape {img.shape})")
+        if k.dtype.kind not in "biu":
+            raise InvalidInputError(f"markers must be an integer label array, got dtype {k.dtype}")
+        if k.size and (k.min() < np.iinfo(np.int32).min or k.max() > np.iinfo(np.int32).max):
+            raise InvalidInputError("markers must fit in int32")
+        k = np.ascontiguousarray(k, dtype=np.int32)
+    return _core.segment.watershed(img, k, m, int(connectivity), bool(watershed_line))
+
+
+def regional_minima(image: np.ndarray, mask: np.ndarray | None = None, connectivity: int = 1) -> np.ndarray:
+    """The default markers of `watershed`: regional minima labelled 1..K in raster order."""
+    img = _image_2d(image)
+    return _core.segment.regional_minima(img, _mask_2d(mask, img.shape), int(connectivity))
