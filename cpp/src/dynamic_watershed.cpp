@@ -1,12 +1,19 @@
-// Paper Section 4.3 (2): the dynamic-threshold watershed, as a component tree.
+// Paper Section 4.3 (2): the dynamic-threshold watershed, in two exact formulations.
 //
 // Raising a water level (a distance threshold) one step at a time and following the connected
 // set below the level that holds a seed visits exactly the nodes of the component tree of the
-// lower level sets {depth < level} on the path from the seed's minimum to the root. So the tree is
-// built once (union-find over the pixels sorted by level with a counting sort, Berger et al. 2007,
-// "Effective component tree computation"), and every seed then climbs its own path until one step
-// adds >= max_area_step_px pixels (an MSER-like area-stability rule) or the next node would hold
-// another seed's minimum (regions do not merge). No level is rescanned: O(N alpha(N)) in all.
+// lower level sets {depth < level} on the path from the seed's minimum to the root.
+//
+// dynamic_watershed_tree: the tree is built once (union-find over the pixels sorted by level with
+// a counting sort, Berger et al. 2007, "Effective component tree computation"), and every seed
+// climbs its own path until one step adds >= max_area_step_px pixels (an MSER-like
+// area-stability rule) or the next node would hold another seed's minimum. O(N alpha(N)).
+//
+// dynamic_watershed (default): the same levels flooded with one hierarchical queue, Vincent &
+// Soille 1991 style (FIFO within a level), all seeds at once. Where two regions meet they keep
+// growing side by side instead of both stopping (the tree cannot share a node between two
+// seeds), which is what separates touching objects; on isolated objects the two agree pixel for
+// pixel (tested). Only the objects and one ring of soil per object are ever visited.
 #include "excavision/dynamic_watershed.hpp"
 
 #include <opencv2/imgproc.hpp>
@@ -14,6 +21,7 @@
 #include <cmath>
 #include <cstdint>
 #include <map>
+#include <queue>
 #include <string>
 
 #include "excavision/errors.hpp"
@@ -30,9 +38,18 @@ void check_config(const SegmentConfig& cfg) {
   if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
     throw InvalidInput("segment.level_step_mm must be finite and > 0");
   if (cfg.max_area_step_px < 1) throw InvalidInput("segment.max_area_step_px must be >= 1");
+  if (!(std::isfinite(cfg.max_area_step_ratio) && cfg.max_area_step_ratio >= 0.0))
+    throw InvalidInput("segment.max_area_step_ratio must be finite and >= 0");
   if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
   if (cfg.smoothing_radius_px < 0) throw InvalidInput("segment.smoothing_radius_px must be >= 0");
   if (cfg.min_region_area_px < 1) throw InvalidInput("segment.min_region_area_px must be >= 1");
+}
+
+// Paper 4.3 (2): one level step that adds >= max_area_step_px pixels means the water reached the
+// soil. The ratio term (0 = literal) asks the step to also be large against the region itself.
+inline bool step_too_large(int64_t added, int64_t area_before, const SegmentConfig& cfg) {
+  return added >= cfg.max_area_step_px &&
+         static_cast<double>(added) >= cfg.max_area_step_ratio * static_cast<double>(area_before);
 }
 
 inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
@@ -43,67 +60,103 @@ inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
   return p;
 }
 
-}  // namespace
+struct Prepared {
+  int rows = 0, cols = 0, n = 0, n_valid = 0;
+  float dmin = 0;
+  double step = 1;
+  int32_t n_levels = 0;
+  cv::Mat depth;                 // continuous CV_32F
+  cv::Mat valid;                 // CV_8U 0/1
+  std::vector<int32_t> level;    // -1 = invalid
+};
 
-DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
-                                         const SegmentConfig& cfg) {
+Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, const SegmentConfig& cfg,
+                 DynamicWatershedResult& res) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   check_config(cfg);
-  const int rows = depth.rows, cols = depth.cols;
-  if (static_cast<int64_t>(rows) * cols > INT32_MAX) throw InvalidInput("dynamic_watershed: image too large");
-  const int n = rows * cols;
-  cv::Mat d = depth.isContinuous() ? depth : depth.clone();
-  const float* z = d.ptr<float>(0);
-
-  DynamicWatershedResult res;
-  res.grown = cv::Mat(rows, cols, CV_32S, cv::Scalar(0));
+  Prepared P;
+  P.rows = depth.rows;
+  P.cols = depth.cols;
+  if (static_cast<int64_t>(P.rows) * P.cols > INT32_MAX) throw InvalidInput("dynamic_watershed: image too large");
+  P.n = P.rows * P.cols;
+  P.depth = depth.isContinuous() ? depth : depth.clone();
+  const float* z = P.depth.ptr<float>(0);
+  res.grown = cv::Mat(P.rows, P.cols, CV_32S, cv::Scalar(0));
   res.minima = seeds;
   res.kept.assign(seeds.size(), false);
   res.level_mm.assign(seeds.size(), std::nan(""));
   res.grown_area_px.assign(seeds.size(), 0);
   for (size_t k = 0; k < seeds.size(); ++k) {
     const cv::Point s = seeds[k];
-    if (s.x < 0 || s.y < 0 || s.x >= cols || s.y >= rows)
+    if (s.x < 0 || s.y < 0 || s.x >= P.cols || s.y >= P.rows)
       throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
                          ", y=" + std::to_string(s.y) + ") is outside the image");
-    if (!std::isfinite(z[s.y * cols + s.x]))
+    if (!std::isfinite(z[s.y * P.cols + s.x]))
       throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
                          ", y=" + std::to_string(s.y) + ") is on an invalid (NaN) depth pixel");
   }
-
   float dmin = INFINITY, dmax = -INFINITY;
-  int n_valid = 0;
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < P.n; ++i) {
     if (!std::isfinite(z[i])) continue;
-    ++n_valid;
+    ++P.n_valid;
     dmin = std::min(dmin, z[i]);
     dmax = std::max(dmax, z[i]);
   }
-  cv::Mat valid(rows, cols, CV_8U, cv::Scalar(0));
-  if (n_valid == 0) {
+  P.valid = cv::Mat(P.rows, P.cols, CV_8U, cv::Scalar(0));
+  P.level.assign(P.n, -1);
+  if (P.n_valid == 0) return P;
+  P.dmin = dmin;
+  P.step = cfg.level_step_mm;
+  const double span = (static_cast<double>(dmax) - dmin) / P.step;
+  if (span >= static_cast<double>(kMaxLevels))
+    throw InvalidInput("dynamic_watershed: depth range " + std::to_string(dmax - dmin) + " mm / level_step_mm " +
+                       std::to_string(P.step) + " needs more than 2^24 levels");
+  P.n_levels = static_cast<int32_t>(span) + 1;
+  for (int i = 0; i < P.n; ++i) {
+    if (!std::isfinite(z[i])) continue;
+    P.valid.data[i] = 1;
+    P.level[i] = std::min<int32_t>(P.n_levels - 1, static_cast<int32_t>((z[i] - dmin) / P.step));
+  }
+  return P;
+}
+
+// Paper: "descend to the local minimum" -- steepest descent in distance from the seed.
+int32_t descend(const Prepared& P, cv::Point seed, int nn) {
+  const float* z = P.depth.ptr<float>(0);
+  int32_t p = seed.y * P.cols + seed.x;
+  while (true) {
+    const int y = p / P.cols, x = p % P.cols;
+    int32_t best = p;
+    for (int j = 0; j < nn; ++j) {
+      const int yy = y + kDy[j], xx = x + kDx[j];
+      if (yy < 0 || yy >= P.rows || xx < 0 || xx >= P.cols) continue;
+      const int32_t q = yy * P.cols + xx;
+      if (P.valid.data[q] && z[q] < z[best]) best = q;
+    }
+    if (best == p) return p;
+    p = best;
+  }
+}
+
+}  // namespace
+
+DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
+                                              const SegmentConfig& cfg) {
+  DynamicWatershedResult res;
+  const Prepared P = prepare(depth, seeds, cfg, res);
+  if (P.n_valid == 0) {
     res.labels = res.grown.clone();
     return res;
   }
-  for (int i = 0; i < n; ++i) valid.data[i] = std::isfinite(z[i]) ? 1 : 0;
-  const double step = cfg.level_step_mm;
-  const double span = (static_cast<double>(dmax) - dmin) / step;
-  if (span >= static_cast<double>(kMaxLevels))
-    throw InvalidInput("dynamic_watershed: depth range " + std::to_string(dmax - dmin) + " mm / level_step_mm " +
-                       std::to_string(step) + " needs more than 2^24 levels");
-  const int32_t n_levels = static_cast<int32_t>(span) + 1;
-
-  // Levels, and the valid pixels sorted by level (counting sort, stable in raster order).
-  std::vector<int32_t> level(n, -1), order(n_valid);
-  {
-    std::vector<int32_t> start(static_cast<size_t>(n_levels) + 1, 0);
-    for (int i = 0; i < n; ++i) {
-      if (!valid.data[i]) continue;
-      const int32_t l = std::min<int32_t>(n_levels - 1, static_cast<int32_t>((z[i] - dmin) / step));
-      level[i] = l;
-      ++start[l + 1];
-    }
-    for (int32_t l = 0; l < n_levels; ++l) start[l + 1] += start[l];
+  const int rows = P.rows, cols = P.cols, n = P.n, n_valid = P.n_valid;
+  const std::vector<int32_t>& level = P.level;
+  std::vector<int32_t> order(n_valid);
+  {  // valid pixels sorted by level (counting sort, stable in raster order)
+    std::vector<int32_t> start(static_cast<size_t>(P.n_levels) + 1, 0);
+    for (int i = 0; i < n; ++i)
+      if (level[i] >= 0) ++start[level[i] + 1];
+    for (int32_t l = 0; l < P.n_levels; ++l) start[l + 1] += start[l];
     for (int i = 0; i < n; ++i)
       if (level[i] >= 0) order[start[level[i]]++] = i;
   }
@@ -141,23 +194,10 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
   auto is_node = [&](int32_t p) { return parent[p] == p || level[parent[p]] != level[p]; };
   auto node_of = [&](int32_t p) { return is_node(p) ? p : parent[p]; };
 
-  // Paper: "descend to the local minimum" -- steepest descent in distance from the seed.
   std::vector<int32_t> start(seeds.size(), -1);
   std::map<int32_t, size_t> first_at;
   for (size_t k = 0; k < seeds.size(); ++k) {
-    int32_t p = seeds[k].y * cols + seeds[k].x;
-    while (true) {
-      const int y = p / cols, x = p % cols;
-      int32_t best = p;
-      for (int j = 0; j < nn; ++j) {
-        const int yy = y + kDy[j], xx = x + kDx[j];
-        if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
-        const int32_t q = yy * cols + xx;
-        if (valid.data[q] && z[q] < z[best]) best = q;
-      }
-      if (best == p) break;
-      p = best;
-    }
+    const int32_t p = descend(P, seeds[k], nn);
     res.minima[k] = cv::Point(p % cols, p / cols);
     start[k] = node_of(p);
     if (first_at.emplace(start[k], k).second) res.kept[k] = true;  // else: same component as an earlier seed
@@ -181,16 +221,18 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
   std::vector<int32_t> label(n, 0);
   for (size_t k = 0; k < seeds.size(); ++k) {
     if (!res.kept[k]) continue;
-    int32_t node = start[k];
+    int32_t node = start[k], stop = P.n_levels;
     while (true) {
       const int32_t up = parent[node];
-      if (up == node) break;                                      // the whole connected valid set
-      if (held[up] > 1) break;                                    // regions do not merge
-      if (area[up] - area[node] >= cfg.max_area_step_px) break;   // the water reached the soil
+      if (up == node) break;  // the whole connected valid set
+      if (held[up] > 1 || step_too_large(area[up] - area[node], area[node], cfg)) {
+        stop = level[up];     // regions do not merge / the water reached the soil
+        break;
+      }
       node = up;
     }
     label[node] = static_cast<int32_t>(k) + 1;
-    res.level_mm[k] = dmin + (level[node] + 1) * step;
+    res.level_mm[k] = P.dmin + stop * P.step;
     res.grown_area_px[k] = area[node];
   }
   // Every node below a region's top node belongs to it (parents are visited before children).
@@ -201,7 +243,139 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
   int32_t* g = res.grown.ptr<int32_t>(0);
   for (int32_t p : order) g[p] = label[node_of(p)];
 
-  res.labels = smooth_and_filter_regions(res.grown, valid, cfg);
+  res.labels = smooth_and_filter_regions(res.grown, P.valid, cfg);
+  return res;
+}
+
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg) {
+  DynamicWatershedResult res;
+  const Prepared P = prepare(depth, seeds, cfg, res);
+  if (P.n_valid == 0) {
+    res.labels = res.grown.clone();
+    return res;
+  }
+  const int rows = P.rows, cols = P.cols;
+  const std::vector<int32_t>& level = P.level;
+  const int nn = cfg.connectivity == 8 ? 8 : 4;
+  const int K = static_cast<int>(seeds.size());
+
+  // The hierarchical queue: ordered by (level bucket, entry time) -- FIFO within a level, so a
+  // level shared by two fronts is split by geodesic distance (Vincent & Soille 1991).
+  struct Entry {
+    int32_t bucket;
+    int32_t pixel;
+    int64_t seq;
+    int32_t region;
+    bool start;  // the seed's own minimum: the region begins at this level
+  };
+  auto later = [](const Entry& a, const Entry& b) {
+    return a.bucket != b.bucket ? a.bucket > b.bucket : a.seq > b.seq;
+  };
+  std::priority_queue<Entry, std::vector<Entry>, decltype(later)> queue(later);
+  int64_t seq = 0;
+
+  std::vector<int32_t> owner(P.n, 0);  // region + 1 that claimed the pixel (member or queued)
+  std::vector<uint8_t> member(P.n, 0); // the pixel is in its owner's region
+  std::vector<uint8_t> active(K, 0);
+  std::vector<int32_t> first_level(K, -1), area(K, 0), stop_level(K, -1);
+  std::vector<std::vector<int32_t>> added(K), claimed(K);
+
+  std::map<int32_t, int> first_at;
+  for (int k = 0; k < K; ++k) {
+    const int32_t p = descend(P, seeds[k], nn);
+    res.minima[k] = cv::Point(p % cols, p / cols);
+    if (!first_at.emplace(p, k).second) continue;  // same minimum as an earlier seed
+    queue.push({level[p], p, seq++, k, true});
+  }
+
+  auto claim = [&](int32_t q, int k, int32_t cur) {
+    owner[q] = k + 1;
+    claimed[k].push_back(q);
+    queue.push({std::max(level[q], cur), q, seq++, k, false});
+  };
+  // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
+  auto reoffer = [&](int32_t p, int32_t bucket) {
+    const int y = p / cols, x = p % cols;
+    for (int j = 0; j < nn; ++j) {
+      const int yy = y + kDy[j], xx = x + kDx[j];
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t q = yy * cols + xx;
+      if (member[q] && active[owner[q] - 1]) {
+        claim(p, owner[q] - 1, bucket);
+        return;
+      }
+    }
+  };
+  // End of a level: a region whose area grew by >= max_area_step_px in this one step has reached
+  // the soil; it is frozen at the previous level and gives back what it took in this step.
+  auto finish_level = [&](int32_t cur) {
+    std::vector<int32_t> released;
+    for (int k = 0; k < K; ++k) {
+      if (!active[k] || added[k].empty()) continue;
+      if (first_level[k] != cur && step_too_large(static_cast<int64_t>(added[k].size()), area[k], cfg)) {
+        active[k] = 0;
+        stop_level[k] = cur;
+        for (int32_t p : added[k]) {
+          member[p] = 0;
+          owner[p] = 0;
+          released.push_back(p);
+        }
+        for (int32_t p : claimed[k])
+          if (owner[p] == k + 1 && !member[p]) {
+            owner[p] = 0;
+            released.push_back(p);
+          }
+      } else {
+        area[k] += static_cast<int>(added[k].size());
+      }
+      added[k].clear();
+    }
+    for (int32_t p : released)
+      if (owner[p] == 0) reoffer(p, cur + 1);
+  };
+
+  int32_t cur = -1;
+  while (true) {
+    if (queue.empty() || queue.top().bucket > cur) {
+      if (cur >= 0) finish_level(cur);
+      if (queue.empty()) break;
+      cur = queue.top().bucket;
+      continue;
+    }
+    const Entry e = queue.top();
+    queue.pop();
+    const int k = e.region;
+    if (e.start) {
+      if (owner[e.pixel] != 0) continue;  // another region flooded this minimum first: a duplicate
+      owner[e.pixel] = k + 1;
+      active[k] = 1;
+      res.kept[k] = true;
+      first_level[k] = cur;
+    } else if (!active[k] || owner[e.pixel] != k + 1 || member[e.pixel]) {
+      continue;  // stale: frozen region, re-owned or already in
+    }
+    member[e.pixel] = 1;
+    added[k].push_back(e.pixel);
+    const int y = e.pixel / cols, x = e.pixel % cols;
+    for (int j = 0; j < nn; ++j) {
+      const int yy = y + kDy[j], xx = x + kDx[j];
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t q = yy * cols + xx;
+      if (P.valid.data[q] && owner[q] == 0) claim(q, k, cur);  // regions do not merge
+    }
+  }
+
+  int32_t* g = res.grown.ptr<int32_t>(0);
+  for (int i = 0; i < P.n; ++i)
+    if (member[i]) g[i] = owner[i];
+  for (int k = 0; k < K; ++k) {
+    if (!res.kept[k]) continue;
+    res.grown_area_px[k] = area[k];
+    const int32_t top = stop_level[k] >= 0 ? stop_level[k] : P.n_levels;
+    res.level_mm[k] = P.dmin + top * P.step;
+  }
+  res.labels = smooth_and_filter_regions(res.grown, P.valid, cfg);
   return res;
 }
 

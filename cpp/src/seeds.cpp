@@ -81,7 +81,10 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
                                                   cfg.connectivity, CV_32S);
   r.component_area_px.resize(nc);
   for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
-  for (int c = 1; c < nc; ++c) {
+  // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
+  // nothing stands out of the rest: no seeds.
+  const bool no_contrast = last == bins - 1;
+  for (int c = 1; c < nc && !no_contrast; ++c) {
     if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
     const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));
     cv::Point s(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));

@@ -110,14 +110,14 @@ void bind_segment(py::module_& m) {
 
   s.def("dynamic_watershed", [](const py::array& depth,
                                 const py::array_t<int32_t, py::array::c_style | py::array::forcecast>& seeds,
-                                const SegmentConfig& cfg) {
+                                const SegmentConfig& cfg, bool tree) {
         py::array keep;
         const cv::Mat d = py_conv::depth_view(depth, keep);
         const std::vector<cv::Point> pts = numpy_to_points(seeds, "seeds");
         DynamicWatershedResult r;
         {
           py::gil_scoped_release release;
-          r = dynamic_watershed(d, pts, cfg);
+          r = tree ? dynamic_watershed_tree(d, pts, cfg) : dynamic_watershed(d, pts, cfg);
         }
         std::vector<uint8_t> kept(r.kept.begin(), r.kept.end());
         py::dict out;
@@ -128,7 +128,7 @@ void bind_segment(py::module_& m) {
         out["level_mm"] = py::array_t<double>(r.level_mm.size(), r.level_mm.data());
         out["grown_area_px"] = py::array_t<int32_t>(r.grown_area_px.size(), r.grown_area_px.data());
         return out;
-      }, py::arg("depth_mm"), py::arg("seeds"), py::arg("config"));
+      }, py::arg("depth_mm"), py::arg("seeds"), py::arg("config"), py::arg("tree") = false);
 
   s.def("watershed", [](const py::array& image, std::optional<py::array> markers, std::optional<py::array> mask,
                         int connectivity, bool watershed_line) {

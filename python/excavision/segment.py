@@ -95,12 +95,19 @@ def seeds(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, ro
 
 
 def dynamic_watershed(depth_mm: np.ndarray, seed_points: np.ndarray,
-                      config: Config | SegmentConfig | None = None) -> dict:
+                      config: Config | SegmentConfig | None = None, formulation: str = "flood") -> dict:
     """Paper 4.3 (2) from given seed pixels (K, 2) of (x, y). Returns a dict: `labels` (final),
-    `grown` (region k = seed k before smoothing), `minima`, `kept`, `level_mm`, `grown_area_px`."""
+    `grown` (region k = seed k before smoothing), `minima`, `kept`, `level_mm`, `grown_area_px`.
+
+    `formulation`: "flood" (default; one hierarchical queue, touching regions grow side by side)
+    or "tree" (component tree; a region stops one level before it would touch another)."""
+    if formulation not in ("flood", "tree"):
+        raise InvalidInputError(f"formulation must be 'flood' or 'tree', got {formulation!r}")
     d = _depth(depth_mm)
+    _core.validate_depth(d)
     pts = np.asarray(seed_points, dtype=np.int64).reshape(-1, 2)
-    return _core.segment.dynamic_watershed(d, pts.astype(np.int32), _native_segment_config(config))
+    return _core.segment.dynamic_watershed(d, pts.astype(np.int32), _native_segment_config(config),
+                                           formulation == "tree")
 
 
 def segment(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> np.ndarray:

@@ -10,6 +10,10 @@ struct SegmentConfig {
   double nearest_fraction = 0.20;    ///< paper 4.3 (1): histogram threshold keeps the nearest 20 %
   int min_seed_area_px = 150;        ///< paper 4.3 (1): labels over 150 px give seeds
   int max_area_step_px = 1300;       ///< paper 4.3 (2): stop when one level adds >= 1300 px
+  /// ... and at least this multiple of the region's area so far. 0 = the paper's literal rule; 1
+  /// (default) keeps the first millimetres of a long horizontal shell, whose top band widens by
+  /// > 1300 px per mm at 700 mm, from stopping the growth (tests/cpp/test_segment.cpp).
+  double max_area_step_ratio = 1.0;
   double level_step_mm = 1.0;        ///< water level step (the paper's 1 mm range gradation)
   int connectivity = 8;              ///< 4 or 8 neighbourhood
   int smoothing_radius_px = 1;       ///< morphological open/close radius after growing

@@ -20,7 +20,7 @@ struct DynamicWatershedResult {
   cv::Mat grown;                     ///< CV_32S, region k = seed k (1-based) before smoothing
   std::vector<cv::Point> minima;     ///< per seed: where the descent from the seed ended
   std::vector<bool> kept;            ///< per seed: false when it was dropped (see below)
-  std::vector<double> level_mm;      ///< per seed: the water level (exclusive) its region stopped at
+  std::vector<double> level_mm;      ///< per seed: the water level whose step was refused (region = depth below it)
   std::vector<int> grown_area_px;    ///< per seed: pixels of its region before smoothing
 };
 
@@ -28,15 +28,28 @@ struct DynamicWatershedResult {
 /// positions on valid pixels. Uses cfg.level_step_mm, max_area_step_px, connectivity,
 /// smoothing_radius_px and min_region_area_px.
 ///
-/// All seeds are grown in one pass over a component tree of the lower level sets of the depth
-/// quantised to level_step_mm (anchored at the image's nearest valid depth). A region never
-/// merges with another seed's region: its growth stops one level before it would. Seeds whose
-/// descent ends in the same component as another seed's are duplicates (kept = false); so is a
-/// seed whose starting component already holds another seed's minimum (it sits on a saddle).
+/// The depth is quantised to level_step_mm, anchored at the image's nearest valid depth. Each seed
+/// descends (steepest descent) to a local minimum of distance; from there its region is, level
+/// after level, the connected set of pixels below the water level that holds it, flooded for all
+/// seeds at once with one hierarchical queue. A region stops (frozen at the previous level) when
+/// one step adds >= max_area_step_px pixels and >= max_area_step_ratio times its area so far
+/// (ratio 0 = the paper's literal rule). Regions do not merge: a pixel belongs to the first
+/// region that reaches it (FIFO within a level), so touching objects keep growing side by side.
+/// A seed whose minimum is the same pixel as an earlier seed's, or is already flooded by another
+/// region when its level comes, is a duplicate (kept = false).
 /// Throws InvalidInput on bad types, seeds outside the image or on NaN, or when the depth range
 /// needs more than 2^24 levels.
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg);
+
+/// The same rule as a component tree (max-tree on distance, DESIGN.md): each seed climbs the tree
+/// of lower level sets from its minimum's node until one step adds >= max_area_step_px or the next
+/// node would hold another seed's minimum; a region therefore stops one level before it would
+/// touch another (the tree cannot share a node), and a seed whose starting node already holds
+/// another seed's minimum is dropped. Identical to `dynamic_watershed` on isolated objects;
+/// under-grows touching ones.
+DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
+                                              const SegmentConfig& cfg);
 
 /// The post-processing the paper applies after growing: per region a morphological opening then
 /// closing with a disc of `smoothing_radius_px` (0 = none), never onto invalid pixels; then each

@@ -28,7 +28,8 @@ struct SeedResult {
 /// min_seed_area_px (strictly larger components give seeds), level_step_mm (histogram bin) and
 /// connectivity. The threshold is the upper edge of the first bin at which the cumulative count
 /// reaches nearest_fraction of the valid pixels, so at least that fraction is kept.
-/// All-NaN input gives an empty histogram, threshold NaN and no seeds. When the centroid of a
+/// All-NaN input gives an empty histogram, threshold NaN and no seeds; when the threshold keeps
+/// every valid pixel (e.g. constant depth) nothing is nearer than the rest and there are no seeds. When the centroid of a
 /// component does not lie on it (a curved or ring-shaped component) the seed is the component's
 /// pixel nearest to the centroid, so that every seed lies on valid depth.
 SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg);

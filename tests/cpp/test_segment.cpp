@@ -1,0 +1,398 @@
+// Segmentation (paper Section 4.3) on closed-form scenes: horizontal cylinders of radius R lying
+// partly buried in flat soil seen straight down from 700 mm (the paper's rig, 1.363 mm/px), so
+// that the true visible mask of every object is known exactly.
+#include <gtest/gtest.h>
+
+#include <opencv2/core.hpp>
+
+#include <cmath>
+#include <limits>
+
+#include "excavision/excavision.hpp"
+
+using namespace excavision;
+
+namespace {
+
+constexpr double kSoilMm = 700.0;
+constexpr double kPxMm = 700.0 / 513.5;
+const float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+struct Cylinder {
+  double y0_px, x0_px, x1_px;  // axis row, first and last column
+  double radius_mm, centre_height_mm;  // axis height above the soil (< radius: partly buried)
+};
+
+// depth = soil - height of the highest surface; truth = 1-based index of the visible cylinder.
+cv::Mat render(const std::vector<Cylinder>& cyl, cv::Mat* truth, int rows = 480, int cols = 640) {
+  cv::Mat depth(rows, cols, CV_32F, cv::Scalar(kSoilMm));
+  if (truth) *truth = cv::Mat(rows, cols, CV_32S, cv::Scalar(0));
+  for (int y = 0; y < rows; ++y)
+    for (int x = 0; x < cols; ++x) {
+      double best = 0.0;
+      int who = 0;
+      for (size_t i = 0; i < cyl.size(); ++i) {
+        const Cylinder& c = cyl[i];
+        if (x < c.x0_px || x > c.x1_px) continue;
+        const double dy = (y - c.y0_px) * kPxMm;
+        if (std::abs(dy) >= c.radius_mm) continue;
+        const double h = c.centre_height_mm + std::sqrt(c.radius_mm * c.radius_mm - dy * dy);
+        if (h > best) {
+          best = h;
+          who = static_cast<int>(i) + 1;
+        }
+      }
+      depth.at<float>(y, x) = static_cast<float>(kSoilMm - best);
+      if (truth) truth->at<int32_t>(y, x) = who;
+    }
+  return depth;
+}
+
+double iou(const cv::Mat& a, const cv::Mat& b) {
+  const double inter = cv::countNonZero(a & b), uni = cv::countNonZero(a | b);
+  return uni > 0 ? inter / uni : 0.0;
+}
+
+// Best IoU of the true object `id` against any label.
+double best_iou(const cv::Mat& labels, const cv::Mat& truth, int id, int* which = nullptr) {
+  double best = 0.0;
+  double mx;
+  cv::minMaxLoc(labels, nullptr, &mx);
+  for (int k = 1; k <= static_cast<int>(mx); ++k) {
+    const double v = iou(labels == k, truth == id);
+    if (v > best) {
+      best = v;
+      if (which) *which = k;
+    }
+  }
+  return best;
+}
+
+int n_labels(const cv::Mat& labels) {
+  double mx;
+  cv::minMaxLoc(labels, nullptr, &mx);
+  return static_cast<int>(mx);
+}
+
+const std::vector<Cylinder> kTwoApart = {{150, 100, 320, 37.5, 0.0}, {330, 300, 540, 45.0, -5.0}};
+
+// These objects cover 10 % of the view, so the paper's nearest 20 % would reach the soil bin (and
+// give no seed at all); 6 % keeps only object pixels. The paper's figure assumes objects fill
+// more of the container (the ROI).
+SegmentConfig scene_cfg() {
+  SegmentConfig cfg;
+  cfg.nearest_fraction = 0.06;
+  return cfg;
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------ ROI
+TEST(Roi, RectangleAndPolygonMasks) {
+  const cv::Mat r = roi_mask(cv::Size(20, 10), Roi::from_rectangle(2, 3, 5, 4));
+  EXPECT_EQ(cv::countNonZero(r), 20);
+  EXPECT_EQ(r.at<uint8_t>(3, 2), 255);
+  EXPECT_EQ(r.at<uint8_t>(6, 6), 255);
+  EXPECT_EQ(r.at<uint8_t>(7, 6), 0);
+  // Clipped at the border.
+  EXPECT_EQ(cv::countNonZero(roi_mask(cv::Size(20, 10), Roi::from_rectangle(-5, -5, 10, 10))), 25);
+  // Axis-aligned square polygon, boundary included: 11 x 11 pixels.
+  const cv::Mat p = roi_mask(cv::Size(40, 40), Roi::from_polygon({{5, 5}, {15, 5}, {15, 15}, {5, 15}}));
+  EXPECT_EQ(cv::countNonZero(p), 121);
+  EXPECT_EQ(cv::countNonZero(roi_mask(cv::Size(4, 3), Roi())), 12);
+}
+
+TEST(Roi, BadRoisThrow) {
+  EXPECT_THROW(Roi::from_rectangle(0, 0, 0, 5), InvalidInput);
+  EXPECT_THROW(Roi::from_polygon({{0, 0}, {1, 1}}), InvalidInput);
+  EXPECT_THROW(roi_mask(cv::Size(10, 10), Roi::from_rectangle(20, 20, 5, 5)), InvalidInput);
+}
+
+TEST(Roi, ExcludedContainerRimGivesNoSeed) {
+  // A near container rim along the border would be the nearest thing in view.
+  cv::Mat depth = render(kTwoApart, nullptr);
+  depth.rowRange(0, 20).setTo(500.0f);
+  SegmentConfig cfg = scene_cfg();
+  const cv::Mat with_rim = segment(depth, cfg);
+  const cv::Mat inside = segment(depth, cfg, Roi::from_rectangle(0, 25, 640, 455));
+  EXPECT_GT(cv::countNonZero(with_rim.rowRange(0, 20)), 0);
+  EXPECT_EQ(cv::countNonZero(inside.rowRange(0, 25)), 0);
+  EXPECT_EQ(n_labels(inside), 2);
+}
+
+// ------------------------------------------------------------------ seeds (paper 4.3 (1))
+TEST(Seeds, ThresholdKeepsTheNearestFraction) {
+  // depth = 600 + x mm: exactly one column per 1 mm bin.
+  cv::Mat depth(50, 100, CV_32F);
+  for (int y = 0; y < 50; ++y)
+    for (int x = 0; x < 100; ++x) depth.at<float>(y, x) = 600.0f + x + 0.5f;
+  SegmentConfig cfg;
+  const SeedResult s = find_seeds(depth, cfg);
+  EXPECT_EQ(s.histogram.cols, 100);
+  EXPECT_DOUBLE_EQ(s.histogram_origin_mm, 600.5);
+  EXPECT_NEAR(s.threshold_mm, 620.5, 1e-9);  // 20 columns = 20 %
+  EXPECT_NEAR(s.kept_fraction, 0.20, 1e-12);
+  EXPECT_EQ(cv::countNonZero(s.binary), 20 * 50);
+  EXPECT_EQ(cv::countNonZero(s.binary.colRange(0, 20)), 20 * 50);
+  ASSERT_EQ(s.seeds.size(), 1u);  // one 1000 px component
+  EXPECT_NEAR(s.centroids[0].x, 9.5, 1e-9);
+  EXPECT_NEAR(s.centroids[0].y, 24.5, 1e-9);
+}
+
+TEST(Seeds, OneSeedPerCylinderOnItsAxis) {
+  cv::Mat truth;
+  const cv::Mat depth = render(kTwoApart, &truth);
+  const SeedResult s = find_seeds(depth, scene_cfg());
+  ASSERT_EQ(s.seeds.size(), 2u);
+  // By symmetry the near band of a horizontal cylinder is centred on its axis and mid-length.
+  EXPECT_NEAR(s.centroids[0].y, 150.0, 0.5);
+  EXPECT_NEAR(s.centroids[0].x, 210.0, 0.5);
+  EXPECT_NEAR(s.centroids[1].y, 330.0, 0.5);
+  EXPECT_NEAR(s.centroids[1].x, 420.0, 0.5);
+  for (size_t k = 0; k < 2; ++k) EXPECT_EQ(truth.at<int32_t>(s.seeds[k]), static_cast<int>(k) + 1);
+}
+
+TEST(Seeds, OnlyComponentsLargerThanMinSeedArea) {
+  cv::Mat depth(100, 100, CV_32F, cv::Scalar(700.0f));
+  depth(cv::Rect(10, 10, 10, 15)).setTo(650.0f);  // 150 px: not "> 150"
+  depth(cv::Rect(50, 50, 11, 15)).setTo(650.0f);  // 165 px
+  depth.at<float>(90, 90) = 600.0f;                // single-pixel object
+  SegmentConfig cfg;
+  cfg.nearest_fraction = 0.01;
+  const SeedResult s = find_seeds(depth, cfg);
+  ASSERT_EQ(s.seeds.size(), 1u);
+  EXPECT_EQ(s.component_area_px[s.seed_component[0]], 165);
+  EXPECT_TRUE(cv::Rect(50, 50, 11, 15).contains(s.seeds[0]));
+}
+
+TEST(Seeds, CentroidOffTheComponentIsMovedOntoIt) {
+  cv::Mat depth(101, 101, CV_32F, cv::Scalar(700.0f));
+  for (int y = 0; y < 101; ++y)
+    for (int x = 0; x < 101; ++x) {
+      const double r = std::hypot(x - 50.0, y - 50.0);
+      if (r > 20 && r < 26) depth.at<float>(y, x) = 650.0f;  // ring: centroid in the hole
+    }
+  SegmentConfig cfg;
+  cfg.nearest_fraction = 0.05;
+  const SeedResult s = find_seeds(depth, cfg);
+  ASSERT_EQ(s.seeds.size(), 1u);
+  EXPECT_NEAR(s.centroids[0].x, 50.0, 1e-6);
+  EXPECT_EQ(depth.at<float>(s.seeds[0]), 650.0f);
+  EXPECT_NEAR(std::hypot(s.seeds[0].x - 50.0, s.seeds[0].y - 50.0), 21.0, 1.0);
+}
+
+TEST(Seeds, DegenerateInputs) {
+  const cv::Mat nan(30, 40, CV_32F, cv::Scalar(kNaN));
+  const SeedResult a = find_seeds(nan, SegmentConfig());
+  EXPECT_TRUE(a.seeds.empty());
+  EXPECT_TRUE(std::isnan(a.threshold_mm));
+  const SeedResult c = find_seeds(cv::Mat(30, 40, CV_32F, cv::Scalar(700.0f)), SegmentConfig());
+  EXPECT_TRUE(c.seeds.empty());  // nothing is nearer than the rest
+  EXPECT_THROW(find_seeds(cv::Mat(3, 3, CV_64F, cv::Scalar(1.0)), SegmentConfig()), InvalidInput);
+}
+
+// ------------------------------------------------------------------ dynamic watershed (4.3 (2))
+TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
+  cv::Mat truth;
+  const cv::Mat depth = render(kTwoApart, &truth);
+  const SegmentConfig cfg = scene_cfg();
+  const SeedResult s = find_seeds(depth, cfg);
+  const DynamicWatershedResult r = dynamic_watershed(depth, s.seeds, cfg);
+  ASSERT_EQ(n_labels(r.labels), 2);
+  for (int id = 1; id <= 2; ++id) EXPECT_GE(best_iou(r.labels, truth, id), 0.9) << "cylinder " << id;
+  // The seed descends to the ridge (the nearest line of the cylinder), and the growth stops at
+  // the step where the water reaches the soil (level 700 mm, the step of the soil's bin).
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_TRUE(r.kept[k]);
+    EXPECT_NEAR(r.minima[k].y, kTwoApart[k].y0_px, 1.0);
+    EXPECT_GT(r.level_mm[k], kSoilMm - 3.0);
+    EXPECT_LE(r.level_mm[k], kSoilMm + 1.0);
+  }
+}
+
+TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
+  // A 300 mm shell lying at 700 mm: its top band widens by 2 x 220 px x (dw/dh) per 1 mm level,
+  // over 1300 px in the first millimetres, so the literal rule (ratio 0) stops there; requiring
+  // the step to also be as large as the region (ratio 1) waits for the soil.
+  cv::Mat truth;
+  const cv::Mat depth = render(kTwoApart, &truth);
+  SegmentConfig cfg = scene_cfg();
+  const SeedResult s = find_seeds(depth, cfg);
+  cfg.max_area_step_ratio = 0.0;
+  const DynamicWatershedResult literal = dynamic_watershed(depth, s.seeds, cfg);
+  EXPECT_LT(best_iou(literal.labels, truth, 1), 0.5);
+  EXPECT_LT(literal.level_mm[0], kSoilMm - 30.0);
+  cfg.max_area_step_ratio = 1.0;
+  EXPECT_GE(best_iou(dynamic_watershed(depth, s.seeds, cfg).labels, truth, 1), 0.9);
+}
+
+TEST(DynamicWatershed, FloodAndComponentTreeAgreeOnIsolatedObjects) {
+  const cv::Mat depth = render(kTwoApart, nullptr);
+  for (int conn : {4, 8}) {
+    SegmentConfig cfg = scene_cfg();
+    cfg.connectivity = conn;
+    const SeedResult s = find_seeds(depth, cfg);
+    const DynamicWatershedResult a = dynamic_watershed(depth, s.seeds, cfg);
+    const DynamicWatershedResult b = dynamic_watershed_tree(depth, s.seeds, cfg);
+    EXPECT_EQ(cv::countNonZero(a.grown != b.grown), 0) << "connectivity " << conn;
+    EXPECT_EQ(a.grown_area_px, b.grown_area_px);
+    EXPECT_EQ(a.level_mm, b.level_mm);
+  }
+}
+
+TEST(DynamicWatershed, AreaStepRuleOnATerracedPyramid) {
+  // Square terraces 10 px wide, 1 mm apart: each level adds a ring of known area, (20 + 20 i)^2 -
+  // (20 i)^2 around a 20 x 20 top; the rule stops before the first ring of >= max_area_step_px.
+  cv::Mat depth(200, 200, CV_32F, cv::Scalar(0));
+  for (int y = 0; y < 200; ++y)
+    for (int x = 0; x < 200; ++x) {
+      const int ring = std::max(std::abs(2 * x - 199), std::abs(2 * y - 199)) / 20;  // 0..9
+      depth.at<float>(y, x) = 600.0f + ring + 0.5f;
+    }
+  SegmentConfig cfg;
+  cfg.smoothing_radius_px = 0;
+  cfg.min_region_area_px = 1;
+  cfg.max_area_step_px = 2500;  // rings add 1200, 2000, 2800, ...: stops before the third
+  cfg.max_area_step_ratio = 0.0;  // the literal rule
+  for (bool tree : {false, true}) {
+    const auto r = tree ? dynamic_watershed_tree(depth, {{100, 100}}, cfg) : dynamic_watershed(depth, {{100, 100}}, cfg);
+    EXPECT_EQ(r.grown_area_px[0], 60 * 60) << (tree ? "tree" : "flood");
+    EXPECT_EQ(cv::countNonZero(r.labels), 60 * 60);
+    EXPECT_NEAR(r.level_mm[0], 603.5, 1e-4);  // the refused step: the level of the third ring
+  }
+}
+
+TEST(DynamicWatershed, TouchingCylindersAreSeparated) {
+  // Axes 60 mm apart with R = 37.5 mm, 15 mm above the soil: the surfaces meet in a valley
+  // 37.5 mm above the soil, so the two regions meet long before the water reaches the soil.
+  const double dy_px = 60.0 / kPxMm;
+  const std::vector<Cylinder> touching = {{240 - dy_px / 2, 150, 450, 37.5, 15.0},
+                                          {240 + dy_px / 2, 180, 480, 37.5, 15.0}};
+  cv::Mat truth;
+  const cv::Mat depth = render(touching, &truth);
+  const SegmentConfig cfg = scene_cfg();
+  const SeedResult s = find_seeds(depth, cfg);
+  ASSERT_EQ(s.seeds.size(), 2u);
+  const DynamicWatershedResult r = dynamic_watershed(depth, s.seeds, cfg);
+  int la = 0, lb = 0;
+  EXPECT_GE(best_iou(r.labels, truth, 1, &la), 0.9);
+  EXPECT_GE(best_iou(r.labels, truth, 2, &lb), 0.9);
+  EXPECT_NE(la, lb);
+  // The component tree stops both regions one level before the valley (37.5 mm above the soil).
+  const DynamicWatershedResult t = dynamic_watershed_tree(depth, s.seeds, cfg);
+  for (int k = 0; k < 2; ++k) EXPECT_LE(t.level_mm[k], kSoilMm - 37.5 + 1.0);
+  EXPECT_LT(best_iou(t.labels, truth, 1), 0.9);
+}
+
+TEST(DynamicWatershed, BorderTouchingObjectAndNanHoles) {
+  std::vector<Cylinder> cyl = {{240, -50, 200, 37.5, 5.0}};  // cut by the left border
+  cv::Mat truth;
+  cv::Mat depth = render(cyl, &truth);
+  depth(cv::Rect(60, 230, 12, 8)).setTo(kNaN);  // a hole of missing depth inside the object
+  depth(cv::Rect(400, 100, 30, 30)).setTo(kNaN);  // and one in the soil
+  SegmentConfig cfg = scene_cfg();
+  cfg.nearest_fraction = 0.03;  // one object, 4.5 % of the view
+  const cv::Mat labels = segment(depth, cfg);
+  ASSERT_EQ(n_labels(labels), 1);
+  cv::Mat visible = (truth == 1);
+  visible.setTo(0, depth != depth);
+  EXPECT_GE(iou(labels == 1, visible), 0.9);
+  EXPECT_EQ(cv::countNonZero(labels(cv::Rect(60, 230, 12, 8))), 0);  // NaN never labelled
+  EXPECT_GT(cv::countNonZero(labels.col(0)), 0);
+}
+
+TEST(DynamicWatershed, DegenerateInputs) {
+  const SegmentConfig cfg;
+  const cv::Mat nan(40, 50, CV_32F, cv::Scalar(kNaN));
+  EXPECT_EQ(cv::countNonZero(segment(nan, cfg)), 0);
+  EXPECT_EQ(cv::countNonZero(dynamic_watershed(nan, {}, cfg).labels), 0);
+  EXPECT_EQ(cv::countNonZero(segment(cv::Mat(40, 50, CV_32F, cv::Scalar(700.0f)), cfg)), 0);
+  // Single-pixel objects: below every area limit.
+  cv::Mat dots(60, 60, CV_32F, cv::Scalar(700.0f));
+  for (int i = 5; i < 60; i += 10) dots.at<float>(i, i) = 650.0f;
+  EXPECT_EQ(cv::countNonZero(segment(dots, cfg)), 0);
+  // A seed on NaN or outside the image is an input error, not a crash.
+  cv::Mat d(20, 20, CV_32F, cv::Scalar(700.0f));
+  d.at<float>(5, 5) = kNaN;
+  EXPECT_THROW(dynamic_watershed(d, {{5, 5}}, cfg), InvalidInput);
+  EXPECT_THROW(dynamic_watershed(d, {{25, 5}}, cfg), InvalidInput);
+  EXPECT_THROW(dynamic_watershed_tree(d, {{-1, 0}}, cfg), InvalidInput);
+  SegmentConfig tiny;
+  tiny.level_step_mm = 1e-9;
+  d.at<float>(5, 5) = 100.0f;
+  EXPECT_THROW(dynamic_watershed(d, {{0, 0}}, tiny), InvalidInput);
+  // Duplicated seeds on one object give one region.
+  const cv::Mat depth = render(kTwoApart, nullptr);
+  const auto r = dynamic_watershed(depth, {{210, 150}, {211, 150}, {420, 330}}, cfg);
+  EXPECT_EQ(n_labels(r.labels), 2);
+  EXPECT_EQ(std::count(r.kept.begin(), r.kept.end(), true), 2);
+}
+
+// ------------------------------------------------------------------ segment()
+TEST(Segment, PaperAndMarkersFindIsolatedCylinders) {
+  cv::Mat truth;
+  const cv::Mat depth = render(kTwoApart, &truth);
+  for (const char* method : {"paper", "markers"}) {
+    SegmentConfig cfg = scene_cfg();
+    cfg.method = method;
+    const cv::Mat labels = segment(depth, cfg);
+    EXPECT_EQ(labels.type(), CV_32S);
+    EXPECT_EQ(n_labels(labels), 2) << method;
+    for (int id = 1; id <= 2; ++id) EXPECT_GE(best_iou(labels, truth, id), 0.9) << method << " " << id;
+  }
+}
+
+TEST(Segment, BadInputThrowsTyped) {
+  cv::Mat depth(10, 10, CV_32F, cv::Scalar(700.0f));
+  SegmentConfig cfg;
+  cfg.method = "magic";
+  EXPECT_THROW(segment(depth, cfg), InvalidInput);
+  depth.at<float>(2, 2) = std::numeric_limits<float>::infinity();
+  EXPECT_THROW(segment(depth, SegmentConfig()), InvalidInput);
+  EXPECT_THROW(segment(cv::Mat(), SegmentConfig()), InvalidInput);
+}
+
+// ------------------------------------------------------------------ Vincent-Soille watershed
+TEST(Watershed, PlateauIsSplitByDistance) {
+  const cv::Mat img(1, 9, CV_8U, cv::Scalar(3));
+  cv::Mat markers(1, 9, CV_32S, cv::Scalar(0));
+  markers.at<int32_t>(0, 0) = 1;
+  markers.at<int32_t>(0, 8) = 2;
+  const cv::Mat l = watershed(img, markers);
+  for (int x = 0; x < 9; ++x) EXPECT_EQ(l.at<int32_t>(0, x), x < 4 ? 1 : (x > 4 ? 2 : l.at<int32_t>(0, 4)));
+  const cv::Mat w = watershed(img, markers, cv::Mat(), 1, true);
+  EXPECT_EQ(w.at<int32_t>(0, 4), 0);  // the middle pixel is the line
+  EXPECT_EQ(cv::countNonZero(w == 0), 1);
+}
+
+TEST(Watershed, BasinsOfTwoMinimaAndMask) {
+  // V-shaped profile along x: minima at x = 2 and x = 12, ridge at x = 7.
+  cv::Mat img(5, 15, CV_32F);
+  for (int y = 0; y < 5; ++y)
+    for (int x = 0; x < 15; ++x) img.at<float>(y, x) = static_cast<float>(std::min(std::abs(x - 2), std::abs(x - 12)));
+  const cv::Mat mk = regional_minima_markers(img);
+  EXPECT_EQ(n_labels(mk), 2);
+  const cv::Mat l = watershed(img);
+  EXPECT_EQ(cv::countNonZero(l.colRange(0, 7) == 1), 35);
+  EXPECT_EQ(cv::countNonZero(l.colRange(8, 15) == 2), 35);
+  cv::Mat mask(5, 15, CV_8U, cv::Scalar(1));
+  mask.col(10).setTo(0);
+  const cv::Mat lm = watershed(img, cv::Mat(), mask);
+  EXPECT_EQ(cv::countNonZero(lm.col(10)), 0);
+  EXPECT_EQ(cv::countNonZero(watershed(cv::Mat(4, 4, CV_8U, cv::Scalar(7)))), 0);  // constant: no minima
+}
+
+TEST(Watershed, BadInputThrowsTyped) {
+  const cv::Mat img(4, 4, CV_32F, cv::Scalar(1));
+  EXPECT_THROW(watershed(img, cv::Mat(), cv::Mat(), 3), InvalidInput);
+  EXPECT_THROW(watershed(img, cv::Mat(3, 4, CV_32S, cv::Scalar(0))), InvalidInput);
+  EXPECT_THROW(watershed(img, cv::Mat(4, 4, CV_16U, cv::Scalar(0))), InvalidInput);
+  cv::Mat bad = img.clone();
+  bad.at<float>(1, 1) = kNaN;
+  EXPECT_THROW(watershed(bad), InvalidInput);
+  cv::Mat mask(4, 4, CV_8U, cv::Scalar(1));
+  mask.at<uint8_t>(1, 1) = 0;
+  cv::Mat mk(4, 4, CV_32S, cv::Scalar(0));
+  mk.at<int32_t>(0, 0) = 1;
+  EXPECT_NO_THROW(watershed(bad, mk, mask));  // NaN outside the mask is fine
+}
