@@ -21,8 +21,8 @@ void Config::validate() const {
           "must be in (0, 1]");
   require(segment.min_seed_area_px >= 1, "segment.min_seed_area_px", "must be >= 1");
   require(segment.max_area_step_px >= 1, "segment.max_area_step_px", "must be >= 1");
-  require(std::isfinite(segment.max_area_step_ratio) && segment.max_area_step_ratio >= 0.0,
-          "segment.max_area_step_ratio", "must be finite and >= 0");
+  require(std::isfinite(segment.min_growth_mm) && segment.min_growth_mm >= 0.0, "segment.min_growth_mm",
+          "must be finite and >= 0");
   require(std::isfinite(segment.level_step_mm) && segment.level_step_mm > 0.0, "segment.level_step_mm",
           "must be finite and > 0");
   require(segment.connectivity == 4 || segment.connectivity == 8, "segment.connectivity", "must be 4 or 8");

@@ -10,7 +10,7 @@
 // area-stability rule) or the next node would hold another seed's minimum. O(N alpha(N)).
 //
 // dynamic_watershed (default): the same levels flooded with one hierarchical queue, Vincent &
-// Soille 1991 style (FIFO within a level), all seeds at once. Where two regions meet they keep
+// Soille 1991 style (one FIFO per level), all seeds at once. Where two regions meet they keep
 // growing side by side instead of both stopping (the tree cannot share a node between two
 // seeds), which is what separates touching objects; on isolated objects the two agree pixel for
 // pixel (tested). Only the objects and one ring of soil per object are ever visited.
@@ -21,7 +21,6 @@
 #include <cmath>
 #include <cstdint>
 #include <map>
-#include <queue>
 #include <string>
 
 #include "excavision/errors.hpp"
@@ -29,7 +28,7 @@
 namespace excavision {
 namespace {
 
-constexpr int64_t kMaxLevels = int64_t{1} << 24;
+constexpr int64_t kMaxLevels = int64_t{1} << 20;  // one FIFO per level
 // 4-neighbours first, then the diagonals: the order only fixes ties in the steepest descent.
 constexpr int kDx[8] = {1, -1, 0, 0, 1, -1, 1, -1};
 constexpr int kDy[8] = {0, 0, 1, -1, 1, -1, -1, 1};
@@ -38,18 +37,18 @@ void check_config(const SegmentConfig& cfg) {
   if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
     throw InvalidInput("segment.level_step_mm must be finite and > 0");
   if (cfg.max_area_step_px < 1) throw InvalidInput("segment.max_area_step_px must be >= 1");
-  if (!(std::isfinite(cfg.max_area_step_ratio) && cfg.max_area_step_ratio >= 0.0))
-    throw InvalidInput("segment.max_area_step_ratio must be finite and >= 0");
+  if (!(std::isfinite(cfg.min_growth_mm) && cfg.min_growth_mm >= 0.0))
+    throw InvalidInput("segment.min_growth_mm must be finite and >= 0");
   if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
   if (cfg.smoothing_radius_px < 0) throw InvalidInput("segment.smoothing_radius_px must be >= 0");
   if (cfg.min_region_area_px < 1) throw InvalidInput("segment.min_region_area_px must be >= 1");
 }
 
 // Paper 4.3 (2): one level step that adds >= max_area_step_px pixels means the water reached the
-// soil. The ratio term (0 = literal) asks the step to also be large against the region itself.
-inline bool step_too_large(int64_t added, int64_t area_before, const SegmentConfig& cfg) {
-  return added >= cfg.max_area_step_px &&
-         static_cast<double>(added) >= cfg.max_area_step_ratio * static_cast<double>(area_before);
+// soil -- once the water is min_growth_mm below the region's minimum (0 = literal rule).
+inline bool step_too_large(int64_t added, int32_t level, int32_t first_level, const SegmentConfig& cfg) {
+  const int64_t wait = static_cast<int64_t>(std::ceil(cfg.min_growth_mm / cfg.level_step_mm - 1e-9));
+  return level > first_level && level - first_level >= wait && added >= cfg.max_area_step_px;
 }
 
 inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
@@ -67,11 +66,15 @@ struct Prepared {
   int32_t n_levels = 0;
   cv::Mat depth;                 // continuous CV_32F
   cv::Mat valid;                 // CV_8U 0/1
-  std::vector<int32_t> level;    // -1 = invalid
+  std::vector<int32_t> level;    // -1 = invalid (only when asked for)
+  float inv_step = 1;
+  int32_t level_of(float z) const {
+    return std::min<int32_t>(n_levels - 1, static_cast<int32_t>((z - dmin) * inv_step));
+  }
 };
 
 Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, const SegmentConfig& cfg,
-                 DynamicWatershedResult& res) {
+                 DynamicWatershedResult& res, bool with_levels) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   check_config(cfg);
@@ -104,20 +107,20 @@ Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, cons
     dmax = std::max(dmax, z[i]);
   }
   P.valid = cv::Mat(P.rows, P.cols, CV_8U, cv::Scalar(0));
-  P.level.assign(P.n, -1);
+  if (with_levels) P.level.assign(P.n, -1);
   if (P.n_valid == 0) return P;
   P.dmin = dmin;
   P.step = cfg.level_step_mm;
   const double span = (static_cast<double>(dmax) - dmin) / P.step;
   if (span >= static_cast<double>(kMaxLevels))
     throw InvalidInput("dynamic_watershed: depth range " + std::to_string(dmax - dmin) + " mm / level_step_mm " +
-                       std::to_string(P.step) + " needs more than 2^24 levels");
+                       std::to_string(P.step) + " needs more than 2^20 levels");
   P.n_levels = static_cast<int32_t>(span) + 1;
-  for (int i = 0; i < P.n; ++i) {
-    if (!std::isfinite(z[i])) continue;
-    P.valid.data[i] = 1;
-    P.level[i] = std::min<int32_t>(P.n_levels - 1, static_cast<int32_t>((z[i] - dmin) / P.step));
-  }
+  P.inv_step = static_cast<float>(1.0 / P.step);
+  for (int i = 0; i < P.n; ++i) P.valid.data[i] = std::isfinite(z[i]) ? 1 : 0;
+  if (with_levels)
+    for (int i = 0; i < P.n; ++i)
+      if (P.valid.data[i]) P.level[i] = P.level_of(z[i]);
   return P;
 }
 
@@ -144,7 +147,7 @@ int32_t descend(const Prepared& P, cv::Point seed, int nn) {
 DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
                                               const SegmentConfig& cfg) {
   DynamicWatershedResult res;
-  const Prepared P = prepare(depth, seeds, cfg, res);
+  const Prepared P = prepare(depth, seeds, cfg, res, true);
   if (P.n_valid == 0) {
     res.labels = res.grown.clone();
     return res;
@@ -225,7 +228,7 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
     while (true) {
       const int32_t up = parent[node];
       if (up == node) break;  // the whole connected valid set
-      if (held[up] > 1 || step_too_large(area[up] - area[node], area[node], cfg)) {
+      if (held[up] > 1 || step_too_large(area[up] - area[node], level[up], level[start[k]], cfg)) {
         stop = level[up];     // regions do not merge / the water reached the soil
         break;
       }
@@ -250,30 +253,26 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg) {
   DynamicWatershedResult res;
-  const Prepared P = prepare(depth, seeds, cfg, res);
+  const Prepared P = prepare(depth, seeds, cfg, res, false);
   if (P.n_valid == 0) {
     res.labels = res.grown.clone();
     return res;
   }
   const int rows = P.rows, cols = P.cols;
-  const std::vector<int32_t>& level = P.level;
+  // Levels are computed where the flood goes (objects and a ring of soil), not for every pixel.
+  const float* z = P.depth.ptr<float>(0);
+  auto level = [&](int32_t p) { return P.level_of(z[p]); };
   const int nn = cfg.connectivity == 8 ? 8 : 4;
   const int K = static_cast<int>(seeds.size());
 
-  // The hierarchical queue: ordered by (level bucket, entry time) -- FIFO within a level, so a
-  // level shared by two fronts is split by geodesic distance (Vincent & Soille 1991).
+  // The hierarchical queue: one FIFO per level (Vincent & Soille 1991), so a level shared by two
+  // fronts is split by geodesic distance. A pixel is queued in the bucket of its own level, or of
+  // the current level when it is lower (it was reached over a pass).
   struct Entry {
-    int32_t bucket;
     int32_t pixel;
-    int64_t seq;
-    int32_t region;
-    bool start;  // the seed's own minimum: the region begins at this level
+    int32_t region;  // < 0: the start of region -region - 1 (its minimum)
   };
-  auto later = [](const Entry& a, const Entry& b) {
-    return a.bucket != b.bucket ? a.bucket > b.bucket : a.seq > b.seq;
-  };
-  std::priority_queue<Entry, std::vector<Entry>, decltype(later)> queue(later);
-  int64_t seq = 0;
+  std::vector<std::vector<Entry>> bucket(P.n_levels);
 
   std::vector<int32_t> owner(P.n, 0);  // region + 1 that claimed the pixel (member or queued)
   std::vector<uint8_t> member(P.n, 0); // the pixel is in its owner's region
@@ -286,83 +285,84 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
     const int32_t p = descend(P, seeds[k], nn);
     res.minima[k] = cv::Point(p % cols, p / cols);
     if (!first_at.emplace(p, k).second) continue;  // same minimum as an earlier seed
-    queue.push({level[p], p, seq++, k, true});
+    bucket[level(p)].push_back({p, -k - 1});
   }
 
   auto claim = [&](int32_t q, int k, int32_t cur) {
+    const int32_t b = std::max(level(q), cur);
+    if (b >= P.n_levels) return;
     owner[q] = k + 1;
     claimed[k].push_back(q);
-    queue.push({std::max(level[q], cur), q, seq++, k, false});
+    bucket[b].push_back({q, k});
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
-  auto reoffer = [&](int32_t p, int32_t bucket) {
+  auto reoffer = [&](int32_t p, int32_t b) {
     const int y = p / cols, x = p % cols;
     for (int j = 0; j < nn; ++j) {
       const int yy = y + kDy[j], xx = x + kDx[j];
       if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
       const int32_t q = yy * cols + xx;
       if (member[q] && active[owner[q] - 1]) {
-        claim(p, owner[q] - 1, bucket);
+        claim(p, owner[q] - 1, b);
         return;
       }
     }
   };
-  // End of a level: a region whose area grew by >= max_area_step_px in this one step has reached
-  // the soil; it is frozen at the previous level and gives back what it took in this step.
-  auto finish_level = [&](int32_t cur) {
+  // Paper 4.3 (2): this level's step has added >= max_area_step_px pixels, so the water reached
+  // the soil: the region is frozen at the previous level and gives back what it took in this step
+  // (at once: the outcome cannot change, and the soil is never flooded further).
+  auto freeze = [&](int k, int32_t cur) {
+    active[k] = 0;
+    stop_level[k] = cur;
     std::vector<int32_t> released;
-    for (int k = 0; k < K; ++k) {
-      if (!active[k] || added[k].empty()) continue;
-      if (first_level[k] != cur && step_too_large(static_cast<int64_t>(added[k].size()), area[k], cfg)) {
-        active[k] = 0;
-        stop_level[k] = cur;
-        for (int32_t p : added[k]) {
-          member[p] = 0;
-          owner[p] = 0;
-          released.push_back(p);
-        }
-        for (int32_t p : claimed[k])
-          if (owner[p] == k + 1 && !member[p]) {
-            owner[p] = 0;
-            released.push_back(p);
-          }
-      } else {
-        area[k] += static_cast<int>(added[k].size());
-      }
-      added[k].clear();
+    for (int32_t p : added[k]) {
+      member[p] = 0;
+      owner[p] = 0;
+      released.push_back(p);
     }
+    for (int32_t p : claimed[k])
+      if (owner[p] == k + 1 && !member[p]) {
+        owner[p] = 0;
+        released.push_back(p);
+      }
+    added[k].clear();
+    claimed[k].clear();
     for (int32_t p : released)
       if (owner[p] == 0) reoffer(p, cur + 1);
   };
 
-  int32_t cur = -1;
-  while (true) {
-    if (queue.empty() || queue.top().bucket > cur) {
-      if (cur >= 0) finish_level(cur);
-      if (queue.empty()) break;
-      cur = queue.top().bucket;
-      continue;
+  for (int32_t cur = 0; cur < P.n_levels; ++cur) {
+    for (size_t i = 0; i < bucket[cur].size(); ++i) {
+      const Entry e = bucket[cur][i];
+      int k = e.region;
+      if (k < 0) {
+        k = -k - 1;
+        if (owner[e.pixel] != 0) continue;  // another region flooded this minimum first: a duplicate
+        owner[e.pixel] = k + 1;
+        active[k] = 1;
+        res.kept[k] = true;
+        first_level[k] = cur;
+      } else if (!active[k] || owner[e.pixel] != k + 1 || member[e.pixel]) {
+        continue;  // stale: frozen region, re-owned or already in
+      }
+      member[e.pixel] = 1;
+      added[k].push_back(e.pixel);
+      if (step_too_large(static_cast<int64_t>(added[k].size()), cur, first_level[k], cfg)) {
+        freeze(k, cur);
+        continue;
+      }
+      const int y = e.pixel / cols, x = e.pixel % cols;
+      for (int j = 0; j < nn; ++j) {
+        const int yy = y + kDy[j], xx = x + kDx[j];
+        if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+        const int32_t q = yy * cols + xx;
+        if (P.valid.data[q] && owner[q] == 0) claim(q, k, cur);  // regions do not merge
+      }
     }
-    const Entry e = queue.top();
-    queue.pop();
-    const int k = e.region;
-    if (e.start) {
-      if (owner[e.pixel] != 0) continue;  // another region flooded this minimum first: a duplicate
-      owner[e.pixel] = k + 1;
-      active[k] = 1;
-      res.kept[k] = true;
-      first_level[k] = cur;
-    } else if (!active[k] || owner[e.pixel] != k + 1 || member[e.pixel]) {
-      continue;  // stale: frozen region, re-owned or already in
-    }
-    member[e.pixel] = 1;
-    added[k].push_back(e.pixel);
-    const int y = e.pixel / cols, x = e.pixel % cols;
-    for (int j = 0; j < nn; ++j) {
-      const int yy = y + kDy[j], xx = x + kDx[j];
-      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
-      const int32_t q = yy * cols + xx;
-      if (P.valid.data[q] && owner[q] == 0) claim(q, k, cur);  // regions do not merge
+    std::vector<Entry>().swap(bucket[cur]);
+    for (int k = 0; k < K; ++k) {
+      area[k] += static_cast<int32_t>(added[k].size());
+      added[k].clear();
     }
   }
 
@@ -386,18 +386,30 @@ cv::Mat smooth_and_filter_regions(const cv::Mat& regions, const cv::Mat& valid, 
   if (valid.size() != regions.size() || valid.type() != CV_8UC1)
     throw InvalidInput("smooth_and_filter_regions: valid must be CV_8UC1 of the same size as regions");
   const cv::Rect image_rect(0, 0, regions.cols, regions.rows);
-  std::map<int32_t, cv::Rect> boxes;
+  // Bounding boxes per label: (x0, y0, x1, y1) collected in one pass.
+  std::map<int32_t, cv::Vec4i> extent;
+  int32_t last = 0;
+  cv::Vec4i* last_box = nullptr;
   for (int y = 0; y < regions.rows; ++y) {
     const int32_t* r = regions.ptr<int32_t>(y);
     for (int x = 0; x < regions.cols; ++x) {
       if (r[x] <= 0) continue;
-      auto it = boxes.find(r[x]);
-      if (it == boxes.end()) boxes.emplace(r[x], cv::Rect(x, y, 1, 1));
-      else it->second |= cv::Rect(x, y, 1, 1);
+      if (r[x] != last || !last_box) {
+        last = r[x];
+        auto it = extent.find(last);
+        if (it == extent.end()) it = extent.emplace(last, cv::Vec4i(x, y, x, y)).first;
+        last_box = &it->second;
+      }
+      cv::Vec4i& b = *last_box;
+      b[0] = std::min(b[0], x);
+      b[1] = std::min(b[1], y);
+      b[2] = std::max(b[2], x);
+      b[3] = std::max(b[3], y);
     }
   }
-  cv::Mat work = regions.clone();
-  work.setTo(0, regions < 0);
+  std::map<int32_t, cv::Rect> boxes;
+  for (const auto& [k, b] : extent) boxes.emplace(k, cv::Rect(b[0], b[1], b[2] - b[0] + 1, b[3] - b[1] + 1));
+  cv::Mat work = cv::max(regions, 0);
   const int rad = cfg.smoothing_radius_px;
   const int pad = 2 * rad + 1;
   if (rad > 0) {

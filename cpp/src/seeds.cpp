@@ -53,7 +53,8 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   r.histogram_origin_mm = dmin;
   r.histogram = cv::Mat(1, bins, CV_32S, cv::Scalar(0));
   int32_t* h = r.histogram.ptr<int32_t>(0);
-  auto bin_of = [&](float z) { return std::min(bins - 1, static_cast<int>((z - dmin) / step)); };
+  const float inv_step = static_cast<float>(1.0 / step);
+  auto bin_of = [&](float z) { return std::min(bins - 1, static_cast<int>((z - dmin) * inv_step)); };
   for (int y = 0; y < depth.rows; ++y) {
     const float* row = depth.ptr<float>(y);
     for (int x = 0; x < depth.cols; ++x)

@@ -23,13 +23,18 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
   if (k_objects == 0) return markers;
   std::vector<int32_t> marker_of(seeds.component_area_px.size(), 0);
   for (int k = 0; k < k_objects; ++k) marker_of[seeds.seed_component[k]] = k + 1;
-  // The background marker: from the histogram's mode (the soil fills most of the view), and
-  // never nearer than the seed threshold.
+  // The background marker: the soil fills most of the view, so it is the histogram's mode; its
+  // noise spreads it over a peak, and the marker starts at the peak's near half-maximum so that
+  // soil pixels nearer than the mode are not taken by an object's flood. Never nearer than the
+  // seed threshold.
   const int32_t* h = seeds.histogram.ptr<int32_t>(0);
   int mode = 0;
   for (int b = 1; b < seeds.histogram.cols; ++b)
     if (h[b] > h[mode]) mode = b;
-  const double bg_mm = std::max(seeds.histogram_origin_mm + mode * seeds.bin_width_mm, seeds.threshold_mm);
+  int near_half = mode;
+  while (near_half > 0 && 2 * h[near_half - 1] >= h[mode]) --near_half;
+  const double bg_mm =
+      std::max(seeds.histogram_origin_mm + near_half * seeds.bin_width_mm, seeds.threshold_mm);
   const int32_t background = k_objects + 1;
   for (int y = 0; y < depth.rows; ++y) {
     const float* z = depth.ptr<float>(y);
@@ -53,15 +58,17 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   Config all;
   all.segment = cfg;
   all.validate();
-  const cv::Mat depth = apply_roi(depth_in, roi);
-  cv::Mat valid(depth.size(), CV_8U);
-  for (int y = 0; y < depth.rows; ++y) {
-    const float* z = depth.ptr<float>(y);
-    uint8_t* v = valid.ptr<uint8_t>(y);
-    for (int x = 0; x < depth.cols; ++x) v[x] = std::isfinite(z[x]) ? 1 : 0;
-  }
+  const cv::Mat depth = roi.kind == Roi::Kind::None ? depth_in : apply_roi(depth_in, roi);
   const SeedResult seeds = find_seeds(depth, cfg);
-  if (cfg.method == "markers") return segment_markers(depth, seeds, valid, cfg);
+  if (cfg.method == "markers") {
+    cv::Mat valid(depth.size(), CV_8U);
+    for (int y = 0; y < depth.rows; ++y) {
+      const float* z = depth.ptr<float>(y);
+      uint8_t* v = valid.ptr<uint8_t>(y);
+      for (int x = 0; x < depth.cols; ++x) v[x] = std::isfinite(z[x]) ? 1 : 0;
+    }
+    return segment_markers(depth, seeds, valid, cfg);
+  }
   return dynamic_watershed(depth, seeds.seeds, cfg).labels;
 }
 

@@ -160,7 +160,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("nearest_fraction", &SegmentConfig::nearest_fraction)
       .def_readwrite("min_seed_area_px", &SegmentConfig::min_seed_area_px)
       .def_readwrite("max_area_step_px", &SegmentConfig::max_area_step_px)
-      .def_readwrite("max_area_step_ratio", &SegmentConfig::max_area_step_ratio)
+      .def_readwrite("min_growth_mm", &SegmentConfig::min_growth_mm)
       .def_readwrite("level_step_mm", &SegmentConfig::level_step_mm)
       .def_readwrite("connectivity", &SegmentConfig::connectivity)
       .def_readwrite("smoothing_radius_px", &SegmentConfig::smoothing_radius_px)

@@ -29,9 +29,9 @@ class SegmentConfig(_Section):
     nearest_fraction: float = Field(0.20, gt=0.0, le=1.0)
     min_seed_area_px: int = Field(150, ge=1)
     max_area_step_px: int = Field(1300, ge=1)
-    # A step stops the growth only if it also adds >= this multiple of the region's area
+    # The stop rule waits until the water is this far below the region's minimum
     # (0 = the paper's literal rule; see config.hpp).
-    max_area_step_ratio: float = Field(1.0, ge=0.0)
+    min_growth_mm: float = Field(3.0, ge=0.0)
     level_step_mm: float = Field(1.0, gt=0.0)
     connectivity: Literal[4, 8] = 8
     smoothing_radius_px: int = Field(1, ge=0)

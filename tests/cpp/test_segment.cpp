@@ -212,18 +212,28 @@ TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
 
 TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
   // A 300 mm shell lying at 700 mm: its top band widens by 2 x 220 px x (dw/dh) per 1 mm level,
-  // over 1300 px in the first millimetres, so the literal rule (ratio 0) stops there; requiring
-  // the step to also be as large as the region (ratio 1) waits for the soil.
+  // over 1300 px in the first millimetres, so the literal rule stops there; waiting until the
+  // water is 3 mm below the ridge (min_growth_mm) lets it reach the soil.
   cv::Mat truth;
   const cv::Mat depth = render(kTwoApart, &truth);
   SegmentConfig cfg = scene_cfg();
   const SeedResult s = find_seeds(depth, cfg);
-  cfg.max_area_step_ratio = 0.0;
+  cfg.min_growth_mm = 0.0;
   const DynamicWatershedResult literal = dynamic_watershed(depth, s.seeds, cfg);
   EXPECT_LT(best_iou(literal.labels, truth, 1), 0.5);
   EXPECT_LT(literal.level_mm[0], kSoilMm - 30.0);
-  cfg.max_area_step_ratio = 1.0;
+  cfg.min_growth_mm = 3.0;
   EXPECT_GE(best_iou(dynamic_watershed(depth, s.seeds, cfg).labels, truth, 1), 0.9);
+  // Whatever the ridge's offset to the level grid (set by the other shell's top, the nearest
+  // depth): the first band may be a sliver and the next step ~2800 px.
+  for (double shift : {0.0, 0.25, 0.5, 0.75}) {
+    std::vector<Cylinder> cyl = kTwoApart;
+    cyl[1].centre_height_mm -= shift;
+    cv::Mat t;
+    const cv::Mat d = render(cyl, &t);
+    const cv::Mat labels = dynamic_watershed(d, find_seeds(d, cfg).seeds, cfg).labels;
+    for (int id = 1; id <= 2; ++id) EXPECT_GE(best_iou(labels, t, id), 0.9) << "shift " << shift << " id " << id;
+  }
 }
 
 TEST(DynamicWatershed, FloodAndComponentTreeAgreeOnIsolatedObjects) {
@@ -253,7 +263,7 @@ TEST(DynamicWatershed, AreaStepRuleOnATerracedPyramid) {
   cfg.smoothing_radius_px = 0;
   cfg.min_region_area_px = 1;
   cfg.max_area_step_px = 2500;  // rings add 1200, 2000, 2800, ...: stops before the third
-  cfg.max_area_step_ratio = 0.0;  // the literal rule
+  cfg.min_growth_mm = 0.0;  // the literal rule
   for (bool tree : {false, true}) {
     const auto r = tree ? dynamic_watershed_tree(depth, {{100, 100}}, cfg) : dynamic_watershed(depth, {{100, 100}}, cfg);
     EXPECT_EQ(r.grown_area_px[0], 60 * 60) << (tree ? "tree" : "flood");

@@ -32,13 +32,13 @@ struct DynamicWatershedResult {
 /// descends (steepest descent) to a local minimum of distance; from there its region is, level
 /// after level, the connected set of pixels below the water level that holds it, flooded for all
 /// seeds at once with one hierarchical queue. A region stops (frozen at the previous level) when
-/// one step adds >= max_area_step_px pixels and >= max_area_step_ratio times its area so far
-/// (ratio 0 = the paper's literal rule). Regions do not merge: a pixel belongs to the first
+/// one step adds >= max_area_step_px pixels, once the water is min_growth_mm below the region's
+/// minimum (0 = the paper's literal rule). Regions do not merge: a pixel belongs to the first
 /// region that reaches it (FIFO within a level), so touching objects keep growing side by side.
 /// A seed whose minimum is the same pixel as an earlier seed's, or is already flooded by another
 /// region when its level comes, is a duplicate (kept = false).
 /// Throws InvalidInput on bad types, seeds outside the image or on NaN, or when the depth range
-/// needs more than 2^24 levels.
+/// needs more than 2^20 levels.
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg);
 

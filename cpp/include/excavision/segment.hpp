@@ -12,8 +12,8 @@ namespace excavision {
 /// cfg.method "paper": ROI, seeds (4.3 (1)), dynamic-threshold watershed (4.3 (2)), smoothing,
 /// labelling, area filter. "markers": the same seeds, but every seed's component is a marker of a
 /// Vincent-Soille flood of the depth itself (altitude = distance, as in "paper"), with one more
-/// marker for the background: the valid pixels at or beyond the histogram's mode (the soil) and
-/// beyond the seed threshold; the background label is dropped and the same smoothing, labelling
+/// marker for the background: the valid pixels at or beyond the near half-maximum of the
+/// histogram's mode (the soil) and beyond the seed threshold; the background label is dropped and the same smoothing, labelling
 /// and area filter follow. NaN pixels are never labelled.
 /// Throws InvalidInput on invalid depth (see validate_depth), config or ROI. All-NaN or constant
 /// depth gives a defined result (no object when there is nothing nearer than the rest).

@@ -1,0 +1,281 @@
+"""Segmentation (paper Section 4.3): ev.watershed against scikit-image's watershed as an oracle,
+the seeds and segment() API, and the real Kinect clouds of mOSD (learn33, learn40)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage as ndi
+from skimage.segmentation import watershed as sk_watershed
+
+import excavision as ev
+from excavision import _core
+from excavision.config import SegmentConfig
+from excavision.segment import dynamic_watershed, regional_minima, roi_mask, seeds
+
+RNG_SEEDS = range(12)
+
+
+def random_markers(rng: np.random.Generator, shape, k: int) -> np.ndarray:
+    m = np.zeros(shape, np.int32)
+    m.flat[rng.choice(m.size, k, replace=False)] = rng.permutation(np.arange(1, k + 1))
+    return m
+
+
+# ----------------------------------------------------------------------------- oracle: scikit-image
+@pytest.mark.parametrize("connectivity", [1, 2])
+@pytest.mark.parametrize("line", [False, True])
+def test_random_float_images_without_ties_match_skimage(connectivity, line):
+    for s in RNG_SEEDS:
+        rng = np.random.default_rng(s)
+        img = rng.random((37, 53))  # continuous values: no ties
+        mk = random_markers(rng, img.shape, int(rng.integers(2, 12)))
+        ours = ev.watershed(img, mk, connectivity=connectivity, watershed_line=line)
+        np.testing.assert_array_equal(ours, sk_watershed(img, mk, connectivity=connectivity, watershed_line=line))
+
+
+@pytest.mark.parametrize("connectivity", [1, 2])
+@pytest.mark.parametrize("line", [False, True])
+def test_uint8_images_with_plateaus_match_skimage_and_are_deterministic(connectivity, line):
+    # Four grey levels: plateaus everywhere, so ties are settled by queue entry time. The heap
+    # discipline is scikit-image's, so the labels agree exactly, not only up to tie-breaking.
+    for s in RNG_SEEDS:
+        rng = np.random.default_rng(100 + s)
+        img = rng.integers(0, 4, (41, 47)).astype(np.uint8)
+        mk = random_markers(rng, img.shape, int(rng.integers(2, 9)))
+        ours = ev.watershed(img, mk, connectivity=connectivity, watershed_line=line)
+        np.testing.assert_array_equal(ours, sk_watershed(img, mk, connectivity=connectivity, watershed_line=line))
+        np.testing.assert_array_equal(ours, ev.watershed(img, mk, connectivity=connectivity, watershed_line=line))
+
+
+def test_flat_plateau_is_split_by_distance():
+    img = np.zeros((9, 21), np.uint8)
+    mk = np.zeros(img.shape, np.int32)
+    mk[4, 2], mk[4, 18] = 1, 2
+    ours = ev.watershed(img, mk)
+    np.testing.assert_array_equal(ours, sk_watershed(img, mk))
+    assert (ours[:, :10] == 1).all() and (ours[:, 11:] == 2).all()
+    lined = ev.watershed(img, mk, watershed_line=True)
+    np.testing.assert_array_equal(lined, sk_watershed(img, mk, watershed_line=True))
+    assert (lined == 0).any() and set(np.unique(lined)) == {0, 1, 2}
+
+
+def test_skimage_docstring_example_overlapping_circles():
+    x, y = np.indices((80, 80))
+    image = ((x - 28) ** 2 + (y - 28) ** 2 < 16**2) | ((x - 44) ** 2 + (y - 52) ** 2 < 20**2)
+    distance = ndi.distance_transform_edt(image)
+    markers = np.zeros(image.shape, np.int32)
+    markers[28, 28], markers[44, 52] = 1, 2
+    for line in (False, True):
+        ours = ev.watershed(-distance, markers, mask=image, watershed_line=line)
+        np.testing.assert_array_equal(ours, sk_watershed(-distance, markers, mask=image, watershed_line=line))
+        assert (ours[~image] == 0).all()
+
+
+@pytest.mark.parametrize("connectivity", [1, 2])
+def test_mask_and_default_markers_match_skimage(connectivity):
+    for s in RNG_SEEDS:
+        rng = np.random.default_rng(200 + s)
+        img = ndi.gaussian_filter(rng.random((48, 40)), 2.0)
+        mask = rng.random(img.shape) > 0.15
+        np.testing.assert_array_equal(ev.watershed(img, connectivity=connectivity),
+                                      sk_watershed(img, connectivity=connectivity))
+        np.testing.assert_array_equal(ev.watershed(img, mask=mask, connectivity=connectivity),
+                                      sk_watershed(img, mask=mask, connectivity=connectivity))
+        mk = random_markers(rng, img.shape, 6)
+        ours = ev.watershed(img, mk, mask=mask, connectivity=connectivity, watershed_line=True)
+        np.testing.assert_array_equal(ours, sk_watershed(img, mk, mask=mask, connectivity=connectivity,
+                                                         watershed_line=True))
+        assert (ours[~mask] == 0).all()
+        q = (img * 10).astype(np.uint8)  # plateaus in the default-marker path too
+        np.testing.assert_array_equal(ev.watershed(q, connectivity=connectivity),
+                                      sk_watershed(q, connectivity=connectivity))
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int16, np.int32, np.float32, np.float64, bool])
+def test_input_dtypes_match_skimage(dtype):
+    rng = np.random.default_rng(7)
+    img = (rng.random((30, 30)) * (1 if dtype is bool else 200)).round().astype(dtype)
+    mk = random_markers(rng, img.shape, 5)
+    ours = ev.watershed(img, mk)
+    assert ours.dtype == np.int32
+    np.testing.assert_array_equal(ours, sk_watershed(img, mk))
+
+
+def test_regional_minima_match_skimage_local_minima():
+    from skimage.measure import label
+    from skimage.morphology import local_minima
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 5, (25, 31)).astype(np.float64)
+    for c in (1, 2):
+        expected = label(local_minima(img, connectivity=c), connectivity=c)
+        np.testing.assert_array_equal(regional_minima(img, connectivity=c), expected)
+    assert regional_minima(np.full((5, 5), 3.0)).max() == 0  # constant: no minimum (as skimage)
+
+
+def test_watershed_bad_input_raises_typed_errors():
+    img = np.zeros((5, 5))
+    with pytest.raises(ev.InvalidInputError):
+        ev.watershed(img, np.zeros((4, 5), np.int32))
+    with pytest.raises(ev.InvalidInputError):
+        ev.watershed(img, connectivity=3)
+    with pytest.raises(ev.InvalidInputError):
+        ev.watershed(img, mask=np.ones((5, 4), bool))
+    with pytest.raises(ev.InvalidInputError):
+        ev.watershed(np.zeros((2, 3, 4)))
+    with pytest.raises(ev.InvalidInputError):
+        ev.watershed(img, np.zeros((5, 5), np.float64))
+    bad = img.copy()
+    bad[2, 2] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        ev.watershed(bad)
+
+
+# ----------------------------------------------------------------------------- seeds and segment()
+def cylinders_scene(shape=(240, 320), soil_mm=700.0) -> tuple[np.ndarray, np.ndarray]:
+    """Two half-buried horizontal cylinders (R = 37.5 mm) seen from 700 mm, closed form."""
+    px_mm = 700.0 / 513.5
+    yy, xx = np.mgrid[: shape[0], : shape[1]]
+    height = np.zeros(shape)
+    truth = np.zeros(shape, np.int32)
+    for i, (y0, x0, x1) in enumerate([(70, 30, 150), (170, 140, 300)], start=1):
+        dy = (yy - y0) * px_mm
+        inside = (np.abs(dy) < 37.5) & (xx >= x0) & (xx <= x1)
+        h = np.where(inside, np.sqrt(np.clip(37.5**2 - dy**2, 0, None)), 0.0)
+        truth[h > height] = i
+        height = np.maximum(height, h)
+    return (soil_mm - height).astype(np.float32), truth
+
+
+def best_iou(labels: np.ndarray, truth_mask: np.ndarray) -> float:
+    ks = np.unique(labels[truth_mask])
+    ks = ks[ks > 0]
+    if ks.size == 0:
+        return 0.0
+    return max(float((truth_mask & (labels == k)).sum() / (truth_mask | (labels == k)).sum()) for k in ks)
+
+
+def test_seeds_expose_the_paper_intermediates():
+    depth, truth = cylinders_scene()
+    cfg = SegmentConfig(nearest_fraction=0.1)
+    s = seeds(depth, cfg)
+    valid = np.isfinite(depth)
+    assert s.histogram.sum() == valid.sum()
+    assert s.binary.dtype == np.uint8 and s.binary.shape == depth.shape
+    np.testing.assert_array_equal(s.binary > 0, depth < s.threshold_mm)
+    assert 0.1 <= s.kept_fraction < 0.1 + s.histogram.max() / valid.sum() + 1e-12
+    assert s.points.shape == (2, 2) and s.centroids.shape == (2, 2)
+    assert sorted(truth[s.points[:, 1], s.points[:, 0]]) == [1, 2]
+    assert (s.component_area_px[s.seed_component] > cfg.min_seed_area_px).all()
+
+
+@pytest.mark.parametrize("method", ["paper", "markers"])
+def test_segment_finds_cylinders(method):
+    depth, truth = cylinders_scene()
+    cfg = ev.Config()
+    cfg.segment.method = method
+    cfg.segment.nearest_fraction = 0.1  # the objects fill 19 % of this view
+    labels = ev.segment(depth, cfg)
+    assert labels.dtype == np.int32 and labels.shape == depth.shape
+    assert labels.max() == 2
+    for i in (1, 2):
+        assert best_iou(labels, truth == i) >= 0.9
+
+
+def test_segment_roi_and_config_forms():
+    depth, truth = cylinders_scene()
+    cfg = SegmentConfig(nearest_fraction=0.1)
+    full = ev.segment(depth, cfg)
+    np.testing.assert_array_equal(full, ev.segment(depth, ev.Config(segment=cfg)))
+    right = ev.segment(depth, cfg, roi=(160, 0, 160, 240))  # x, y, width, height
+    assert (right[:, :160] == 0).all() and right.max() == 1
+    poly = np.array([[0, 0], [319, 0], [319, 120], [0, 120]])
+    top = ev.segment(depth, cfg, roi=poly)
+    assert (top[121:] == 0).all() and best_iou(top, truth == 1) >= 0.9
+    assert roi_mask(depth.shape, (160, 0, 160, 240)).sum() == 160 * 240
+    with pytest.raises(ev.InvalidInputError):
+        ev.segment(depth, cfg, roi=(0, 0, 0, 10))
+    with pytest.raises(ev.InvalidInputError):
+        ev.segment(depth.astype(np.int32), cfg)
+    with pytest.raises(ev.InvalidInputError):
+        ev.segment(depth, "paper")
+
+
+def test_degenerate_depth_gives_defined_results():
+    assert ev.segment(np.full((40, 50), np.nan, np.float32)).max() == 0
+    assert ev.segment(np.full((40, 50), 700.0, np.float32)).max() == 0
+    s = seeds(np.full((40, 50), np.nan, np.float32))
+    assert s.points.shape == (0, 2) and np.isnan(s.threshold_mm) and s.histogram.size == 0
+    bad = np.full((10, 10), 700.0, np.float32)
+    bad[3, 3] = -1.0
+    with pytest.raises(ev.InvalidInputError):
+        ev.segment(bad)
+    with pytest.raises(ev.InvalidInputError):
+        dynamic_watershed(np.full((10, 10), 700.0, np.float32), [[20, 20]])
+
+
+def test_dynamic_watershed_formulations_agree_on_isolated_objects():
+    depth, _ = cylinders_scene()
+    cfg = SegmentConfig(nearest_fraction=0.1)
+    pts = seeds(depth, cfg).points
+    flood = dynamic_watershed(depth, pts, cfg)
+    tree = dynamic_watershed(depth, pts, cfg, formulation="tree")
+    np.testing.assert_array_equal(flood["grown"], tree["grown"])
+    np.testing.assert_array_equal(flood["level_mm"], tree["level_mm"])
+    assert flood["kept"].all()
+
+
+def test_segment_config_defaults_match_native():
+    native = _core.SegmentConfig()
+    for key, value in SegmentConfig().model_dump().items():
+        assert getattr(native, key) == value, key
+    cfg = SegmentConfig(min_growth_mm=0.0)
+    assert ev.Config(segment=cfg).to_native().segment.min_growth_mm == 0.0
+
+
+# ----------------------------------------------------------------------------- real Kinect clouds
+def table_view_depth(cloud: ev.io.Cloud, camera_height_mm: float = 1000.0) -> np.ndarray:
+    """The organised cloud as the paper's rig would see it: depth along the table normal from a
+    virtual camera `camera_height_mm` above the table (same pixel grid). The Kinect looks
+    obliquely at the table, so its raw z grows along the table and its nearest 20 % is the front
+    edge of the table, not the objects; the paper's rig looks straight down at the soil."""
+    p = cloud.points_mm
+    ok = np.all(np.isfinite(p), axis=1)
+    q = p[ok]
+    keep = np.ones(len(q), bool)
+    for band_mm in (30.0, 30.0, 30.0, 10.0, 10.0, 10.0):  # trimmed least squares: the table dominates
+        c = q[keep].mean(axis=0)
+        n = np.linalg.svd(q[keep] - c, full_matrices=False)[2][2]
+        n = n if n @ (-c) > 0 else -n  # towards the camera
+        keep = np.abs((q - c) @ n) < band_mm
+    height = np.full(len(p), np.nan, np.float32)
+    height[ok] = (q - c) @ n
+    return (camera_height_mm - height).reshape(cloud.height, cloud.width)
+
+
+@pytest.fixture(scope="module", params=["learn33", "learn40"])
+def kinect(request, shared_data):
+    cloud = ev.io.read_cloud(shared_data / "pcl" / f"{request.param}.pcd")
+    labels = cloud.label_image().astype(np.int64)
+    # mOSD: 0 NaN, 1-9 table, 10 j + i = part i of object j (parts of one object are split where
+    # it is seen as disjoint pieces); objects = label // 10.
+    objects = np.where(labels >= 10, labels // 10, 0)
+    return request.param, table_view_depth(cloud), objects
+
+
+def test_kinect_every_object_found_by_a_method(kinect):
+    name, depth, objects = kinect
+    found = {}
+    for method in ("paper", "markers"):
+        cfg = ev.Config()
+        cfg.segment.method = method
+        labels = ev.segment(depth, cfg)
+        assert labels.dtype == np.int32
+        assert (labels[~np.isfinite(depth)] == 0).all()
+        for j in np.unique(objects[objects > 0]):
+            m = objects == j
+            if m.sum() > 500:
+                found[j] = max(found.get(j, 0.0), best_iou(labels, m))
+    assert len(found) >= 3
+    for j, v in found.items():
+        assert v >= 0.8, f"{name}: object {j} best IoU {v:.3f}"
