@@ -46,10 +46,16 @@ void check_config(const SegmentConfig& cfg) {
 
 // Paper 4.3 (2): one level step that adds >= max_area_step_px pixels means the water reached the
 // soil -- once the water is min_growth_mm below the region's minimum (0 = literal rule).
-inline bool step_too_large(int64_t added, int32_t level, int32_t first_level, const SegmentConfig& cfg) {
-  const int64_t wait = static_cast<int64_t>(std::ceil(cfg.min_growth_mm / cfg.level_step_mm - 1e-9));
-  return level > first_level && level - first_level >= wait && added >= cfg.max_area_step_px;
-}
+struct StopRule {
+  int64_t wait_levels;  // levels below the minimum before the rule applies
+  int64_t max_step_px;
+  explicit StopRule(const SegmentConfig& cfg)
+      : wait_levels(static_cast<int64_t>(std::ceil(cfg.min_growth_mm / cfg.level_step_mm - 1e-9))),
+        max_step_px(cfg.max_area_step_px) {}
+  bool too_large(int64_t added, int32_t level, int32_t first_level) const {
+    return level > first_level && level - first_level >= wait_levels && added >= max_step_px;
+  }
+};
 
 inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
   while (zpar[p] != p) {
@@ -99,14 +105,21 @@ Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, cons
       throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
                          ", y=" + std::to_string(s.y) + ") is on an invalid (NaN) depth pixel");
   }
+  P.valid = cv::Mat(P.rows, P.cols, CV_8U);
+  uint8_t* valid = P.valid.data;
+  const int n = P.n;
   float dmin = INFINITY, dmax = -INFINITY;
-  for (int i = 0; i < P.n; ++i) {
-    if (!std::isfinite(z[i])) continue;
-    ++P.n_valid;
-    dmin = std::min(dmin, z[i]);
-    dmax = std::max(dmax, z[i]);
+  int n_valid = 0;
+  for (int i = 0; i < n; ++i) {
+    const float zi = z[i];
+    const bool ok = std::isfinite(zi);
+    valid[i] = ok ? 1 : 0;
+    if (!ok) continue;
+    ++n_valid;
+    dmin = zi < dmin ? zi : dmin;
+    dmax = zi > dmax ? zi : dmax;
   }
-  P.valid = cv::Mat(P.rows, P.cols, CV_8U, cv::Scalar(0));
+  P.n_valid = n_valid;
   if (with_levels) P.level.assign(P.n, -1);
   if (P.n_valid == 0) return P;
   P.dmin = dmin;
@@ -117,7 +130,6 @@ Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, cons
                        std::to_string(P.step) + " needs more than 2^20 levels");
   P.n_levels = static_cast<int32_t>(span) + 1;
   P.inv_step = static_cast<float>(1.0 / P.step);
-  for (int i = 0; i < P.n; ++i) P.valid.data[i] = std::isfinite(z[i]) ? 1 : 0;
   if (with_levels)
     for (int i = 0; i < P.n; ++i)
       if (P.valid.data[i]) P.level[i] = P.level_of(z[i]);
@@ -221,6 +233,7 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
   count_held();
 
   // Climb: raise the level while one step adds < max_area_step_px and no other seed is reached.
+  const StopRule rule(cfg);
   std::vector<int32_t> label(n, 0);
   for (size_t k = 0; k < seeds.size(); ++k) {
     if (!res.kept[k]) continue;
@@ -228,7 +241,7 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
     while (true) {
       const int32_t up = parent[node];
       if (up == node) break;  // the whole connected valid set
-      if (held[up] > 1 || step_too_large(area[up] - area[node], level[up], level[start[k]], cfg)) {
+      if (held[up] > 1 || rule.too_large(area[up] - area[node], level[up], level[start[k]])) {
         stop = level[up];     // regions do not merge / the water reached the soil
         break;
       }
@@ -280,6 +293,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
   std::vector<int32_t> first_level(K, -1), area(K, 0), stop_level(K, -1);
   std::vector<std::vector<int32_t>> added(K), claimed(K);
 
+  const StopRule rule(cfg);
   std::map<int32_t, int> first_at;
   for (int k = 0; k < K; ++k) {
     const int32_t p = descend(P, seeds[k], nn);
@@ -347,7 +361,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
       }
       member[e.pixel] = 1;
       added[k].push_back(e.pixel);
-      if (step_too_large(static_cast<int64_t>(added[k].size()), cur, first_level[k], cfg)) {
+      if (rule.too_large(static_cast<int64_t>(added[k].size()), cur, first_level[k])) {
         freeze(k, cur);
         continue;
       }

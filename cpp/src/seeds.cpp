@@ -27,17 +27,22 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   SeedResult r;
   r.bin_width_mm = cfg.level_step_mm;
   r.binary = cv::Mat(depth.size(), CV_8U, cv::Scalar(0));
-  float dmin = INFINITY, dmax = -INFINITY;
+  // Plain local loop bounds and accumulators: the histogram stores would otherwise make the
+  // compiler reload them every pixel.
+  const int rows = depth.rows, cols = depth.cols;
+  float lo = INFINITY, hi = -INFINITY;
   int64_t n_valid = 0;
-  for (int y = 0; y < depth.rows; ++y) {
+  for (int y = 0; y < rows; ++y) {
     const float* row = depth.ptr<float>(y);
-    for (int x = 0; x < depth.cols; ++x) {
-      if (!std::isfinite(row[x])) continue;
+    for (int x = 0; x < cols; ++x) {
+      const float z = row[x];
+      if (!std::isfinite(z)) continue;
       ++n_valid;
-      dmin = std::min(dmin, row[x]);
-      dmax = std::max(dmax, row[x]);
+      lo = z < lo ? z : lo;
+      hi = z > hi ? z : hi;
     }
   }
+  const float dmin = lo, dmax = hi;
   if (n_valid == 0) {
     r.histogram = cv::Mat(1, 0, CV_32S);
     r.histogram_origin_mm = r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
@@ -54,10 +59,13 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   r.histogram = cv::Mat(1, bins, CV_32S, cv::Scalar(0));
   int32_t* h = r.histogram.ptr<int32_t>(0);
   const float inv_step = static_cast<float>(1.0 / step);
-  auto bin_of = [&](float z) { return std::min(bins - 1, static_cast<int>((z - dmin) * inv_step)); };
-  for (int y = 0; y < depth.rows; ++y) {
+  const int last_bin = bins - 1;
+  auto bin_of = [dmin, inv_step, last_bin](float z) {
+    return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
+  };
+  for (int y = 0; y < rows; ++y) {
     const float* row = depth.ptr<float>(y);
-    for (int x = 0; x < depth.cols; ++x)
+    for (int x = 0; x < cols; ++x)
       if (std::isfinite(row[x])) ++h[bin_of(row[x])];
   }
   const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
@@ -70,11 +78,10 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   last = std::min(last, bins - 1);
   r.threshold_mm = dmin + (last + 1) * step;
   r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
-  for (int y = 0; y < depth.rows; ++y) {
+  for (int y = 0; y < rows; ++y) {
     const float* row = depth.ptr<float>(y);
     uint8_t* b = r.binary.ptr<uint8_t>(y);
-    for (int x = 0; x < depth.cols; ++x)
-      if (std::isfinite(row[x]) && bin_of(row[x]) <= last) b[x] = 255;
+    for (int x = 0; x < cols; ++x) b[x] = (std::isfinite(row[x]) && bin_of(row[x]) <= last) ? 255 : 0;
   }
 
   cv::Mat stats, centroids;
