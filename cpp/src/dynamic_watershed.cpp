@@ -20,6 +20,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <map>
 #include <string>
 
@@ -65,17 +66,42 @@ inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
   return p;
 }
 
+// The level grid is absolute: level l holds depths in [l, l + 1) * level_step_mm. (The flood then
+// needs no pass over the whole image to anchor it.)
+inline int64_t grid_level(float z, double inv_step) {
+  return static_cast<int64_t>(std::floor(static_cast<double>(z) * inv_step));
+}
+
+void check_seeds(const cv::Mat& depth, const std::vector<cv::Point>& seeds) {
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    const cv::Point s = seeds[k];
+    if (s.x < 0 || s.y < 0 || s.x >= depth.cols || s.y >= depth.rows)
+      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
+                         ", y=" + std::to_string(s.y) + ") is outside the image");
+    if (!std::isfinite(depth.at<float>(s)))
+      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
+                         ", y=" + std::to_string(s.y) + ") is on an invalid (NaN) depth pixel");
+  }
+}
+
+void init_result(DynamicWatershedResult& res, cv::Size size, const std::vector<cv::Point>& seeds) {
+  res.grown = cv::Mat(size, CV_32S, cv::Scalar(0));
+  res.minima = seeds;
+  res.kept.assign(seeds.size(), false);
+  res.level_mm.assign(seeds.size(), std::numeric_limits<double>::quiet_NaN());
+  res.grown_area_px.assign(seeds.size(), 0);
+}
+
 struct Prepared {
   int rows = 0, cols = 0, n = 0, n_valid = 0;
-  float dmin = 0;
-  double step = 1;
+  int64_t base = 0;              // grid level of the nearest valid depth
+  double step = 1, inv_step = 1;
   int32_t n_levels = 0;
   cv::Mat depth;                 // continuous CV_32F
   cv::Mat valid;                 // CV_8U 0/1
-  std::vector<int32_t> level;    // -1 = invalid (only when asked for)
-  float inv_step = 1;
+  std::vector<int32_t> level;    // relative to base, -1 = invalid (only when asked for)
   int32_t level_of(float z) const {
-    return std::min<int32_t>(n_levels - 1, static_cast<int32_t>((z - dmin) * inv_step));
+    return static_cast<int32_t>(std::min<int64_t>(n_levels - 1, grid_level(z, inv_step) - base));
   }
 };
 
@@ -90,21 +116,9 @@ Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, cons
   if (static_cast<int64_t>(P.rows) * P.cols > INT32_MAX) throw InvalidInput("dynamic_watershed: image too large");
   P.n = P.rows * P.cols;
   P.depth = depth.isContinuous() ? depth : depth.clone();
+  check_seeds(P.depth, seeds);
+  init_result(res, depth.size(), seeds);
   const float* z = P.depth.ptr<float>(0);
-  res.grown = cv::Mat(P.rows, P.cols, CV_32S, cv::Scalar(0));
-  res.minima = seeds;
-  res.kept.assign(seeds.size(), false);
-  res.level_mm.assign(seeds.size(), std::nan(""));
-  res.grown_area_px.assign(seeds.size(), 0);
-  for (size_t k = 0; k < seeds.size(); ++k) {
-    const cv::Point s = seeds[k];
-    if (s.x < 0 || s.y < 0 || s.x >= P.cols || s.y >= P.rows)
-      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
-                         ", y=" + std::to_string(s.y) + ") is outside the image");
-    if (!std::isfinite(z[s.y * P.cols + s.x]))
-      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
-                         ", y=" + std::to_string(s.y) + ") is on an invalid (NaN) depth pixel");
-  }
   P.valid = cv::Mat(P.rows, P.cols, CV_8U);
   uint8_t* valid = P.valid.data;
   const int n = P.n;
@@ -122,36 +136,107 @@ Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, cons
   P.n_valid = n_valid;
   if (with_levels) P.level.assign(P.n, -1);
   if (P.n_valid == 0) return P;
-  P.dmin = dmin;
   P.step = cfg.level_step_mm;
-  const double span = (static_cast<double>(dmax) - dmin) / P.step;
-  if (span >= static_cast<double>(kMaxLevels))
+  P.inv_step = 1.0 / P.step;
+  P.base = grid_level(dmin, P.inv_step);
+  const int64_t span = grid_level(dmax, P.inv_step) - P.base;
+  if (span >= kMaxLevels)
     throw InvalidInput("dynamic_watershed: depth range " + std::to_string(dmax - dmin) + " mm / level_step_mm " +
                        std::to_string(P.step) + " needs more than 2^20 levels");
   P.n_levels = static_cast<int32_t>(span) + 1;
-  P.inv_step = static_cast<float>(1.0 / P.step);
   if (with_levels)
     for (int i = 0; i < P.n; ++i)
-      if (P.valid.data[i]) P.level[i] = P.level_of(z[i]);
+      if (valid[i]) P.level[i] = P.level_of(z[i]);
   return P;
 }
 
 // Paper: "descend to the local minimum" -- steepest descent in distance from the seed.
-int32_t descend(const Prepared& P, cv::Point seed, int nn) {
-  const float* z = P.depth.ptr<float>(0);
-  int32_t p = seed.y * P.cols + seed.x;
+int32_t descend(const cv::Mat& depth, cv::Point seed, int nn) {
+  const float* z = depth.ptr<float>(0);
+  const int rows = depth.rows, cols = depth.cols;
+  int32_t p = seed.y * cols + seed.x;
   while (true) {
-    const int y = p / P.cols, x = p % P.cols;
+    const int y = p / cols, x = p % cols;
     int32_t best = p;
     for (int j = 0; j < nn; ++j) {
       const int yy = y + kDy[j], xx = x + kDx[j];
-      if (yy < 0 || yy >= P.rows || xx < 0 || xx >= P.cols) continue;
-      const int32_t q = yy * P.cols + xx;
-      if (P.valid.data[q] && z[q] < z[best]) best = q;
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t q = yy * cols + xx;
+      if (std::isfinite(z[q]) && z[q] < z[best]) best = q;
     }
     if (best == p) return p;
     p = best;
   }
+}
+
+// Paper 4.3 (2), after growing: per region an opening then a closing with a disc (never onto
+// invalid pixels or another region), then each connected piece is a label, small ones dropped.
+// `regions` is continuous CV_32S; `valid(i)` says whether raster pixel i has depth.
+template <typename Valid>
+cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConfig& cfg) {
+  const int rows = regions.rows, cols = regions.cols;
+  const cv::Rect image_rect(0, 0, cols, rows);
+  // Bounding boxes per label: (x0, y0, x1, y1) collected in one pass.
+  std::map<int32_t, cv::Vec4i> extent;
+  int32_t last = 0;
+  cv::Vec4i* last_box = nullptr;
+  for (int y = 0; y < rows; ++y) {
+    const int32_t* r = regions.ptr<int32_t>(y);
+    for (int x = 0; x < cols; ++x) {
+      if (r[x] <= 0) continue;
+      if (r[x] != last || !last_box) {
+        last = r[x];
+        auto it = extent.find(last);
+        if (it == extent.end()) it = extent.emplace(last, cv::Vec4i(x, y, x, y)).first;
+        last_box = &it->second;
+      }
+      cv::Vec4i& b = *last_box;
+      b[0] = std::min(b[0], x);
+      b[1] = std::min(b[1], y);
+      b[2] = std::max(b[2], x);
+      b[3] = std::max(b[3], y);
+    }
+  }
+  const int rad = cfg.smoothing_radius_px;
+  const int pad = 2 * rad + 1;
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
+  const int conn = cfg.connectivity == 8 ? 8 : 4;
+  cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
+  int32_t next = 0;
+  for (const auto& [k, e] : extent) {
+    cv::Rect box(e[0], e[1], e[2] - e[0] + 1, e[3] - e[1] + 1);
+    if (rad > 0) box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & image_rect;
+    cv::Mat m = (regions(box) == k);
+    if (rad > 0) {
+      // Opening removes spurs and one-pixel bridges, closing fills notches; the closing may take
+      // only free valid pixels.
+      cv::morphologyEx(m, m, cv::MORPH_OPEN, disc);
+      cv::morphologyEx(m, m, cv::MORPH_CLOSE, disc);
+      for (int y = 0; y < box.height; ++y) {
+        uint8_t* mr = m.ptr<uint8_t>(y);
+        const int32_t* rr = regions.ptr<int32_t>(box.y + y) + box.x;
+        const int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
+        for (int x = 0; x < box.width; ++x) {
+          if (!mr[x] || rr[x] == k) continue;
+          const bool free = rr[x] <= 0 && orow[x] == 0 && valid((box.y + y) * cols + box.x + x);
+          if (!free) mr[x] = 0;
+        }
+      }
+    }
+    // Labelling and the area filter: each connected piece of a region is its own label.
+    cv::Mat cc, stats, centroids;
+    const int nc = cv::connectedComponentsWithStats(m, cc, stats, centroids, conn, CV_32S);
+    std::vector<int32_t> new_label(nc, 0);
+    for (int c = 1; c < nc; ++c)
+      if (stats.at<int>(c, cv::CC_STAT_AREA) >= cfg.min_region_area_px) new_label[c] = ++next;
+    for (int y = 0; y < box.height; ++y) {
+      const int32_t* cr = cc.ptr<int32_t>(y);
+      int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
+      for (int x = 0; x < box.width; ++x)
+        if (cr[x] > 0 && new_label[cr[x]]) orow[x] = new_label[cr[x]];
+    }
+  }
+  return out;
 }
 
 }  // namespace
@@ -212,7 +297,7 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
   std::vector<int32_t> start(seeds.size(), -1);
   std::map<int32_t, size_t> first_at;
   for (size_t k = 0; k < seeds.size(); ++k) {
-    const int32_t p = descend(P, seeds[k], nn);
+    const int32_t p = descend(P.depth, seeds[k], nn);
     res.minima[k] = cv::Point(p % cols, p / cols);
     start[k] = node_of(p);
     if (first_at.emplace(start[k], k).second) res.kept[k] = true;  // else: same component as an earlier seed
@@ -237,7 +322,7 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
   std::vector<int32_t> label(n, 0);
   for (size_t k = 0; k < seeds.size(); ++k) {
     if (!res.kept[k]) continue;
-    int32_t node = start[k], stop = P.n_levels;
+    int32_t node = start[k], stop = -1;
     while (true) {
       const int32_t up = parent[node];
       if (up == node) break;  // the whole connected valid set
@@ -248,7 +333,7 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
       node = up;
     }
     label[node] = static_cast<int32_t>(k) + 1;
-    res.level_mm[k] = P.dmin + stop * P.step;
+    res.level_mm[k] = stop < 0 ? INFINITY : (P.base + stop) * P.step;
     res.grown_area_px[k] = area[node];
   }
   // Every node below a region's top node belongs to it (parents are visited before children).
@@ -259,65 +344,82 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
   int32_t* g = res.grown.ptr<int32_t>(0);
   for (int32_t p : order) g[p] = label[node_of(p)];
 
-  res.labels = smooth_and_filter_regions(res.grown, P.valid, cfg);
+  const uint8_t* vd = P.valid.data;
+  res.labels = smooth_and_filter(res.grown, [vd](int i) { return vd[i] != 0; }, cfg);
   return res;
 }
 
-DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg) {
+  if (depth_in.empty() || depth_in.type() != CV_32FC1)
+    throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  check_config(cfg);
+  if (static_cast<int64_t>(depth_in.rows) * depth_in.cols > INT32_MAX)
+    throw InvalidInput("dynamic_watershed: image too large");
+  const cv::Mat depth = depth_in.isContinuous() ? depth_in : depth_in.clone();
+  check_seeds(depth, seeds);
   DynamicWatershedResult res;
-  const Prepared P = prepare(depth, seeds, cfg, res, false);
-  if (P.n_valid == 0) {
-    res.labels = res.grown.clone();
-    return res;
-  }
-  const int rows = P.rows, cols = P.cols;
-  // Levels are computed where the flood goes (objects and a ring of soil), not for every pixel.
-  const float* z = P.depth.ptr<float>(0);
-  auto level = [&](int32_t p) { return P.level_of(z[p]); };
+  init_result(res, depth.size(), seeds);
+  const int rows = depth.rows, cols = depth.cols;
+  const float* z = depth.ptr<float>(0);
+  const double inv_step = 1.0 / cfg.level_step_mm;
   const int nn = cfg.connectivity == 8 ? 8 : 4;
   const int K = static_cast<int>(seeds.size());
+  const StopRule rule(cfg);
+
+  // One state per pixel, kept in the output image itself: 0 free, k + 1 in region k, -(k + 1)
+  // queued for region k. Only the pixels the flood reaches (objects and a ring of soil) are
+  // ever touched; no pass over the whole image is needed.
+  int32_t* state = res.grown.ptr<int32_t>(0);
 
   // The hierarchical queue: one FIFO per level (Vincent & Soille 1991), so a level shared by two
   // fronts is split by geodesic distance. A pixel is queued in the bucket of its own level, or of
-  // the current level when it is lower (it was reached over a pass).
+  // the current level when it is lower (it was reached over a pass). Buckets are indexed from the
+  // lowest seed minimum: nothing is ever queued below it.
   struct Entry {
     int32_t pixel;
     int32_t region;  // < 0: the start of region -region - 1 (its minimum)
   };
-  std::vector<std::vector<Entry>> bucket(P.n_levels);
-
-  std::vector<int32_t> owner(P.n, 0);  // region + 1 that claimed the pixel (member or queued)
-  std::vector<uint8_t> member(P.n, 0); // the pixel is in its owner's region
-  std::vector<uint8_t> active(K, 0);
-  std::vector<int32_t> first_level(K, -1), area(K, 0), stop_level(K, -1);
-  std::vector<std::vector<int32_t>> added(K), claimed(K);
-
-  const StopRule rule(cfg);
+  std::vector<std::vector<Entry>> bucket;
+  int64_t base = std::numeric_limits<int64_t>::max();
+  std::vector<int32_t> minimum(K, -1);
   std::map<int32_t, int> first_at;
   for (int k = 0; k < K; ++k) {
-    const int32_t p = descend(P, seeds[k], nn);
+    const int32_t p = descend(depth, seeds[k], nn);
     res.minima[k] = cv::Point(p % cols, p / cols);
     if (!first_at.emplace(p, k).second) continue;  // same minimum as an earlier seed
-    bucket[level(p)].push_back({p, -k - 1});
+    minimum[k] = p;
+    base = std::min(base, grid_level(z[p], inv_step));
   }
+  auto push = [&](int64_t level, Entry e) {
+    const int64_t b = level - base;
+    if (b >= kMaxLevels)
+      throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
+    if (b >= static_cast<int64_t>(bucket.size())) bucket.resize(static_cast<size_t>(b) + 1);
+    bucket[b].push_back(e);
+  };
+  for (int k = 0; k < K; ++k)
+    if (minimum[k] >= 0) push(grid_level(z[minimum[k]], inv_step), {minimum[k], -k - 1});
 
-  auto claim = [&](int32_t q, int k, int32_t cur) {
-    const int32_t b = std::max(level(q), cur);
-    if (b >= P.n_levels) return;
-    owner[q] = k + 1;
+  std::vector<uint8_t> active(K, 0);
+  std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
+  std::vector<int32_t> area(K, 0);
+  std::vector<std::vector<int32_t>> added(K), claimed(K);
+
+  auto claim = [&](int32_t q, int k, int64_t cur) {
+    state[q] = -(k + 1);
     claimed[k].push_back(q);
-    bucket[b].push_back({q, k});
+    push(std::max(grid_level(z[q], inv_step), cur), {q, k});
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
-  auto reoffer = [&](int32_t p, int32_t b) {
+  auto reoffer = [&](int32_t p, int64_t level) {
     const int y = p / cols, x = p % cols;
     for (int j = 0; j < nn; ++j) {
       const int yy = y + kDy[j], xx = x + kDx[j];
       if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
-      const int32_t q = yy * cols + xx;
-      if (member[q] && active[owner[q] - 1]) {
-        claim(p, owner[q] - 1, b);
+      const int32_t owner = state[yy * cols + xx];
+      if (owner > 0 && active[owner - 1]) {
+        claim(p, owner - 1, level);
         return;
       }
     }
@@ -325,41 +427,41 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
   // Paper 4.3 (2): this level's step has added >= max_area_step_px pixels, so the water reached
   // the soil: the region is frozen at the previous level and gives back what it took in this step
   // (at once: the outcome cannot change, and the soil is never flooded further).
-  auto freeze = [&](int k, int32_t cur) {
+  std::vector<int32_t> released;
+  auto freeze = [&](int k, int64_t cur) {
     active[k] = 0;
     stop_level[k] = cur;
-    std::vector<int32_t> released;
+    released.clear();
     for (int32_t p : added[k]) {
-      member[p] = 0;
-      owner[p] = 0;
+      state[p] = 0;
       released.push_back(p);
     }
     for (int32_t p : claimed[k])
-      if (owner[p] == k + 1 && !member[p]) {
-        owner[p] = 0;
+      if (state[p] == -(k + 1)) {
+        state[p] = 0;
         released.push_back(p);
       }
     added[k].clear();
-    claimed[k].clear();
+    std::vector<int32_t>().swap(claimed[k]);
     for (int32_t p : released)
-      if (owner[p] == 0) reoffer(p, cur + 1);
+      if (state[p] == 0) reoffer(p, cur + 1);
   };
 
-  for (int32_t cur = 0; cur < P.n_levels; ++cur) {
-    for (size_t i = 0; i < bucket[cur].size(); ++i) {
-      const Entry e = bucket[cur][i];
+  for (size_t b = 0; b < bucket.size(); ++b) {
+    const int64_t cur = base + static_cast<int64_t>(b);
+    for (size_t i = 0; i < bucket[b].size(); ++i) {
+      const Entry e = bucket[b][i];
       int k = e.region;
       if (k < 0) {
         k = -k - 1;
-        if (owner[e.pixel] != 0) continue;  // another region flooded this minimum first: a duplicate
-        owner[e.pixel] = k + 1;
+        if (state[e.pixel] != 0) continue;  // another region flooded this minimum first: a duplicate
         active[k] = 1;
         res.kept[k] = true;
         first_level[k] = cur;
-      } else if (!active[k] || owner[e.pixel] != k + 1 || member[e.pixel]) {
-        continue;  // stale: frozen region, re-owned or already in
+      } else if (!active[k] || state[e.pixel] != -(k + 1)) {
+        continue;  // stale: frozen region, or re-owned
       }
-      member[e.pixel] = 1;
+      state[e.pixel] = k + 1;
       added[k].push_back(e.pixel);
       if (rule.too_large(static_cast<int64_t>(added[k].size()), cur, first_level[k])) {
         freeze(k, cur);
@@ -370,26 +472,25 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth, const std::vector
         const int yy = y + kDy[j], xx = x + kDx[j];
         if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
         const int32_t q = yy * cols + xx;
-        if (P.valid.data[q] && owner[q] == 0) claim(q, k, cur);  // regions do not merge
+        if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur);  // regions do not merge
       }
     }
-    std::vector<Entry>().swap(bucket[cur]);
+    std::vector<Entry>().swap(bucket[b]);
     for (int k = 0; k < K; ++k) {
       area[k] += static_cast<int32_t>(added[k].size());
       added[k].clear();
     }
   }
+  for (int k = 0; k < K; ++k)
+    for (int32_t p : claimed[k])
+      if (state[p] < 0) state[p] = 0;  // queued but never reached (cannot happen once the queue is empty)
 
-  int32_t* g = res.grown.ptr<int32_t>(0);
-  for (int i = 0; i < P.n; ++i)
-    if (member[i]) g[i] = owner[i];
   for (int k = 0; k < K; ++k) {
     if (!res.kept[k]) continue;
     res.grown_area_px[k] = area[k];
-    const int32_t top = stop_level[k] >= 0 ? stop_level[k] : P.n_levels;
-    res.level_mm[k] = P.dmin + top * P.step;
+    res.level_mm[k] = stop_level[k] >= 0 ? stop_level[k] * cfg.level_step_mm : INFINITY;
   }
-  res.labels = smooth_and_filter_regions(res.grown, P.valid, cfg);
+  res.labels = smooth_and_filter(res.grown, [z](int i) { return std::isfinite(z[i]); }, cfg);
   return res;
 }
 
@@ -399,76 +500,10 @@ cv::Mat smooth_and_filter_regions(const cv::Mat& regions, const cv::Mat& valid, 
     throw InvalidInput("smooth_and_filter_regions: regions must be a non-empty CV_32SC1 image");
   if (valid.size() != regions.size() || valid.type() != CV_8UC1)
     throw InvalidInput("smooth_and_filter_regions: valid must be CV_8UC1 of the same size as regions");
-  const cv::Rect image_rect(0, 0, regions.cols, regions.rows);
-  // Bounding boxes per label: (x0, y0, x1, y1) collected in one pass.
-  std::map<int32_t, cv::Vec4i> extent;
-  int32_t last = 0;
-  cv::Vec4i* last_box = nullptr;
-  for (int y = 0; y < regions.rows; ++y) {
-    const int32_t* r = regions.ptr<int32_t>(y);
-    for (int x = 0; x < regions.cols; ++x) {
-      if (r[x] <= 0) continue;
-      if (r[x] != last || !last_box) {
-        last = r[x];
-        auto it = extent.find(last);
-        if (it == extent.end()) it = extent.emplace(last, cv::Vec4i(x, y, x, y)).first;
-        last_box = &it->second;
-      }
-      cv::Vec4i& b = *last_box;
-      b[0] = std::min(b[0], x);
-      b[1] = std::min(b[1], y);
-      b[2] = std::max(b[2], x);
-      b[3] = std::max(b[3], y);
-    }
-  }
-  std::map<int32_t, cv::Rect> boxes;
-  for (const auto& [k, b] : extent) boxes.emplace(k, cv::Rect(b[0], b[1], b[2] - b[0] + 1, b[3] - b[1] + 1));
-  cv::Mat work = cv::max(regions, 0);
-  const int rad = cfg.smoothing_radius_px;
-  const int pad = 2 * rad + 1;
-  if (rad > 0) {
-    // Opening removes spurs and one-pixel bridges, closing fills notches (paper 4.3 (2): the
-    // regions are smoothed before labelling). Closing never takes a pixel of another region.
-    const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
-    for (auto& [k, box] : boxes) {
-      box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & image_rect;
-      cv::Mat w = work(box);
-      cv::Mat m = (w == k), sm;
-      cv::morphologyEx(m, sm, cv::MORPH_OPEN, disc);
-      cv::morphologyEx(sm, sm, cv::MORPH_CLOSE, disc);
-      const cv::Mat v = valid(box);
-      for (int y = 0; y < w.rows; ++y) {
-        int32_t* wr = w.ptr<int32_t>(y);
-        const uint8_t* sr = sm.ptr<uint8_t>(y);
-        const uint8_t* vr = v.ptr<uint8_t>(y);
-        for (int x = 0; x < w.cols; ++x) {
-          if (wr[x] == k && !sr[x]) wr[x] = 0;
-          else if (sr[x] && wr[x] == 0 && vr[x]) wr[x] = k;
-        }
-      }
-    }
-  }
-  // Labelling and the area filter: each connected piece of a region is its own label.
-  cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
-  int32_t next = 0;
-  const int conn = cfg.connectivity == 8 ? 8 : 4;
-  for (const auto& [k, box_in] : boxes) {
-    const cv::Rect box = rad > 0 ? box_in : (box_in & image_rect);
-    const cv::Mat m = (work(box) == k);
-    cv::Mat cc, stats, centroids;
-    const int nc = cv::connectedComponentsWithStats(m, cc, stats, centroids, conn, CV_32S);
-    std::vector<int32_t> new_label(nc, 0);
-    for (int c = 1; c < nc; ++c)
-      if (stats.at<int>(c, cv::CC_STAT_AREA) >= cfg.min_region_area_px) new_label[c] = ++next;
-    cv::Mat o = out(box);
-    for (int y = 0; y < box.height; ++y) {
-      const int32_t* cr = cc.ptr<int32_t>(y);
-      int32_t* orow = o.ptr<int32_t>(y);
-      for (int x = 0; x < box.width; ++x)
-        if (cr[x] > 0 && new_label[cr[x]]) orow[x] = new_label[cr[x]];
-    }
-  }
-  return out;
+  const cv::Mat r = regions.isContinuous() ? regions : regions.clone();
+  const cv::Mat v = valid.isContinuous() ? valid : valid.clone();
+  const uint8_t* vd = v.data;
+  return smooth_and_filter(r, [vd](int i) { return vd[i] != 0; }, cfg);
 }
 
 }  // namespace excavision

@@ -13,6 +13,25 @@
 #include "excavision/errors.hpp"
 
 namespace excavision {
+namespace {
+
+// Range and count of the finite values of one row; accumulators stay in registers.
+int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out) {
+  float lo = lo_out, hi = hi_out;
+  int64_t count = 0;
+  for (int i = 0; i < n; ++i) {
+    const float v = z[i];
+    const bool ok = std::isfinite(v);
+    count += ok;
+    lo = ok && v < lo ? v : lo;
+    hi = ok && v > hi ? v : hi;
+  }
+  lo_out = lo;
+  hi_out = hi;
+  return count;
+}
+
+}  // namespace
 
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   if (depth.empty() || depth.type() != CV_32FC1)
@@ -32,16 +51,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   const int rows = depth.rows, cols = depth.cols;
   float lo = INFINITY, hi = -INFINITY;
   int64_t n_valid = 0;
-  for (int y = 0; y < rows; ++y) {
-    const float* row = depth.ptr<float>(y);
-    for (int x = 0; x < cols; ++x) {
-      const float z = row[x];
-      if (!std::isfinite(z)) continue;
-      ++n_valid;
-      lo = z < lo ? z : lo;
-      hi = z > hi ? z : hi;
-    }
-  }
+  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi);
   const float dmin = lo, dmax = hi;
   if (n_valid == 0) {
     r.histogram = cv::Mat(1, 0, CV_32S);

@@ -268,7 +268,7 @@ TEST(DynamicWatershed, AreaStepRuleOnATerracedPyramid) {
     const auto r = tree ? dynamic_watershed_tree(depth, {{100, 100}}, cfg) : dynamic_watershed(depth, {{100, 100}}, cfg);
     EXPECT_EQ(r.grown_area_px[0], 60 * 60) << (tree ? "tree" : "flood");
     EXPECT_EQ(cv::countNonZero(r.labels), 60 * 60);
-    EXPECT_NEAR(r.level_mm[0], 603.5, 1e-4);  // the refused step: the level of the third ring
+    EXPECT_NEAR(r.level_mm[0], 603.0, 1e-4);  // the refused step: the grid level (1 mm) of the third ring
   }
 }
 
@@ -330,7 +330,8 @@ TEST(DynamicWatershed, DegenerateInputs) {
   SegmentConfig tiny;
   tiny.level_step_mm = 1e-9;
   d.at<float>(5, 5) = 100.0f;
-  EXPECT_THROW(dynamic_watershed(d, {{0, 0}}, tiny), InvalidInput);
+  EXPECT_THROW(dynamic_watershed(d, {{5, 5}}, tiny), InvalidInput);       // the flood would span 6e11 levels
+  EXPECT_THROW(dynamic_watershed_tree(d, {{5, 5}}, tiny), InvalidInput);
   // Duplicated seeds on one object give one region.
   const cv::Mat depth = render(kTwoApart, nullptr);
   const auto r = dynamic_watershed(depth, {{210, 150}, {211, 150}, {420, 330}}, cfg);

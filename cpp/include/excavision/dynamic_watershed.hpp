@@ -20,7 +20,7 @@ struct DynamicWatershedResult {
   cv::Mat grown;                     ///< CV_32S, region k = seed k (1-based) before smoothing
   std::vector<cv::Point> minima;     ///< per seed: where the descent from the seed ended
   std::vector<bool> kept;            ///< per seed: false when it was dropped (see below)
-  std::vector<double> level_mm;      ///< per seed: the water level whose step was refused (region = depth below it)
+  std::vector<double> level_mm;      ///< per seed: the water level whose step was refused (region = depth below it), +inf if none
   std::vector<int> grown_area_px;    ///< per seed: pixels of its region before smoothing
 };
 
@@ -28,7 +28,7 @@ struct DynamicWatershedResult {
 /// positions on valid pixels. Uses cfg.level_step_mm, max_area_step_px, connectivity,
 /// smoothing_radius_px and min_region_area_px.
 ///
-/// The depth is quantised to level_step_mm, anchored at the image's nearest valid depth. Each seed
+/// The depth is quantised to level_step_mm on an absolute grid (level l = [l, l + 1) steps). Each seed
 /// descends (steepest descent) to a local minimum of distance; from there its region is, level
 /// after level, the connected set of pixels below the water level that holds it, flooded for all
 /// seeds at once with one hierarchical queue. A region stops (frozen at the previous level) when
@@ -37,8 +37,8 @@ struct DynamicWatershedResult {
 /// region that reaches it (FIFO within a level), so touching objects keep growing side by side.
 /// A seed whose minimum is the same pixel as an earlier seed's, or is already flooded by another
 /// region when its level comes, is a duplicate (kept = false).
-/// Throws InvalidInput on bad types, seeds outside the image or on NaN, or when the depth range
-/// needs more than 2^20 levels.
+/// Throws InvalidInput on bad types, seeds outside the image or on NaN, or when the flood would
+/// span more than 2^20 levels. level_mm is +inf for a region that never stopped.
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg);
 
