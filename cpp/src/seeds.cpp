@@ -9,25 +9,36 @@
 #include <cstdint>
 #include <limits>
 #include <string>
+#include <vector>
 
 #include "excavision/errors.hpp"
 
 namespace excavision {
 namespace {
 
-// Range and count of the finite values of one row; accumulators stay in registers.
+// Range and count of the finite values of one row. Four independent accumulators: a single
+// min/max chain would wait on the previous pixel's result.
 int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out) {
-  float lo = lo_out, hi = hi_out;
+  float lo[4] = {lo_out, lo_out, lo_out, lo_out}, hi[4] = {hi_out, hi_out, hi_out, hi_out};
   int64_t count = 0;
-  for (int i = 0; i < n; ++i) {
+  int i = 0;
+  for (; i + 4 <= n; i += 4)
+    for (int j = 0; j < 4; ++j) {
+      const float v = z[i + j];
+      const bool ok = std::isfinite(v);
+      count += ok;
+      lo[j] = ok && v < lo[j] ? v : lo[j];
+      hi[j] = ok && v > hi[j] ? v : hi[j];
+    }
+  for (; i < n; ++i) {
     const float v = z[i];
     const bool ok = std::isfinite(v);
     count += ok;
-    lo = ok && v < lo ? v : lo;
-    hi = ok && v > hi ? v : hi;
+    lo[0] = ok && v < lo[0] ? v : lo[0];
+    hi[0] = ok && v > hi[0] ? v : hi[0];
   }
-  lo_out = lo;
-  hi_out = hi;
+  lo_out = std::min(std::min(lo[0], lo[1]), std::min(lo[2], lo[3]));
+  hi_out = std::max(std::max(hi[0], hi[1]), std::max(hi[2], hi[3]));
   return count;
 }
 
@@ -73,10 +84,18 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   auto bin_of = [dmin, inv_step, last_bin](float z) {
     return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
   };
-  for (int y = 0; y < rows; ++y) {
-    const float* row = depth.ptr<float>(y);
-    for (int x = 0; x < cols; ++x)
-      if (std::isfinite(row[x])) ++h[bin_of(row[x])];
+  {
+    // Neighbouring pixels fall in the same bin: four interleaved sub-histograms keep the
+    // increments from waiting on each other.
+    const int lanes = bins <= (1 << 16) ? 4 : 1;
+    std::vector<int32_t> sub(static_cast<size_t>(bins) * lanes, 0);
+    for (int y = 0; y < rows; ++y) {
+      const float* row = depth.ptr<float>(y);
+      for (int x = 0; x < cols; ++x)
+        if (std::isfinite(row[x])) ++sub[static_cast<size_t>(bin_of(row[x])) * lanes + (x & (lanes - 1))];
+    }
+    for (int b = 0; b < bins; ++b)
+      for (int l = 0; l < lanes; ++l) h[b] += sub[static_cast<size_t>(b) * lanes + l];
   }
   const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
   int last = 0;
