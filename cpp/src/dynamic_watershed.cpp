@@ -1,4 +1,4 @@
-// Paper Section 4.3 (2): the dynamic-threshold watershed, in two exact formulations.
+// Paper Section 4.3 (2): the dynamic-threshold watershed, in two formulations.
 //
 // Raising a water level (a distance threshold) one step at a time and following the connected
 // set below the level that holds a seed visits exactly the nodes of the component tree of the
@@ -7,7 +7,8 @@
 // dynamic_watershed_tree: the tree is built once (union-find over the pixels sorted by level with
 // a counting sort, Berger et al. 2007, "Effective component tree computation"), and every seed
 // climbs its own path until one step adds >= max_area_step_px pixels (an MSER-like
-// area-stability rule) or the next node would hold another seed's minimum. O(N alpha(N)).
+// area-stability rule, applied once the water is min_growth_mm below the minimum) or the next
+// node would hold another seed's minimum. O(N alpha(N)).
 //
 // dynamic_watershed (default): the same levels flooded with one hierarchical queue, Vincent &
 // Soille 1991 style (one FIFO per level), all seeds at once. Where two regions meet they keep
@@ -53,7 +54,7 @@ struct StopRule {
   explicit StopRule(const SegmentConfig& cfg)
       : wait_levels(static_cast<int64_t>(std::ceil(cfg.min_growth_mm / cfg.level_step_mm - 1e-9))),
         max_step_px(cfg.max_area_step_px) {}
-  bool too_large(int64_t added, int32_t level, int32_t first_level) const {
+  bool too_large(int64_t added, int64_t level, int64_t first_level) const {
     return level > first_level && level - first_level >= wait_levels && added >= max_step_px;
   }
 };

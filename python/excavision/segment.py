@@ -3,7 +3,9 @@ Vincent-Soille watershed with scikit-image semantics. All loops run in the nativ
 
 Convention (DESIGN.md, "Reading the paper's watershed"): altitude = distance from the camera. A seed
 descends to the nearest point of its object, the water level is a distance threshold raised by
-`level_step_mm`, and a region stops growing when one step adds >= `max_area_step_px` pixels.
+`level_step_mm`, and a region stops growing when one step adds >= `max_area_step_px` pixels
+(checked once the water is `min_growth_mm` below the region's minimum; 0 = the literal rule).
+`excavision.segment` is the function; this module is `excavision.segmentation`.
 """
 from __future__ import annotations
 
