@@ -279,3 +279,20 @@ def test_kinect_every_object_found_by_a_method(kinect):
     assert len(found) >= 3
     for j, v in found.items():
         assert v >= 0.8, f"{name}: object {j} best IoU {v:.3f}"
+
+
+def test_edge_shapes_negative_labels_and_empty_markers_match_skimage():
+    rng = np.random.default_rng(9)
+    for t in range(150):
+        h, w = (int(v) for v in rng.integers(1, 25, 2))  # includes 1 x N and N x 1
+        img = rng.integers(0, int(rng.choice([2, 5, 255])), (h, w)).astype(np.uint8)
+        mk = np.zeros((h, w), np.int32)
+        k = int(rng.integers(0, min(6, h * w) + 1))
+        if k:
+            mk.flat[rng.choice(h * w, k, replace=False)] = rng.integers(-3, 8, k)  # negative labels are markers too
+        mask = None if t % 3 else rng.random((h, w)) > rng.uniform(0, 1)
+        c, line = int(rng.choice([1, 2])), bool(t % 2)
+        for markers in (mk, None):
+            np.testing.assert_array_equal(
+                ev.watershed(img, markers, connectivity=c, mask=mask, watershed_line=line),
+                sk_watershed(img, markers, connectivity=c, mask=mask, watershed_line=line))
