@@ -70,7 +70,10 @@ inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
 // The level grid is absolute: level l holds depths in [l, l + 1) * level_step_mm. (The flood then
 // needs no pass over the whole image to anchor it.)
 inline int64_t grid_level(float z, double inv_step) {
-  return static_cast<int64_t>(std::floor(static_cast<double>(z) * inv_step));
+  const double v = static_cast<double>(z) * inv_step;
+  if (!(std::abs(v) < 4.0e18)) throw InvalidInput("dynamic_watershed: level_step_mm too small for these depths");
+  const int64_t t = static_cast<int64_t>(v);  // floor without a libm call
+  return t - (v < static_cast<double>(t));
 }
 
 void check_seeds(const cv::Mat& depth, const std::vector<cv::Point>& seeds) {
@@ -173,15 +176,18 @@ int32_t descend(const cv::Mat& depth, cv::Point seed, int nn) {
 // Paper 4.3 (2), after growing: per region an opening then a closing with a disc (never onto
 // invalid pixels or another region), then each connected piece is a label, small ones dropped.
 // `regions` is continuous CV_32S; `valid(i)` says whether raster pixel i has depth.
+// `known` (optional): a bounding box (x0, y0, x1, y1) per label that holds all its pixels.
 template <typename Valid>
-cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConfig& cfg) {
+cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConfig& cfg,
+                          const std::map<int32_t, cv::Vec4i>* known = nullptr) {
   const int rows = regions.rows, cols = regions.cols;
   const cv::Rect image_rect(0, 0, cols, rows);
-  // Bounding boxes per label: (x0, y0, x1, y1) collected in one pass.
+  // Bounding boxes per label: (x0, y0, x1, y1) collected in one pass unless known.
   std::map<int32_t, cv::Vec4i> extent;
+  if (known) extent = *known;
   int32_t last = 0;
   cv::Vec4i* last_box = nullptr;
-  for (int y = 0; y < rows; ++y) {
+  for (int y = 0; y < (known ? 0 : rows); ++y) {
     const int32_t* r = regions.ptr<int32_t>(y);
     for (int x = 0; x < cols; ++x) {
       if (r[x] <= 0) continue;
@@ -406,6 +412,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
   std::vector<int32_t> area(K, 0);
   std::vector<std::vector<int32_t>> added(K), claimed(K);
+  std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
 
   auto claim = [&](int32_t q, int k, int64_t cur) {
     state[q] = -(k + 1);
@@ -469,6 +476,11 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         continue;
       }
       const int y = e.pixel / cols, x = e.pixel % cols;
+      cv::Vec4i& box = extent[k];
+      box[0] = std::min(box[0], x);
+      box[1] = std::min(box[1], y);
+      box[2] = std::max(box[2], x);
+      box[3] = std::max(box[3], y);
       for (int j = 0; j < nn; ++j) {
         const int yy = y + kDy[j], xx = x + kDx[j];
         if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
@@ -491,7 +503,10 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     res.grown_area_px[k] = area[k];
     res.level_mm[k] = stop_level[k] >= 0 ? stop_level[k] * cfg.level_step_mm : INFINITY;
   }
-  res.labels = smooth_and_filter(res.grown, [z](int i) { return std::isfinite(z[i]); }, cfg);
+  std::map<int32_t, cv::Vec4i> boxes;
+  for (int k = 0; k < K; ++k)
+    if (extent[k][2] >= 0) boxes.emplace(k + 1, extent[k]);
+  res.labels = smooth_and_filter(res.grown, [z](int i) { return std::isfinite(z[i]); }, cfg, &boxes);
   return res;
 }
 

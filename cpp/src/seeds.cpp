@@ -12,20 +12,24 @@
 #include <vector>
 
 #include "excavision/errors.hpp"
+#include "excavision/types.hpp"
 
 namespace excavision {
 namespace {
 
-// Range and count of the finite values of one row. Four independent accumulators: a single
-// min/max chain would wait on the previous pixel's result.
-int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out) {
+// Range and count of the finite values of one row; `bad` is set by a value that is neither NaN
+// nor finite and > 0 (validate_depth's rule, checked in the same pass). Four independent
+// accumulators: a single min/max chain would wait on the previous pixel's result.
+int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& bad) {
   float lo[4] = {lo_out, lo_out, lo_out, lo_out}, hi[4] = {hi_out, hi_out, hi_out, hi_out};
   int64_t count = 0;
+  bool any_bad = false;
   int i = 0;
   for (; i + 4 <= n; i += 4)
     for (int j = 0; j < 4; ++j) {
       const float v = z[i + j];
       const bool ok = std::isfinite(v);
+      any_bad |= v == v && !(ok && v > 0.0f);
       count += ok;
       lo[j] = ok && v < lo[j] ? v : lo[j];
       hi[j] = ok && v > hi[j] ? v : hi[j];
@@ -33,10 +37,12 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out) {
   for (; i < n; ++i) {
     const float v = z[i];
     const bool ok = std::isfinite(v);
+    any_bad |= v == v && !(ok && v > 0.0f);
     count += ok;
     lo[0] = ok && v < lo[0] ? v : lo[0];
     hi[0] = ok && v > hi[0] ? v : hi[0];
   }
+  bad = bad || any_bad;
   lo_out = std::min(std::min(lo[0], lo[1]), std::min(lo[2], lo[3]));
   hi_out = std::max(std::max(hi[0], hi[1]), std::max(hi[2], hi[3]));
   return count;
@@ -62,7 +68,9 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   const int rows = depth.rows, cols = depth.cols;
   float lo = INFINITY, hi = -INFINITY;
   int64_t n_valid = 0;
-  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi);
+  bool bad = false;
+  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi, bad);
+  if (bad) validate_depth(depth);  // throws, naming the first bad pixel
   const float dmin = lo, dmax = hi;
   if (n_valid == 0) {
     r.histogram = cv::Mat(1, 0, CV_32S);

@@ -54,7 +54,10 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
 }  // namespace
 
 cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& roi) {
-  validate_depth(depth_in);
+  if (depth_in.empty() || depth_in.type() != CV_32FC1)
+    throw InvalidInput("segment: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  // find_seeds validates the depth in its first pass; outside a ROI it would no longer see it.
+  if (roi.kind != Roi::Kind::None) validate_depth(depth_in);
   Config all;
   all.segment = cfg;
   all.validate();

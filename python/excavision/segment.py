@@ -87,9 +87,9 @@ def seeds(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, ro
     """Paper 4.3 (1): histogram threshold keeping the nearest fraction, binary image, connected
     components, centres of gravity of the components larger than `min_seed_area_px`."""
     d = _depth(depth_mm)
-    _core.validate_depth(d)
     r = _as_roi(roi)
     if r.kind != "none":
+        _core.validate_depth(d)
         d = np.where(roi_mask(d.shape, r), d, np.nan).astype(np.float32)
     out = _core.segment.find_seeds(d, _native_segment_config(config))
     points = out.pop("seeds")

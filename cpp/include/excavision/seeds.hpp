@@ -32,6 +32,7 @@ struct SeedResult {
 /// every valid pixel (e.g. constant depth) nothing is nearer than the rest and there are no seeds. When the centroid of a
 /// component does not lie on it (a curved or ring-shaped component) the seed is the component's
 /// pixel nearest to the centroid, so that every seed lies on valid depth.
+/// Throws InvalidInput on a non-float image or on inf, negative or zero depth (validate_depth).
 SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg);
 
 }  // namespace excavision
