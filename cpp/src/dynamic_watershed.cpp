@@ -386,6 +386,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   struct Entry {
     int32_t pixel;
     int32_t region;  // < 0: the start of region -region - 1 (its minimum)
+    int32_t x, y;    // carried along: no division per pixel
   };
   std::vector<std::vector<Entry>> bucket;
   int64_t base = std::numeric_limits<int64_t>::max();
@@ -406,7 +407,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     bucket[b].push_back(e);
   };
   for (int k = 0; k < K; ++k)
-    if (minimum[k] >= 0) push(grid_level(z[minimum[k]], inv_step), {minimum[k], -k - 1});
+    if (minimum[k] >= 0)
+      push(grid_level(z[minimum[k]], inv_step), {minimum[k], -k - 1, minimum[k] % cols, minimum[k] / cols});
 
   std::vector<uint8_t> active(K, 0);
   std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
@@ -414,10 +416,10 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   std::vector<std::vector<int32_t>> added(K), claimed(K);
   std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
 
-  auto claim = [&](int32_t q, int k, int64_t cur) {
+  auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
     state[q] = -(k + 1);
     claimed[k].push_back(q);
-    push(std::max(grid_level(z[q], inv_step), cur), {q, k});
+    push(std::max(grid_level(z[q], inv_step), cur), {q, k, x, y});
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
   auto reoffer = [&](int32_t p, int64_t level) {
@@ -427,7 +429,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
       const int32_t owner = state[yy * cols + xx];
       if (owner > 0 && active[owner - 1]) {
-        claim(p, owner - 1, level);
+        claim(p, owner - 1, level, x, y);
         return;
       }
     }
@@ -475,7 +477,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         freeze(k, cur);
         continue;
       }
-      const int y = e.pixel / cols, x = e.pixel % cols;
+      const int y = e.y, x = e.x;
       cv::Vec4i& box = extent[k];
       box[0] = std::min(box[0], x);
       box[1] = std::min(box[1], y);
@@ -485,7 +487,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         const int yy = y + kDy[j], xx = x + kDx[j];
         if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
         const int32_t q = yy * cols + xx;
-        if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur);  // regions do not merge
+        if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, xx, yy);  // regions do not merge
       }
     }
     std::vector<Entry>().swap(bucket[b]);
