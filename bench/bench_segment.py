@@ -68,6 +68,7 @@ def bench_speed(name: str, depth: np.ndarray, cfg: ev.Config, repeat: int) -> No
     bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
 
     t_ours = cpu_ms(lambda: ev.segment(depth, cfg), repeat)
+    t_dws = cpu_ms(lambda: ev.segmentation.dynamic_watershed(depth, pts, cfg), repeat)
     t_sk = cpu_ms(lambda: sk_watershed(filled, markers, mask=valid), max(3, repeat // 5))
     t_cv = cpu_ms(lambda: cv2.watershed(bgr, markers.copy()), repeat)
     t_vs = cpu_ms(lambda: ev.watershed(filled, markers, mask=valid), max(3, repeat // 5))
@@ -75,6 +76,7 @@ def bench_speed(name: str, depth: np.ndarray, cfg: ev.Config, repeat: int) -> No
     print(f"  ev.segment (seeds + dynamic watershed) {t_ours:7.2f} ms")
     print(f"  skimage.segmentation.watershed         {t_sk:7.2f} ms   ratio skimage/ours = {t_sk / t_ours:5.1f}")
     print(f"  cv2.watershed                          {t_cv:7.2f} ms   ratio cv2/ours     = {t_cv / t_ours:5.1f}")
+    print(f"  dynamic watershed alone (given seeds)  {t_dws:7.2f} ms   ratio skimage/it   = {t_sk / t_dws:5.1f}")
     print(f"  ev.watershed (Vincent-Soille, same)    {t_vs:7.2f} ms   ratio skimage/ev.watershed = {t_sk / t_vs:5.1f}")
 
 

@@ -115,10 +115,15 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   last = std::min(last, bins - 1);
   r.threshold_mm = dmin + (last + 1) * step;
   r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
-  for (int y = 0; y < rows; ++y) {
-    const float* row = depth.ptr<float>(y);
-    uint8_t* b = r.binary.ptr<uint8_t>(y);
-    for (int x = 0; x < cols; ++x) b[x] = (std::isfinite(row[x]) && bin_of(row[x]) <= last) ? 255 : 0;
+  if (last == bins - 1) {
+    r.binary.setTo(255, depth == depth);  // every valid pixel
+  } else {
+    // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
+    // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
+    float t = static_cast<float>(dmin + (last + 1) * step);
+    while (bin_of(t) > last) t = std::nextafter(t, -INFINITY);
+    while (bin_of(t) <= last) t = std::nextafter(t, INFINITY);
+    cv::compare(depth, t, r.binary, cv::CMP_LT);
   }
 
   cv::Mat stats, centroids;
