@@ -31,7 +31,7 @@ class SegmentConfig(_Section):
     max_area_step_px: int = Field(1300, ge=1)
     # The stop rule waits until the water is this far below the region's minimum
     # (0 = the paper's literal rule; see config.hpp).
-    min_growth_mm: float = Field(3.0, ge=0.0)
+    min_growth_mm: float = Field(5.0, ge=0.0)
     level_step_mm: float = Field(1.0, gt=0.0)
     connectivity: Literal[4, 8] = 8
     smoothing_radius_px: int = Field(1, ge=0)

@@ -213,7 +213,8 @@ TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
 TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
   // A 300 mm shell lying at 700 mm: its top band widens by 2 x 220 px x (dw/dh) per 1 mm level,
   // over 1300 px in the first millimetres, so the literal rule stops there; waiting until the
-  // water is 3 mm below the ridge (min_growth_mm) lets it reach the soil.
+  // water is 3 mm below the ridge (min_growth_mm; the default 5 mm also allows for noise) lets it
+  // reach the soil.
   cv::Mat truth;
   const cv::Mat depth = render(kTwoApart, &truth);
   SegmentConfig cfg = scene_cfg();
@@ -226,14 +227,17 @@ TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
   EXPECT_GE(best_iou(dynamic_watershed(depth, s.seeds, cfg).labels, truth, 1), 0.9);
   // Whatever the ridge's offset to the level grid (set by the other shell's top, the nearest
   // depth): the first band may be a sliver and the next step ~2800 px.
-  for (double shift : {0.0, 0.25, 0.5, 0.75}) {
-    std::vector<Cylinder> cyl = kTwoApart;
-    cyl[1].centre_height_mm -= shift;
-    cv::Mat t;
-    const cv::Mat d = render(cyl, &t);
-    const cv::Mat labels = dynamic_watershed(d, find_seeds(d, cfg).seeds, cfg).labels;
-    for (int id = 1; id <= 2; ++id) EXPECT_GE(best_iou(labels, t, id), 0.9) << "shift " << shift << " id " << id;
-  }
+  for (double wait_mm : {3.0, SegmentConfig().min_growth_mm})
+    for (double shift : {0.0, 0.25, 0.5, 0.75}) {
+      cfg.min_growth_mm = wait_mm;
+      std::vector<Cylinder> cyl = kTwoApart;
+      cyl[1].centre_height_mm -= shift;
+      cv::Mat t;
+      const cv::Mat d = render(cyl, &t);
+      const cv::Mat labels = dynamic_watershed(d, find_seeds(d, cfg).seeds, cfg).labels;
+      for (int id = 1; id <= 2; ++id)
+        EXPECT_GE(best_iou(labels, t, id), 0.9) << "wait " << wait_mm << " shift " << shift << " id " << id;
+    }
 }
 
 TEST(DynamicWatershed, FloodAndComponentTreeAgreeOnIsolatedObjects) {

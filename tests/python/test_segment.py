@@ -265,7 +265,7 @@ def kinect(request, shared_data):
 
 def test_kinect_every_object_found_by_a_method(kinect):
     name, depth, objects = kinect
-    found = {}
+    found, paper = {}, {}
     for method in ("paper", "markers"):
         cfg = ev.Config()
         cfg.segment.method = method
@@ -276,9 +276,24 @@ def test_kinect_every_object_found_by_a_method(kinect):
             m = objects == j
             if m.sum() > 500:
                 found[j] = max(found.get(j, 0.0), best_iou(labels, m))
+                if method == "paper":
+                    paper[j] = best_iou(labels, m)
     assert len(found) >= 3
     for j, v in found.items():
         assert v >= 0.8, f"{name}: object {j} best IoU {v:.3f}"
+    for j, v in paper.items():  # the default method alone does it too
+        assert v >= 0.8, f"{name}: paper method, object {j} IoU {v:.3f}"
+
+
+def test_kinect_literal_stop_rule_loses_flat_topped_objects(kinect):
+    # Kinect noise (~2 mm at 1 m) spreads a flat top over a few levels, each adding > 1300 px:
+    # the literal rule (min_growth_mm = 0) stops on the top; the default waits 5 mm.
+    name, depth, objects = kinect
+    literal = ev.segment(depth, SegmentConfig(min_growth_mm=0.0))
+    default = ev.segment(depth, SegmentConfig())
+    ious = [(best_iou(literal, objects == j), best_iou(default, objects == j))
+            for j in np.unique(objects[objects > 0]) if (objects == j).sum() > 500]
+    assert any(lit < 0.5 <= 0.8 <= dflt for lit, dflt in ious), ious
 
 
 def test_edge_shapes_negative_labels_and_empty_markers_match_skimage():

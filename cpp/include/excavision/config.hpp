@@ -11,10 +11,13 @@ struct SegmentConfig {
   int min_seed_area_px = 150;        ///< paper 4.3 (1): labels over 150 px give seeds
   int max_area_step_px = 1300;       ///< paper 4.3 (2): stop when one level adds >= 1300 px
   /// The stop rule is not applied while the water is less than this far below the region's
-  /// minimum. 0 = the paper's literal rule; 3 mm (default) because the top band of a long
-  /// horizontal shell widens by > 1300 px per mm in its first 2-3 mm at 700 mm (its width grows
-  /// like sqrt(depth)), which stops the literal rule on the ridge (tests/cpp/test_segment.cpp).
-  double min_growth_mm = 3.0;
+  /// minimum. 0 = the paper's literal rule. The top band of a long horizontal shell widens by
+  /// > 1300 px per mm in its first 2-3 mm at 700 mm (its width grows like sqrt(depth)), and range
+  /// noise (Kinect: ~2 mm at 1 m) turns a flat top into a few levels of large steps; either
+  /// stops the literal rule on the object itself (tests/cpp/test_segment.cpp, the mOSD clouds in
+  /// tests/python/test_segment.py). Cost: an object less than this high above its surroundings
+  /// floods into them.
+  double min_growth_mm = 5.0;
   double level_step_mm = 1.0;        ///< water level step (the paper's 1 mm range gradation)
   int connectivity = 8;              ///< 4 or 8 neighbourhood
   int smoothing_radius_px = 1;       ///< morphological open/close radius after growing
