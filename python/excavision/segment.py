@@ -21,7 +21,6 @@ from .errors import InvalidInputError
 __all__ = ["Seeds", "Roi", "roi_mask", "seeds", "dynamic_watershed", "segment", "watershed", "regional_minima"]
 
 Roi = _core.segment.Roi
-RoiLike = "None | Roi | tuple[int, int, int, int] | np.ndarray"
 
 
 @dataclass(frozen=True)
