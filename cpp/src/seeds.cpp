@@ -126,9 +126,26 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     cv::compare(depth, t, r.binary, cv::CMP_LT);
   }
 
-  cv::Mat stats, centroids;
-  const int nc = cv::connectedComponentsWithStats(r.binary, r.components, stats, centroids,
-                                                  cfg.connectivity, CV_32S);
+  // Label only the bounding box of the near pixels (the objects), on even coordinates so that
+  // OpenCV's 2 x 2 block scan, and with it the label order, is the same as on the whole image.
+  cv::Rect box = cv::boundingRect(r.binary);
+  if (box.area() > 0) {
+    const int x0 = box.x & ~1, y0 = box.y & ~1;
+    box = cv::Rect(x0, y0, box.x + box.width - x0, box.y + box.height - y0);
+  } else {
+    box = cv::Rect(0, 0, std::min(2, cols), std::min(2, rows));
+  }
+  cv::Mat stats, centroids, cc;
+  const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
+  r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+  cc.copyTo(r.components(box));
+  for (int c = 0; c < nc; ++c) {
+    stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
+    stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
+    centroids.at<double>(c, 0) += box.x;
+    centroids.at<double>(c, 1) += box.y;
+  }
+  stats.at<int>(0, cv::CC_STAT_AREA) += static_cast<int>(depth.total()) - box.area();  // background outside
   r.component_area_px.resize(nc);
   for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
   // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
