@@ -12,6 +12,7 @@ void bind_fit(py::module_& m);
 void bind_identify(py::module_& m);
 void bind_sim(py::module_& m);
 void bind_stereo(py::module_& m);
+void bind_segment(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "excavision native core (C++17): stages, types and file I/O";
@@ -23,4 +24,5 @@ PYBIND11_MODULE(_core, m) {
   bind_identify(m);
   bind_sim(m);
   bind_stereo(m);
+  bind_segment(m);
 }

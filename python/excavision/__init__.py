@@ -24,6 +24,8 @@ from ._core import Cylinder, fit_cylinder
 from . import sim
 from .identify import Result, identify
 from . import stereo
+from . import segment as segmentation
+from .segment import segment, watershed
 
 __version__: str = _core.__version__
 
@@ -47,4 +49,7 @@ __all__ = [
     "io",
     "sim",
     "stereo",
+    "segment",
+    "segmentation",
+    "watershed",
 ]

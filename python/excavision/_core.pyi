@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'fit_cylinder', 'identify_segments', 'io', 'match_multibaseline', 'match_pair', 'range_from_rig', 'rectify', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'fit_cylinder', 'identify_segments', 'io', 'match_multibaseline', 'match_pair', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -212,6 +212,12 @@ class SegmentConfig:
         ...
     @max_area_step_px.setter
     def max_area_step_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_growth_mm(self) -> float:
+        ...
+    @min_growth_mm.setter
+    def min_growth_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def min_region_area_px(self) -> int:
@@ -577,6 +583,27 @@ class io:
         ...
     @staticmethod
     def write_gray_png(path: str, image: numpy.ndarray, overwrite: bool = False) -> None:
+        ...
+
+class segment:
+    """Submodule excavision._core.segment."""
+    @staticmethod
+    def dynamic_watershed(depth_mm: numpy.ndarray, seeds: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], config: excavision._core.SegmentConfig, tree: bool = False) -> dict:
+        ...
+    @staticmethod
+    def find_seeds(depth_mm: numpy.ndarray, config: excavision._core.SegmentConfig) -> dict:
+        ...
+    @staticmethod
+    def regional_minima(image: numpy.ndarray, mask: numpy.ndarray | None = None, connectivity: typing.SupportsInt | typing.SupportsIndex = 1) -> numpy.typing.NDArray[numpy.int32]:
+        ...
+    @staticmethod
+    def roi_mask(height: typing.SupportsInt | typing.SupportsIndex, width: typing.SupportsInt | typing.SupportsIndex, roi: Roi) -> numpy.typing.NDArray[numpy.uint8]:
+        ...
+    @staticmethod
+    def segment(depth_mm: numpy.ndarray, config: excavision._core.SegmentConfig, roi: Roi = ...) -> numpy.typing.NDArray[numpy.int32]:
+        ...
+    @staticmethod
+    def watershed(image: numpy.ndarray, markers: numpy.ndarray | None = None, mask: numpy.ndarray | None = None, connectivity: typing.SupportsInt | typing.SupportsIndex = 1, watershed_line: bool = False) -> numpy.typing.NDArray[numpy.int32]:
         ...
 
 class sim:

@@ -10,7 +10,15 @@
 #include "excavision/render.hpp"
 #include "excavision/rig.hpp"
 #include "excavision/stereo.hpp"
+#include "excavision/dynamic_watershed.hpp"
+#include "excavision/errors.hpp"
+#include "excavision/io.hpp"
+#include "excavision/pose.hpp"
+#include "excavision/roi.hpp"
+#include "excavision/seeds.hpp"
+#include "excavision/segment.hpp"
 #include "excavision/types.hpp"
+#include "excavision/watershed.hpp"
 
 namespace excavision {
 /// Library version, "MAJOR.MINOR.PATCH".

@@ -1,0 +1,527 @@
+// Paper Section 4.3 (2): the dynamic-threshold watershed, in two formulations.
+//
+// Raising a water level (a distance threshold) one step at a time and following the connected
+// set below the level that holds a seed visits exactly the nodes of the component tree of the
+// lower level sets {depth < level} on the path from the seed's minimum to the root.
+//
+// dynamic_watershed_tree: the tree is built once (union-find over the pixels sorted by level with
+// a counting sort, Berger et al. 2007, "Effective component tree computation"), and every seed
+// climbs its own path until one step adds >= max_area_step_px pixels (an MSER-like
+// area-stability rule, applied once the water is min_growth_mm below the minimum) or the next
+// node would hold another seed's minimum. O(N alpha(N)).
+//
+// dynamic_watershed (default): the same levels flooded with one hierarchical queue, Vincent &
+// Soille 1991 style (one FIFO per level), all seeds at once. Where two regions meet they keep
+// growing side by side instead of both stopping (the tree cannot share a node between two
+// seeds), which is what separates touching objects; on isolated objects the two agree pixel for
+// pixel (tested). Only the objects and one ring of soil per object are ever visited.
+#include "excavision/dynamic_watershed.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <map>
+#include <string>
+
+#include "excavision/errors.hpp"
+
+namespace excavision {
+namespace {
+
+constexpr int64_t kMaxLevels = int64_t{1} << 20;  // one FIFO per level
+// 4-neighbours first, then the diagonals: the order only fixes ties in the steepest descent.
+constexpr int kDx[8] = {1, -1, 0, 0, 1, -1, 1, -1};
+constexpr int kDy[8] = {0, 0, 1, -1, 1, -1, -1, 1};
+
+void check_config(const SegmentConfig& cfg) {
+  if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
+    throw InvalidInput("segment.level_step_mm must be finite and > 0");
+  if (cfg.max_area_step_px < 1) throw InvalidInput("segment.max_area_step_px must be >= 1");
+  if (!(std::isfinite(cfg.min_growth_mm) && cfg.min_growth_mm >= 0.0))
+    throw InvalidInput("segment.min_growth_mm must be finite and >= 0");
+  if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
+  if (cfg.smoothing_radius_px < 0) throw InvalidInput("segment.smoothing_radius_px must be >= 0");
+  if (cfg.min_region_area_px < 1) throw InvalidInput("segment.min_region_area_px must be >= 1");
+}
+
+// Paper 4.3 (2): one level step that adds >= max_area_step_px pixels means the water reached the
+// soil -- once the water is min_growth_mm below the region's minimum (0 = literal rule).
+struct StopRule {
+  int64_t wait_levels;  // levels below the minimum before the rule applies
+  int64_t max_step_px;
+  explicit StopRule(const SegmentConfig& cfg)
+      : wait_levels(static_cast<int64_t>(std::ceil(cfg.min_growth_mm / cfg.level_step_mm - 1e-9))),
+        max_step_px(cfg.max_area_step_px) {}
+  bool too_large(int64_t added, int64_t level, int64_t first_level) const {
+    return level > first_level && level - first_level >= wait_levels && added >= max_step_px;
+  }
+};
+
+inline int32_t find_root(std::vector<int32_t>& zpar, int32_t p) {
+  while (zpar[p] != p) {
+    zpar[p] = zpar[zpar[p]];  // path halving
+    p = zpar[p];
+  }
+  return p;
+}
+
+// The level grid is absolute: level l holds depths in [l, l + 1) * level_step_mm. (The flood then
+// needs no pass over the whole image to anchor it.)
+inline int64_t grid_level(float z, double inv_step) {
+  const double v = static_cast<double>(z) * inv_step;
+  if (!(std::abs(v) < 4.0e18)) throw InvalidInput("dynamic_watershed: level_step_mm too small for these depths");
+  const int64_t t = static_cast<int64_t>(v);  // floor without a libm call
+  return t - (v < static_cast<double>(t));
+}
+
+void check_seeds(const cv::Mat& depth, const std::vector<cv::Point>& seeds) {
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    const cv::Point s = seeds[k];
+    if (s.x < 0 || s.y < 0 || s.x >= depth.cols || s.y >= depth.rows)
+      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
+                         ", y=" + std::to_string(s.y) + ") is outside the image");
+    if (!std::isfinite(depth.at<float>(s)))
+      throw InvalidInput("dynamic_watershed: seed " + std::to_string(k) + " at (x=" + std::to_string(s.x) +
+                         ", y=" + std::to_string(s.y) + ") is on an invalid (NaN) depth pixel");
+  }
+}
+
+void init_result(DynamicWatershedResult& res, cv::Size size, const std::vector<cv::Point>& seeds) {
+  res.grown = cv::Mat(size, CV_32S, cv::Scalar(0));
+  res.minima = seeds;
+  res.kept.assign(seeds.size(), false);
+  res.level_mm.assign(seeds.size(), std::numeric_limits<double>::quiet_NaN());
+  res.grown_area_px.assign(seeds.size(), 0);
+}
+
+struct Prepared {
+  int rows = 0, cols = 0, n = 0, n_valid = 0;
+  int64_t base = 0;              // grid level of the nearest valid depth
+  double step = 1, inv_step = 1;
+  int32_t n_levels = 0;
+  cv::Mat depth;                 // continuous CV_32F
+  cv::Mat valid;                 // CV_8U 0/1
+  std::vector<int32_t> level;    // relative to base, -1 = invalid (only when asked for)
+  int32_t level_of(float z) const {
+    return static_cast<int32_t>(std::min<int64_t>(n_levels - 1, grid_level(z, inv_step) - base));
+  }
+};
+
+Prepared prepare(const cv::Mat& depth, const std::vector<cv::Point>& seeds, const SegmentConfig& cfg,
+                 DynamicWatershedResult& res, bool with_levels) {
+  if (depth.empty() || depth.type() != CV_32FC1)
+    throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  check_config(cfg);
+  Prepared P;
+  P.rows = depth.rows;
+  P.cols = depth.cols;
+  if (static_cast<int64_t>(P.rows) * P.cols > INT32_MAX) throw InvalidInput("dynamic_watershed: image too large");
+  P.n = P.rows * P.cols;
+  P.depth = depth.isContinuous() ? depth : depth.clone();
+  check_seeds(P.depth, seeds);
+  init_result(res, depth.size(), seeds);
+  const float* z = P.depth.ptr<float>(0);
+  P.valid = cv::Mat(P.rows, P.cols, CV_8U);
+  uint8_t* valid = P.valid.data;
+  const int n = P.n;
+  float dmin = INFINITY, dmax = -INFINITY;
+  int n_valid = 0;
+  for (int i = 0; i < n; ++i) {
+    const float zi = z[i];
+    const bool ok = std::isfinite(zi);
+    valid[i] = ok ? 1 : 0;
+    if (!ok) continue;
+    ++n_valid;
+    dmin = zi < dmin ? zi : dmin;
+    dmax = zi > dmax ? zi : dmax;
+  }
+  P.n_valid = n_valid;
+  if (with_levels) P.level.assign(P.n, -1);
+  if (P.n_valid == 0) return P;
+  P.step = cfg.level_step_mm;
+  P.inv_step = 1.0 / P.step;
+  P.base = grid_level(dmin, P.inv_step);
+  const int64_t span = grid_level(dmax, P.inv_step) - P.base;
+  if (span >= kMaxLevels)
+    throw InvalidInput("dynamic_watershed: depth range " + std::to_string(dmax - dmin) + " mm / level_step_mm " +
+                       std::to_string(P.step) + " needs more than 2^20 levels");
+  P.n_levels = static_cast<int32_t>(span) + 1;
+  if (with_levels)
+    for (int i = 0; i < P.n; ++i)
+      if (valid[i]) P.level[i] = P.level_of(z[i]);
+  return P;
+}
+
+// Paper: "descend to the local minimum" -- steepest descent in distance from the seed.
+int32_t descend(const cv::Mat& depth, cv::Point seed, int nn) {
+  const float* z = depth.ptr<float>(0);
+  const int rows = depth.rows, cols = depth.cols;
+  int32_t p = seed.y * cols + seed.x;
+  while (true) {
+    const int y = p / cols, x = p % cols;
+    int32_t best = p;
+    for (int j = 0; j < nn; ++j) {
+      const int yy = y + kDy[j], xx = x + kDx[j];
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t q = yy * cols + xx;
+      if (std::isfinite(z[q]) && z[q] < z[best]) best = q;
+    }
+    if (best == p) return p;
+    p = best;
+  }
+}
+
+// Paper 4.3 (2), after growing: per region an opening then a closing with a disc (never onto
+// invalid pixels or another region), then each connected piece is a label, small ones dropped.
+// `regions` is continuous CV_32S; `valid(i)` says whether raster pixel i has depth.
+// `known` (optional): a bounding box (x0, y0, x1, y1) per label that holds all its pixels.
+template <typename Valid>
+cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConfig& cfg,
+                          const std::map<int32_t, cv::Vec4i>* known = nullptr) {
+  const int rows = regions.rows, cols = regions.cols;
+  const cv::Rect image_rect(0, 0, cols, rows);
+  // Bounding boxes per label: (x0, y0, x1, y1) collected in one pass unless known.
+  std::map<int32_t, cv::Vec4i> extent;
+  if (known) extent = *known;
+  int32_t last = 0;
+  cv::Vec4i* last_box = nullptr;
+  for (int y = 0; y < (known ? 0 : rows); ++y) {
+    const int32_t* r = regions.ptr<int32_t>(y);
+    for (int x = 0; x < cols; ++x) {
+      if (r[x] <= 0) continue;
+      if (r[x] != last || !last_box) {
+        last = r[x];
+        auto it = extent.find(last);
+        if (it == extent.end()) it = extent.emplace(last, cv::Vec4i(x, y, x, y)).first;
+        last_box = &it->second;
+      }
+      cv::Vec4i& b = *last_box;
+      b[0] = std::min(b[0], x);
+      b[1] = std::min(b[1], y);
+      b[2] = std::max(b[2], x);
+      b[3] = std::max(b[3], y);
+    }
+  }
+  const int rad = cfg.smoothing_radius_px;
+  const int pad = 2 * rad + 1;
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
+  const int conn = cfg.connectivity == 8 ? 8 : 4;
+  cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
+  int32_t next = 0;
+  for (const auto& [k, e] : extent) {
+    cv::Rect box(e[0], e[1], e[2] - e[0] + 1, e[3] - e[1] + 1);
+    if (rad > 0) box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & image_rect;
+    cv::Mat m = (regions(box) == k);
+    if (rad > 0) {
+      // Opening removes spurs and one-pixel bridges, closing fills notches; the closing may take
+      // only free valid pixels.
+      cv::morphologyEx(m, m, cv::MORPH_OPEN, disc);
+      cv::morphologyEx(m, m, cv::MORPH_CLOSE, disc);
+      for (int y = 0; y < box.height; ++y) {
+        uint8_t* mr = m.ptr<uint8_t>(y);
+        const int32_t* rr = regions.ptr<int32_t>(box.y + y) + box.x;
+        const int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
+        for (int x = 0; x < box.width; ++x) {
+          if (!mr[x] || rr[x] == k) continue;
+          const bool free = rr[x] <= 0 && orow[x] == 0 && valid((box.y + y) * cols + box.x + x);
+          if (!free) mr[x] = 0;
+        }
+      }
+    }
+    // Labelling and the area filter: each connected piece of a region is its own label.
+    cv::Mat cc, stats, centroids;
+    const int nc = cv::connectedComponentsWithStats(m, cc, stats, centroids, conn, CV_32S);
+    std::vector<int32_t> new_label(nc, 0);
+    for (int c = 1; c < nc; ++c)
+      if (stats.at<int>(c, cv::CC_STAT_AREA) >= cfg.min_region_area_px) new_label[c] = ++next;
+    for (int y = 0; y < box.height; ++y) {
+      const int32_t* cr = cc.ptr<int32_t>(y);
+      int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
+      for (int x = 0; x < box.width; ++x)
+        if (cr[x] > 0 && new_label[cr[x]]) orow[x] = new_label[cr[x]];
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
+                                              const SegmentConfig& cfg) {
+  DynamicWatershedResult res;
+  const Prepared P = prepare(depth, seeds, cfg, res, true);
+  if (P.n_valid == 0) {
+    res.labels = res.grown.clone();
+    return res;
+  }
+  const int rows = P.rows, cols = P.cols, n = P.n, n_valid = P.n_valid;
+  const std::vector<int32_t>& level = P.level;
+  std::vector<int32_t> order(n_valid);
+  {  // valid pixels sorted by level (counting sort, stable in raster order)
+    std::vector<int32_t> start(static_cast<size_t>(P.n_levels) + 1, 0);
+    for (int i = 0; i < n; ++i)
+      if (level[i] >= 0) ++start[level[i] + 1];
+    for (int32_t l = 0; l < P.n_levels; ++l) start[l + 1] += start[l];
+    for (int i = 0; i < n; ++i)
+      if (level[i] >= 0) order[start[level[i]]++] = i;
+  }
+
+  const int nn = cfg.connectivity == 8 ? 8 : 4;
+  // Union-find: `parent` keeps the tree (a parent is always processed later), `zpar` is the
+  // compressed forest used only to find the current root of a neighbour's component.
+  std::vector<int32_t> parent(n, -1), zpar(n, -1), area(n, 0);
+  for (int32_t p : order) {
+    parent[p] = p;
+    zpar[p] = p;
+    const int y = p / cols, x = p % cols;
+    for (int k = 0; k < nn; ++k) {
+      const int yy = y + kDy[k], xx = x + kDx[k];
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t q = yy * cols + xx;
+      if (parent[q] < 0) continue;  // invalid or not yet flooded
+      const int32_t r = find_root(zpar, q);
+      if (r != p) {
+        parent[r] = p;
+        zpar[r] = p;
+      }
+    }
+  }
+  for (int32_t p : order) {
+    ++area[p];
+    if (parent[p] != p) area[parent[p]] += area[p];
+  }
+  // Canonical form: every pixel points to the representative of its node (the last pixel of its
+  // level flooded in that component), and a representative to its parent node.
+  for (int i = n_valid - 1; i >= 0; --i) {
+    const int32_t p = order[i], q = parent[p];
+    if (level[parent[q]] == level[q]) parent[p] = parent[q];
+  }
+  auto is_node = [&](int32_t p) { return parent[p] == p || level[parent[p]] != level[p]; };
+  auto node_of = [&](int32_t p) { return is_node(p) ? p : parent[p]; };
+
+  std::vector<int32_t> start(seeds.size(), -1);
+  std::map<int32_t, size_t> first_at;
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    const int32_t p = descend(P.depth, seeds[k], nn);
+    res.minima[k] = cv::Point(p % cols, p / cols);
+    start[k] = node_of(p);
+    if (first_at.emplace(start[k], k).second) res.kept[k] = true;  // else: same component as an earlier seed
+  }
+
+  // How many seed minima each node holds (children are processed before their parents).
+  std::vector<int32_t> held(n, 0);
+  auto count_held = [&]() {
+    std::fill(held.begin(), held.end(), 0);
+    for (size_t k = 0; k < seeds.size(); ++k)
+      if (res.kept[k]) held[start[k]] = 1;
+    for (int32_t p : order)
+      if (is_node(p) && parent[p] != p) held[parent[p]] += held[p];
+  };
+  count_held();
+  for (size_t k = 0; k < seeds.size(); ++k)
+    if (res.kept[k] && held[start[k]] > 1) res.kept[k] = false;  // starts on a saddle above other minima
+  count_held();
+
+  // Climb: raise the level while one step adds < max_area_step_px and no other seed is reached.
+  const StopRule rule(cfg);
+  std::vector<int32_t> label(n, 0);
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    if (!res.kept[k]) continue;
+    int32_t node = start[k], stop = -1;
+    while (true) {
+      const int32_t up = parent[node];
+      if (up == node) break;  // the whole connected valid set
+      if (held[up] > 1 || rule.too_large(area[up] - area[node], level[up], level[start[k]])) {
+        stop = level[up];     // regions do not merge / the water reached the soil
+        break;
+      }
+      node = up;
+    }
+    label[node] = static_cast<int32_t>(k) + 1;
+    res.level_mm[k] = stop < 0 ? INFINITY : (P.base + stop) * P.step;
+    res.grown_area_px[k] = area[node];
+  }
+  // Every node below a region's top node belongs to it (parents are visited before children).
+  for (int i = n_valid - 1; i >= 0; --i) {
+    const int32_t p = order[i];
+    if (is_node(p) && label[p] == 0 && parent[p] != p) label[p] = label[parent[p]];
+  }
+  int32_t* g = res.grown.ptr<int32_t>(0);
+  for (int32_t p : order) g[p] = label[node_of(p)];
+
+  const uint8_t* vd = P.valid.data;
+  res.labels = smooth_and_filter(res.grown, [vd](int i) { return vd[i] != 0; }, cfg);
+  return res;
+}
+
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg) {
+  if (depth_in.empty() || depth_in.type() != CV_32FC1)
+    throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  check_config(cfg);
+  if (static_cast<int64_t>(depth_in.rows) * depth_in.cols > INT32_MAX)
+    throw InvalidInput("dynamic_watershed: image too large");
+  const cv::Mat depth = depth_in.isContinuous() ? depth_in : depth_in.clone();
+  check_seeds(depth, seeds);
+  DynamicWatershedResult res;
+  init_result(res, depth.size(), seeds);
+  const int rows = depth.rows, cols = depth.cols;
+  const float* z = depth.ptr<float>(0);
+  const double inv_step = 1.0 / cfg.level_step_mm;
+  const int nn = cfg.connectivity == 8 ? 8 : 4;
+  const int K = static_cast<int>(seeds.size());
+  const StopRule rule(cfg);
+
+  // One state per pixel, kept in the output image itself: 0 free, k + 1 in region k, -(k + 1)
+  // queued for region k. Only the pixels the flood reaches (objects and a ring of soil) are
+  // ever touched; no pass over the whole image is needed.
+  int32_t* state = res.grown.ptr<int32_t>(0);
+
+  // The hierarchical queue: one FIFO per level (Vincent & Soille 1991), so a level shared by two
+  // fronts is split by geodesic distance. A pixel is queued in the bucket of its own level, or of
+  // the current level when it is lower (it was reached over a pass). Buckets are indexed from the
+  // lowest seed minimum: nothing is ever queued below it.
+  struct Entry {
+    int32_t pixel;
+    int32_t region;  // < 0: the start of region -region - 1 (its minimum)
+    int32_t x, y;    // carried along: no division per pixel
+  };
+  std::vector<std::vector<Entry>> bucket;
+  int64_t base = std::numeric_limits<int64_t>::max();
+  std::vector<int32_t> minimum(K, -1);
+  std::map<int32_t, int> first_at;
+  for (int k = 0; k < K; ++k) {
+    const int32_t p = descend(depth, seeds[k], nn);
+    res.minima[k] = cv::Point(p % cols, p / cols);
+    if (!first_at.emplace(p, k).second) continue;  // same minimum as an earlier seed
+    minimum[k] = p;
+    base = std::min(base, grid_level(z[p], inv_step));
+  }
+  auto push = [&](int64_t level, Entry e) {
+    const int64_t b = level - base;
+    if (b >= kMaxLevels)
+      throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
+    if (b >= static_cast<int64_t>(bucket.size())) bucket.resize(static_cast<size_t>(b) + 1);
+    bucket[b].push_back(e);
+  };
+  for (int k = 0; k < K; ++k)
+    if (minimum[k] >= 0)
+      push(grid_level(z[minimum[k]], inv_step), {minimum[k], -k - 1, minimum[k] % cols, minimum[k] / cols});
+
+  std::vector<uint8_t> active(K, 0);
+  std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
+  std::vector<int32_t> area(K, 0);
+  std::vector<std::vector<int32_t>> added(K), claimed(K);
+  std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
+
+  auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
+    state[q] = -(k + 1);
+    claimed[k].push_back(q);
+    push(std::max(grid_level(z[q], inv_step), cur), {q, k, x, y});
+  };
+  // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
+  auto reoffer = [&](int32_t p, int64_t level) {
+    const int y = p / cols, x = p % cols;
+    for (int j = 0; j < nn; ++j) {
+      const int yy = y + kDy[j], xx = x + kDx[j];
+      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+      const int32_t owner = state[yy * cols + xx];
+      if (owner > 0 && active[owner - 1]) {
+        claim(p, owner - 1, level, x, y);
+        return;
+      }
+    }
+  };
+  // Paper 4.3 (2): this level's step has added >= max_area_step_px pixels, so the water reached
+  // the soil: the region is frozen at the previous level and gives back what it took in this step
+  // (at once: the outcome cannot change, and the soil is never flooded further).
+  std::vector<int32_t> released;
+  auto freeze = [&](int k, int64_t cur) {
+    active[k] = 0;
+    stop_level[k] = cur;
+    released.clear();
+    for (int32_t p : added[k]) {
+      state[p] = 0;
+      released.push_back(p);
+    }
+    for (int32_t p : claimed[k])
+      if (state[p] == -(k + 1)) {
+        state[p] = 0;
+        released.push_back(p);
+      }
+    added[k].clear();
+    std::vector<int32_t>().swap(claimed[k]);
+    for (int32_t p : released)
+      if (state[p] == 0) reoffer(p, cur + 1);
+  };
+
+  for (size_t b = 0; b < bucket.size(); ++b) {
+    const int64_t cur = base + static_cast<int64_t>(b);
+    for (size_t i = 0; i < bucket[b].size(); ++i) {
+      const Entry e = bucket[b][i];
+      int k = e.region;
+      if (k < 0) {
+        k = -k - 1;
+        if (state[e.pixel] != 0) continue;  // another region flooded this minimum first: a duplicate
+        active[k] = 1;
+        res.kept[k] = true;
+        first_level[k] = cur;
+      } else if (!active[k] || state[e.pixel] != -(k + 1)) {
+        continue;  // stale: frozen region, or re-owned
+      }
+      state[e.pixel] = k + 1;
+      added[k].push_back(e.pixel);
+      if (rule.too_large(static_cast<int64_t>(added[k].size()), cur, first_level[k])) {
+        freeze(k, cur);
+        continue;
+      }
+      const int y = e.y, x = e.x;
+      cv::Vec4i& box = extent[k];
+      box[0] = std::min(box[0], x);
+      box[1] = std::min(box[1], y);
+      box[2] = std::max(box[2], x);
+      box[3] = std::max(box[3], y);
+      for (int j = 0; j < nn; ++j) {
+        const int yy = y + kDy[j], xx = x + kDx[j];
+        if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+        const int32_t q = yy * cols + xx;
+        if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, xx, yy);  // regions do not merge
+      }
+    }
+    std::vector<Entry>().swap(bucket[b]);
+    for (int k = 0; k < K; ++k) {
+      area[k] += static_cast<int32_t>(added[k].size());
+      added[k].clear();
+    }
+  }
+  for (int k = 0; k < K; ++k)
+    for (int32_t p : claimed[k])
+      if (state[p] < 0) state[p] = 0;  // queued but never reached (cannot happen once the queue is empty)
+
+  for (int k = 0; k < K; ++k) {
+    if (!res.kept[k]) continue;
+    res.grown_area_px[k] = area[k];
+    res.level_mm[k] = stop_level[k] >= 0 ? stop_level[k] * cfg.level_step_mm : INFINITY;
+  }
+  std::map<int32_t, cv::Vec4i> boxes;
+  for (int k = 0; k < K; ++k)
+    if (extent[k][2] >= 0) boxes.emplace(k + 1, extent[k]);
+  res.labels = smooth_and_filter(res.grown, [z](int i) { return std::isfinite(z[i]); }, cfg, &boxes);
+  return res;
+}
+
+cv::Mat smooth_and_filter_regions(const cv::Mat& regions, const cv::Mat& valid, const SegmentConfig& cfg) {
+  check_config(cfg);
+  if (regions.empty() || regions.type() != CV_32SC1)
+    throw InvalidInput("smooth_and_filter_regions: regions must be a non-empty CV_32SC1 image");
+  if (valid.size() != regions.size() || valid.type() != CV_8UC1)
+    throw InvalidInput("smooth_and_filter_regions: valid must be CV_8UC1 of the same size as regions");
+  const cv::Mat r = regions.isContinuous() ? regions : regions.clone();
+  const cv::Mat v = valid.isContinuous() ? valid : valid.clone();
+  const uint8_t* vd = v.data;
+  return smooth_and_filter(r, [vd](int i) { return vd[i] != 0; }, cfg);
+}
+
+}  // namespace excavision

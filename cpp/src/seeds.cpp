@@ -1,0 +1,184 @@
+// Paper Section 4.3 (1): histogram threshold, binary image, labelling, centres of gravity.
+// OpenCV does the labelling (connectedComponentsWithStats): it is exactly the paper's step.
+#include "excavision/seeds.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "excavision/errors.hpp"
+#include "excavision/types.hpp"
+
+namespace excavision {
+namespace {
+
+// Range and count of the finite values of one row; `bad` is set by a value that is neither NaN
+// nor finite and > 0 (validate_depth's rule, checked in the same pass). Four independent
+// accumulators: a single min/max chain would wait on the previous pixel's result.
+int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& bad) {
+  float lo[4] = {lo_out, lo_out, lo_out, lo_out}, hi[4] = {hi_out, hi_out, hi_out, hi_out};
+  int64_t count = 0;
+  bool any_bad = false;
+  int i = 0;
+  for (; i + 4 <= n; i += 4)
+    for (int j = 0; j < 4; ++j) {
+      const float v = z[i + j];
+      const bool ok = std::isfinite(v);
+      any_bad |= v == v && !(ok && v > 0.0f);
+      count += ok;
+      lo[j] = ok && v < lo[j] ? v : lo[j];
+      hi[j] = ok && v > hi[j] ? v : hi[j];
+    }
+  for (; i < n; ++i) {
+    const float v = z[i];
+    const bool ok = std::isfinite(v);
+    any_bad |= v == v && !(ok && v > 0.0f);
+    count += ok;
+    lo[0] = ok && v < lo[0] ? v : lo[0];
+    hi[0] = ok && v > hi[0] ? v : hi[0];
+  }
+  bad = bad || any_bad;
+  lo_out = std::min(std::min(lo[0], lo[1]), std::min(lo[2], lo[3]));
+  hi_out = std::max(std::max(hi[0], hi[1]), std::max(hi[2], hi[3]));
+  return count;
+}
+
+}  // namespace
+
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
+  if (depth.empty() || depth.type() != CV_32FC1)
+    throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
+    throw InvalidInput("segment.nearest_fraction must be in (0, 1]");
+  if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
+    throw InvalidInput("segment.level_step_mm must be finite and > 0");
+  if (cfg.min_seed_area_px < 1) throw InvalidInput("segment.min_seed_area_px must be >= 1");
+  if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
+
+  SeedResult r;
+  r.bin_width_mm = cfg.level_step_mm;
+  r.binary = cv::Mat(depth.size(), CV_8U, cv::Scalar(0));
+  // Plain local loop bounds and accumulators: the histogram stores would otherwise make the
+  // compiler reload them every pixel.
+  const int rows = depth.rows, cols = depth.cols;
+  float lo = INFINITY, hi = -INFINITY;
+  int64_t n_valid = 0;
+  bool bad = false;
+  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi, bad);
+  if (bad) validate_depth(depth);  // throws, naming the first bad pixel
+  const float dmin = lo, dmax = hi;
+  if (n_valid == 0) {
+    r.histogram = cv::Mat(1, 0, CV_32S);
+    r.histogram_origin_mm = r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
+    r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+    r.component_area_px = {static_cast<int>(depth.total())};
+    return r;
+  }
+  const double step = cfg.level_step_mm;
+  const double span = (static_cast<double>(dmax) - dmin) / step;
+  if (span >= double(1 << 24))
+    throw InvalidInput("find_seeds: depth range / level_step_mm needs more than 2^24 histogram bins");
+  const int bins = static_cast<int>(span) + 1;
+  r.histogram_origin_mm = dmin;
+  r.histogram = cv::Mat(1, bins, CV_32S, cv::Scalar(0));
+  int32_t* h = r.histogram.ptr<int32_t>(0);
+  const float inv_step = static_cast<float>(1.0 / step);
+  const int last_bin = bins - 1;
+  auto bin_of = [dmin, inv_step, last_bin](float z) {
+    return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
+  };
+  {
+    // Neighbouring pixels fall in the same bin: four interleaved sub-histograms keep the
+    // increments from waiting on each other.
+    const int lanes = bins <= (1 << 16) ? 4 : 1;
+    std::vector<int32_t> sub(static_cast<size_t>(bins) * lanes, 0);
+    for (int y = 0; y < rows; ++y) {
+      const float* row = depth.ptr<float>(y);
+      for (int x = 0; x < cols; ++x)
+        if (std::isfinite(row[x])) ++sub[static_cast<size_t>(bin_of(row[x])) * lanes + (x & (lanes - 1))];
+    }
+    for (int b = 0; b < bins; ++b)
+      for (int l = 0; l < lanes; ++l) h[b] += sub[static_cast<size_t>(b) * lanes + l];
+  }
+  const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
+  int last = 0;
+  int64_t cum = 0;
+  for (; last < bins; ++last) {
+    cum += h[last];
+    if (static_cast<double>(cum) >= wanted - 1e-9) break;
+  }
+  last = std::min(last, bins - 1);
+  r.threshold_mm = dmin + (last + 1) * step;
+  r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
+  if (last == bins - 1) {
+    r.binary.setTo(255, depth == depth);  // every valid pixel
+  } else {
+    // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
+    // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
+    float t = static_cast<float>(dmin + (last + 1) * step);
+    while (bin_of(t) > last) t = std::nextafter(t, -INFINITY);
+    while (bin_of(t) <= last) t = std::nextafter(t, INFINITY);
+    cv::compare(depth, t, r.binary, cv::CMP_LT);
+  }
+
+  // Label only the bounding box of the near pixels (the objects), on even coordinates so that
+  // OpenCV's 2 x 2 block scan, and with it the label order, is the same as on the whole image.
+  cv::Rect box = cv::boundingRect(r.binary);
+  if (box.area() > 0) {
+    const int x0 = box.x & ~1, y0 = box.y & ~1;
+    box = cv::Rect(x0, y0, box.x + box.width - x0, box.y + box.height - y0);
+  } else {
+    box = cv::Rect(0, 0, std::min(2, cols), std::min(2, rows));
+  }
+  cv::Mat stats, centroids, cc;
+  const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
+  r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+  cc.copyTo(r.components(box));
+  for (int c = 0; c < nc; ++c) {
+    stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
+    stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
+    centroids.at<double>(c, 0) += box.x;
+    centroids.at<double>(c, 1) += box.y;
+  }
+  stats.at<int>(0, cv::CC_STAT_AREA) += static_cast<int>(depth.total()) - box.area();  // background outside
+  r.component_area_px.resize(nc);
+  for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
+  // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
+  // nothing stands out of the rest: no seeds.
+  const bool no_contrast = last == bins - 1;
+  for (int c = 1; c < nc && !no_contrast; ++c) {
+    if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
+    const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));
+    cv::Point s(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));
+    s.x = std::clamp(s.x, 0, depth.cols - 1);
+    s.y = std::clamp(s.y, 0, depth.rows - 1);
+    if (r.components.at<int32_t>(s) != c) {
+      // The centre of gravity is off the component: take its nearest pixel (raster order on ties).
+      const cv::Rect box(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
+                         stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
+      double best = INFINITY;
+      for (int y = box.y; y < box.y + box.height; ++y) {
+        const int32_t* cr = r.components.ptr<int32_t>(y);
+        for (int x = box.x; x < box.x + box.width; ++x) {
+          if (cr[x] != c) continue;
+          const double d2 = (x - g.x) * (x - g.x) + (y - g.y) * (y - g.y);
+          if (d2 < best) {
+            best = d2;
+            s = cv::Point(x, y);
+          }
+        }
+      }
+    }
+    r.seed_component.push_back(c);
+    r.centroids.push_back(g);
+    r.seeds.push_back(s);
+  }
+  return r;
+}
+
+}  // namespace excavision
