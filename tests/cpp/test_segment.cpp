@@ -18,13 +18,13 @@ constexpr double kSoilMm = 700.0;
 constexpr double kPxMm = 700.0 / 513.5;
 const float kNaN = std::numeric_limits<float>::quiet_NaN();
 
-struct Cylinder {
+struct SceneCylinder {
   double y0_px, x0_px, x1_px;  // axis row, first and last column
   double radius_mm, centre_height_mm;  // axis height above the soil (< radius: partly buried)
 };
 
 // depth = soil - height of the highest surface; truth = 1-based index of the visible cylinder.
-cv::Mat render(const std::vector<Cylinder>& cyl, cv::Mat* truth, int rows = 480, int cols = 640) {
+cv::Mat render_cylinders(const std::vector<SceneCylinder>& cyl, cv::Mat* truth, int rows = 480, int cols = 640) {
   cv::Mat depth(rows, cols, CV_32F, cv::Scalar(kSoilMm));
   if (truth) *truth = cv::Mat(rows, cols, CV_32S, cv::Scalar(0));
   for (int y = 0; y < rows; ++y)
@@ -32,7 +32,7 @@ cv::Mat render(const std::vector<Cylinder>& cyl, cv::Mat* truth, int rows = 480,
       double best = 0.0;
       int who = 0;
       for (size_t i = 0; i < cyl.size(); ++i) {
-        const Cylinder& c = cyl[i];
+        const SceneCylinder& c = cyl[i];
         if (x < c.x0_px || x > c.x1_px) continue;
         const double dy = (y - c.y0_px) * kPxMm;
         if (std::abs(dy) >= c.radius_mm) continue;
@@ -74,7 +74,7 @@ int n_labels(const cv::Mat& labels) {
   return static_cast<int>(mx);
 }
 
-const std::vector<Cylinder> kTwoApart = {{150, 100, 320, 37.5, 0.0}, {330, 300, 540, 45.0, -5.0}};
+const std::vector<SceneCylinder> kTwoApart = {{150, 100, 320, 37.5, 0.0}, {330, 300, 540, 45.0, -5.0}};
 
 // These objects cover 10 % of the view, so the paper's nearest 20 % would reach the soil bin (and
 // give no seed at all); 6 % keeps only object pixels. The paper's figure assumes objects fill
@@ -110,7 +110,7 @@ TEST(Roi, BadRoisThrow) {
 
 TEST(Roi, ExcludedContainerRimGivesNoSeed) {
   // A near container rim along the border would be the nearest thing in view.
-  cv::Mat depth = render(kTwoApart, nullptr);
+  cv::Mat depth = render_cylinders(kTwoApart, nullptr);
   depth.rowRange(0, 20).setTo(500.0f);
   SegmentConfig cfg = scene_cfg();
   const cv::Mat with_rim = segment(depth, cfg);
@@ -141,7 +141,7 @@ TEST(Seeds, ThresholdKeepsTheNearestFraction) {
 
 TEST(Seeds, OneSeedPerCylinderOnItsAxis) {
   cv::Mat truth;
-  const cv::Mat depth = render(kTwoApart, &truth);
+  const cv::Mat depth = render_cylinders(kTwoApart, &truth);
   const SeedResult s = find_seeds(depth, scene_cfg());
   ASSERT_EQ(s.seeds.size(), 2u);
   // By symmetry the near band of a horizontal cylinder is centred on its axis and mid-length.
@@ -194,7 +194,7 @@ TEST(Seeds, DegenerateInputs) {
 // ------------------------------------------------------------------ dynamic watershed (4.3 (2))
 TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
   cv::Mat truth;
-  const cv::Mat depth = render(kTwoApart, &truth);
+  const cv::Mat depth = render_cylinders(kTwoApart, &truth);
   const SegmentConfig cfg = scene_cfg();
   const SeedResult s = find_seeds(depth, cfg);
   const DynamicWatershedResult r = dynamic_watershed(depth, s.seeds, cfg);
@@ -216,7 +216,7 @@ TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
   // water is 3 mm below the ridge (min_growth_mm; the default 5 mm also allows for noise) lets it
   // reach the soil.
   cv::Mat truth;
-  const cv::Mat depth = render(kTwoApart, &truth);
+  const cv::Mat depth = render_cylinders(kTwoApart, &truth);
   SegmentConfig cfg = scene_cfg();
   const SeedResult s = find_seeds(depth, cfg);
   cfg.min_growth_mm = 0.0;
@@ -230,10 +230,10 @@ TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
   for (double wait_mm : {3.0, SegmentConfig().min_growth_mm})
     for (double shift : {0.0, 0.25, 0.5, 0.75}) {
       cfg.min_growth_mm = wait_mm;
-      std::vector<Cylinder> cyl = kTwoApart;
+      std::vector<SceneCylinder> cyl = kTwoApart;
       cyl[1].centre_height_mm -= shift;
       cv::Mat t;
-      const cv::Mat d = render(cyl, &t);
+      const cv::Mat d = render_cylinders(cyl, &t);
       const cv::Mat labels = dynamic_watershed(d, find_seeds(d, cfg).seeds, cfg).labels;
       for (int id = 1; id <= 2; ++id)
         EXPECT_GE(best_iou(labels, t, id), 0.9) << "wait " << wait_mm << " shift " << shift << " id " << id;
@@ -241,7 +241,7 @@ TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
 }
 
 TEST(DynamicWatershed, FloodAndComponentTreeAgreeOnIsolatedObjects) {
-  const cv::Mat depth = render(kTwoApart, nullptr);
+  const cv::Mat depth = render_cylinders(kTwoApart, nullptr);
   for (int conn : {4, 8}) {
     SegmentConfig cfg = scene_cfg();
     cfg.connectivity = conn;
@@ -280,10 +280,10 @@ TEST(DynamicWatershed, TouchingCylindersAreSeparated) {
   // Axes 60 mm apart with R = 37.5 mm, 15 mm above the soil: the surfaces meet in a valley
   // 37.5 mm above the soil, so the two regions meet long before the water reaches the soil.
   const double dy_px = 60.0 / kPxMm;
-  const std::vector<Cylinder> touching = {{240 - dy_px / 2, 150, 450, 37.5, 15.0},
+  const std::vector<SceneCylinder> touching = {{240 - dy_px / 2, 150, 450, 37.5, 15.0},
                                           {240 + dy_px / 2, 180, 480, 37.5, 15.0}};
   cv::Mat truth;
-  const cv::Mat depth = render(touching, &truth);
+  const cv::Mat depth = render_cylinders(touching, &truth);
   const SegmentConfig cfg = scene_cfg();
   const SeedResult s = find_seeds(depth, cfg);
   ASSERT_EQ(s.seeds.size(), 2u);
@@ -299,9 +299,9 @@ TEST(DynamicWatershed, TouchingCylindersAreSeparated) {
 }
 
 TEST(DynamicWatershed, BorderTouchingObjectAndNanHoles) {
-  std::vector<Cylinder> cyl = {{240, -50, 200, 37.5, 5.0}};  // cut by the left border
+  std::vector<SceneCylinder> cyl = {{240, -50, 200, 37.5, 5.0}};  // cut by the left border
   cv::Mat truth;
-  cv::Mat depth = render(cyl, &truth);
+  cv::Mat depth = render_cylinders(cyl, &truth);
   depth(cv::Rect(60, 230, 12, 8)).setTo(kNaN);  // a hole of missing depth inside the object
   depth(cv::Rect(400, 100, 30, 30)).setTo(kNaN);  // and one in the soil
   SegmentConfig cfg = scene_cfg();
@@ -337,7 +337,7 @@ TEST(DynamicWatershed, DegenerateInputs) {
   EXPECT_THROW(dynamic_watershed(d, {{5, 5}}, tiny), InvalidInput);       // the flood would span 6e11 levels
   EXPECT_THROW(dynamic_watershed_tree(d, {{5, 5}}, tiny), InvalidInput);
   // Duplicated seeds on one object give one region.
-  const cv::Mat depth = render(kTwoApart, nullptr);
+  const cv::Mat depth = render_cylinders(kTwoApart, nullptr);
   const auto r = dynamic_watershed(depth, {{210, 150}, {211, 150}, {420, 330}}, cfg);
   EXPECT_EQ(n_labels(r.labels), 2);
   EXPECT_EQ(std::count(r.kept.begin(), r.kept.end(), true), 2);
@@ -346,7 +346,7 @@ TEST(DynamicWatershed, DegenerateInputs) {
 // ------------------------------------------------------------------ segment()
 TEST(Segment, PaperAndMarkersFindIsolatedCylinders) {
   cv::Mat truth;
-  const cv::Mat depth = render(kTwoApart, &truth);
+  const cv::Mat depth = render_cylinders(kTwoApart, &truth);
   for (const char* method : {"paper", "markers"}) {
     SegmentConfig cfg = scene_cfg();
     cfg.method = method;
