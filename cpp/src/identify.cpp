@@ -10,7 +10,10 @@
 #include <sstream>
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
+#include <unsupported/Eigen/NonLinearOptimization>
+#include <unsupported/Eigen/NumericalDiff>
 
 #include "excavision/cylinder_fit.hpp"
 #include "excavision/errors.hpp"
@@ -26,6 +29,24 @@ struct SegmentData {
   int label = 0;
   std::vector<Eigen::Vector3d> seg, around;
   bool touches_border = false;
+};
+
+// The profile sampled every 0.25 mm: the slide search evaluates r(z) millions of times.
+struct Profile {
+  double L = 0.0, step = 0.25;
+  std::vector<double> r;
+  explicit Profile(const BodyOfRevolution& m) : L(m.length_mm()) {
+    const int n = static_cast<int>(std::ceil(L / step)) + 2;
+    r.resize(n);
+    for (int k = 0; k < n; ++k) r[k] = m.radius_at(std::min(L, k * step));
+  }
+  double at(double z) const {
+    if (z < 0.0 || z > L) return 0.0;
+    const double u = z / step;
+    const int k = static_cast<int>(u);
+    const double t = u - k;
+    return r[k] + t * (r[k + 1] - r[k]);
+  }
 };
 
 // Axial coordinate s and distance to the axis rho of each point.
@@ -54,9 +75,9 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 //  - an observed point of the window lying inside the model's volume is impossible (the camera
 //    saw it, so nothing solid is in front of or around it): free-space violation.
 //    Observed soil above a buried model part is outside its volume and costs nothing.
-double slide_cost(const BodyOfRevolution& m, const Cyl& seg, const Cyl& around, double delta, int sign, double noise,
+double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double delta, int sign, double noise,
                   double cap, int stride) {
-  const double L = m.length_mm();
+  const double L = m.L;
   double c = 0.0;
   for (size_t i = 0; i < seg.s.size(); i += stride) {
     const double z = sign * (seg.s[i] - delta);
@@ -64,16 +85,56 @@ double slide_cost(const BodyOfRevolution& m, const Cyl& seg, const Cyl& around, 
       c += cap;
       continue;
     }
-    const double e = (seg.rho[i] - m.radius_at(z)) / noise;
+    const double e = (seg.rho[i] - m.at(z)) / noise;
     c += std::min(e * e, cap);
   }
   for (size_t j = 0; j < around.s.size(); j += stride) {
     const double z = sign * (around.s[j] - delta);
     if (z <= 0.0 || z >= L) continue;
-    if (around.rho[j] < m.radius_at(z) - 3.0 * noise) c += cap;
+    if (around.rho[j] < m.at(z) - 3.0 * noise) c += cap;
   }
   return c * stride;
 }
+
+// Full-profile refinement (issue 6: "cylinder part first, then the full profile"): the axis
+// (tilt 2, shift 2) and the slide are refined together so that every segment point's distance
+// to the axis matches the profile radius at its axial position; points beyond the model's ends
+// are pulled in by their distance past the end. Cauchy-weighted, Eigen's LM, numeric Jacobian.
+struct ProfileFunctor {
+  using Scalar = double;
+  using InputType = Eigen::VectorXd;
+  using ValueType = Eigen::VectorXd;
+  using JacobianType = Eigen::MatrixXd;
+  enum { InputsAtCompileTime = Eigen::Dynamic, ValuesAtCompileTime = Eigen::Dynamic };
+  const Profile* m;
+  const std::vector<Eigen::Vector3d>* X;
+  std::vector<double> w;
+  Eigen::Vector3d a0, p0, e1, e2;
+  int sign = 1;
+  int inputs() const { return 5; }
+  int values() const { return static_cast<int>(X->size()); }
+  void unpack(const Eigen::VectorXd& x, Eigen::Vector3d& a, Eigen::Vector3d& p, double& delta) const {
+    a = (a0 + x[0] * e1 + x[1] * e2).normalized();
+    p = p0 + x[2] * e1 + x[3] * e2;
+    delta = x[4];
+  }
+  double residual(const Eigen::Vector3d& x, const Eigen::Vector3d& a, const Eigen::Vector3d& p, double delta) const {
+    const Eigen::Vector3d v = x - p;
+    const double s = v.dot(a);
+    const double rho = (v - s * a).norm();
+    const double z = sign * (s - delta), L = m->L;
+    if (z < 0.0) return -z;
+    if (z > L) return z - L;
+    return rho - m->at(z);
+  }
+  int operator()(const Eigen::VectorXd& x, Eigen::VectorXd& f) const {
+    Eigen::Vector3d a, p;
+    double delta;
+    unpack(x, a, p, delta);
+    for (size_t i = 0; i < X->size(); ++i) f[i] = w[i] * residual((*X)[i], a, p, delta);
+    return 0;
+  }
+};
 
 struct TypeFit {
   bool ok = false;
@@ -107,39 +168,148 @@ Eigen::Matrix4d fit_covariance(const Cylinder& c, const std::vector<Eigen::Vecto
   return sigma2 * inflation * (JtJ + reg).inverse();
 }
 
-TypeFit fit_type(const BodyOfRevolution& m, const SegmentData& sd, const MatchConfig& mc, const Camera& cam) {
-  TypeFit f;
+void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval);
+void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
+
+// The slide delta is measured from the axis point; moving the point along the axis by t moves
+// delta by -t.
+double sign_dot(const Eigen::Vector3d& a, const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
+  return -a.dot(to - from);
+}
+
+// Several starts, each slid, refined on the full profile and slid again; the lowest cost (with
+// free space) wins. Starts: the known-radius cylinder fit (right for exposed bodies at any
+// inclination), the PCA major axis (long, shallow views) and the normal of the visible patch
+// (the cap of a near-vertical body, where no cylinder is visible).
+TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc, const Camera& cam) {
+  const Profile m(model);
+  const double radius = model.max_radius_mm();
+  std::vector<TypeFit> starts;
   PointsXYZ P(sd.seg.size(), 3);
   for (size_t i = 0; i < sd.seg.size(); ++i) P.row(i) = sd.seg[i].transpose();
   CylinderFitOptions o;
-  o.radius_mm = m.max_radius_mm();
+  o.radius_mm = radius;
   o.inlier_mm = std::max(1.0, 2.5 * mc.noise_mm);
+  std::string why;
   try {
+    TypeFit f;
     f.cyl = fit_cylinder(P, o);
+    // A known-radius fit can also lie on the wrong side of a one-sided surface (a concave
+    // solution): the axis must be farther from the camera than the surface it explains.
+    const Eigen::Vector3d C = cam.center_world();
+    int wrong = 0;
+    for (int i : f.cyl.inliers) {
+      const Eigen::Vector3d v = sd.seg[i] - f.cyl.point;
+      const Eigen::Vector3d foot = f.cyl.point + v.dot(f.cyl.axis) * f.cyl.axis;
+      wrong += (foot - sd.seg[i]).dot(C - sd.seg[i]) > 0.0;
+    }
+    if (2 * wrong <= static_cast<int>(f.cyl.inliers.size())) starts.push_back(f);
+    else why = "cylinder fit is concave towards the camera";
   } catch (const std::exception& e) {
-    f.why = e.what();
-    return f;
+    why = e.what();
   }
-  // A known-radius fit can also lie on the wrong side of a one-sided surface (a concave
-  // solution): the axis must be farther from the camera than the surface it explains.
-  const Eigen::Vector3d C = cam.center_world();
-  int wrong = 0;
-  for (int i : f.cyl.inliers) {
-    const Eigen::Vector3d v = sd.seg[i] - f.cyl.point;
-    const Eigen::Vector3d foot = f.cyl.point + v.dot(f.cyl.axis) * f.cyl.axis;
-    wrong += (foot - sd.seg[i]).dot(C - sd.seg[i]) > 0.0;
+  // PCA of the visible points.
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& x : sd.seg) mean += x;
+  mean /= double(sd.seg.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& x : sd.seg) cov += (x - mean) * (x - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+  const Eigen::Vector3d towards_cam = (cam.center_world() - mean).normalized();
+  {
+    // Major axis, the body's axis one radius behind the visible surface.
+    TypeFit f;
+    f.cyl.axis = es.eigenvectors().col(2);
+    Eigen::Vector3d back = -towards_cam;
+    back -= back.dot(f.cyl.axis) * f.cyl.axis;
+    f.cyl.point = mean + (back.norm() > 1e-6 ? back.normalized() : Eigen::Vector3d(-Eigen::Vector3d::UnitZ())) *
+                             (0.7 * radius);
+    starts.push_back(f);
   }
-  if (2 * wrong > static_cast<int>(f.cyl.inliers.size())) {
-    f.why = "cylinder fit is concave towards the camera";
-    return f;
+  {
+    // Normal of the visible patch, through its centroid.
+    TypeFit f;
+    f.cyl.axis = es.eigenvectors().col(0);
+    f.cyl.point = mean;
+    starts.push_back(f);
   }
+  TypeFit best;
+  best.why = why;
+  for (auto& f : starts) {
+    if (f.cyl.rms_mm == 0.0) f.cyl.rms_mm = mc.noise_mm;
+    slide_search(m, sd, mc, f, false);
+    refine_profile(m, sd, mc, f);
+    slide_search(m, sd, mc, f, false);
+    if (!(f.cost < best.cost)) continue;
+    f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
+    f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
+    if (f.ok) best = f;
+  }
+  if (!best.ok && best.why.empty()) best.why = "no start converged";
+  if (best.ok) slide_search(m, sd, mc, best, true);  // admissible interval, axial variance
+  return best;
+}
+
+void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
+  // The refinement runs on at most ~1500 points (a regular subsample); inliers use all.
+  std::vector<Eigen::Vector3d> sub;
+  const size_t stride = std::max<size_t>(1, sd.seg.size() / 1500);
+  for (size_t i = 0; i < sd.seg.size(); i += stride) sub.push_back(sd.seg[i]);
+  ProfileFunctor pf;
+  pf.m = &m;
+  pf.X = &sub;
+  pf.a0 = f.cyl.axis;
+  pf.p0 = f.cyl.point;
+  axis_tangent_basis(pf.a0, pf.e1, pf.e2);
+  pf.sign = f.sign;
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(5);
+  x[4] = f.delta;
+  const double c = std::max(1.0, 2.5 * mc.noise_mm);
+  for (int outer = 0; outer < 3; ++outer) {
+    Eigen::Vector3d a, p;
+    double delta;
+    pf.unpack(x, a, p, delta);
+    pf.w.resize(sub.size());
+    for (size_t i = 0; i < sub.size(); ++i) {
+      const double e = pf.residual(sub[i], a, p, delta) / c;
+      pf.w[i] = 1.0 / std::sqrt(1.0 + e * e);
+    }
+    Eigen::NumericalDiff<ProfileFunctor> nd(pf);
+    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
+    lm.parameters.maxfev = 300;
+    lm.minimize(x);
+  }
+  Eigen::Vector3d a, p;
+  double delta;
+  pf.unpack(x, a, p, delta);
+  if (!(a.allFinite() && p.allFinite() && std::isfinite(delta))) return;  // keep the cylinder solution
+  // Re-express on the refined axis: the point nearest the old one, radial RMS and inliers.
+  f.cyl.axis = a;
+  f.cyl.point = p + a * a.dot(f.cyl.point - p);
+  f.delta = delta + (sign_dot(a, p, f.cyl.point));
+  double ss = 0.0;
+  std::vector<int> in;
+  for (size_t i = 0; i < sd.seg.size(); ++i) {
+    const double e = pf.residual(sd.seg[i], a, p, delta);
+    if (std::abs(e) < c) {
+      in.push_back(static_cast<int>(i));
+      ss += e * e;
+    }
+  }
+  if (in.size() >= 6) {
+    f.cyl.inliers = in;
+    f.cyl.rms_mm = std::sqrt(ss / in.size());
+  }
+}
+
+void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval) {
   const Cyl seg = cylindrical(sd.seg, f.cyl.point, f.cyl.axis);
   const Cyl around = cylindrical(sd.around, f.cyl.point, f.cyl.axis);
-  const double L = m.length_mm();
+  const double L = m.L;
   const double smin = *std::min_element(seg.s.begin(), seg.s.end());
   const double smax = *std::max_element(seg.s.begin(), seg.s.end());
   const double cap = 9.0;
-  const int stride = std::max<int>(1, static_cast<int>((seg.s.size() + around.s.size()) / 6000));
+  const int stride = std::max<int>(1, static_cast<int>((seg.s.size() + around.s.size()) / 3000));
   // Coarse scan of both nose directions over every placement that overlaps the segment, then a
   // fine scan around the best of each.
   struct Best {
@@ -163,7 +333,7 @@ TypeFit fit_type(const BodyOfRevolution& m, const SegmentData& sd, const MatchCo
     // coarse step over the whole range (the cost may be flat over a long body part).
     const double thr = best[si].cost + 4.0 * mc.correlation_px;
     double lo = best[si].delta, hi = best[si].delta;
-    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm / 2) {
+    for (double d = d0; interval && d <= d1 + 1e-9; d += mc.slide_step_mm / 2) {
       if (slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride) <= thr) {
         lo = std::min(lo, d);
         hi = std::max(hi, d);
@@ -188,9 +358,6 @@ TypeFit fit_type(const BodyOfRevolution& m, const SegmentData& sd, const MatchCo
   const double width = f.hi - f.lo;
   f.axial_var = width > mc.axial_observable_mm || !(curv > 0) ? width * width / 12.0 + h * h
                                                                : std::max(2.0 * mc.correlation_px / curv, 0.01);
-  f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
-  f.ok = true;
-  return f;
 }
 
 Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) {
