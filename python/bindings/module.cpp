@@ -8,6 +8,7 @@ namespace py = pybind11;
 void bind_errors(py::module_& m);
 void bind_types(py::module_& m);
 void bind_io(py::module_& m);
+void bind_conic(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "excavision native core (C++17): stages, types and file I/O";
@@ -15,4 +16,5 @@ PYBIND11_MODULE(_core, m) {
   bind_errors(m);
   bind_types(m);
   bind_io(m);
+  bind_conic(m);
 }

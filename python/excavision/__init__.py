@@ -20,6 +20,8 @@ from .types import Camera, Pose, BodyOfRevolution, Detection, axis_angles, axis_
 from .config import Config
 from .catalog import Catalog
 from . import io
+from . import conic
+from .conic import Conic, fit_conic
 
 __version__: str = _core.__version__
 
@@ -28,6 +30,7 @@ __all__ = [
     "BodyOfRevolution",
     "Camera",
     "Catalog",
+    "Conic",
     "Config",
     "Detection",
     "FileFormatError",
@@ -36,5 +39,7 @@ __all__ = [
     "Pose",
     "axis_angles",
     "axis_from_angles",
+    "conic",
+    "fit_conic",
     "io",
 ]
