@@ -234,7 +234,7 @@ Matrix6d weighted_moment(const Data& d, const Vector6d* theta) {
 /// a 6x6 SVD keeps the accuracy that the squared condition number of M would lose — noise-free
 /// ±30° arcs need it for 1e-9 recovery.
 Vector6d exact_null_vector(const Data& d) {
-  Eigen::MatrixXd X(d.n, 6);
+  Eigen::MatrixXd X = Eigen::MatrixXd::Zero(std::max(d.n, 6), 6);  // zero rows pad N = 5 to a square R
   Eigen::Index r = 0;
   for (Eigen::Index i = 0; i < d.p.rows(); ++i) {
     const double wi = d.weight(i);
