@@ -137,19 +137,20 @@ bool solve_pencil(const Matrix6d& M, const Matrix6d& N, Vector6d& theta) {
   return true;
 }
 
-/// Refine a close guess θ of the pencil's eigenvector by Rayleigh-quotient iteration,
-/// λ = (θ,Mθ)/(θ,Nθ), θ ← (M - λN)⁻¹ Nθ: cubic convergence, one 6x6 LDLT a step instead of an
-/// eigen-decomposition. Used from the second renormalization pass on, where the previous pass's
-/// θ is within O(σ²) of the answer; returns false (caller falls back to solve_pencil) if it
-/// does not settle or wanders off towards another eigenpair.
+/// The pencil's eigenvector by Rayleigh-quotient iteration from a guess: λ = (θ,Mθ)/(θ,Nθ),
+/// θ ← (M - λN)⁻¹ Nθ, cubic convergence at one 6x6 LDLT a step instead of a Cholesky reduction
+/// and an eigen-decomposition. RQI may land on another eigenpair, so the answer is accepted
+/// only if Sylvester's law of inertia certifies it: with M positive definite the number of
+/// μ_i = 1/λ_i above c is the number of positive eigenvalues of N - cM, so for c = |μ̂|(1 + ε)
+/// N - cM must be negative and N + cM positive semidefinite (no |μ_i| beyond |μ̂|). Returns
+/// false (the caller falls back to solve_pencil) otherwise.
 bool refine_pencil(const Matrix6d& M, const Matrix6d& N, const Vector6d& start, Vector6d& theta) {
-  Vector6d t = start;
-  for (int k = 0; k < 4; ++k) {
+  Vector6d t = start.normalized();
+  for (int k = 0; k < 5; ++k) {
     const Vector6d Nt = N * t;
     const double tNt = t.dot(Nt);
     if (!(std::abs(tNt) > 0)) return false;
-    const double lambda = t.dot(M * t) / tNt;
-    const Matrix6d A = M - lambda * N;
+    const Matrix6d A = M - (t.dot(M * t) / tNt) * N;
     Vector6d x = A.ldlt().solve(Nt);
     const double nrm = x.norm();
     if (!(nrm > 0) || !std::isfinite(nrm)) break;  // A singular: t is already the eigenvector
@@ -157,11 +158,15 @@ bool refine_pencil(const Matrix6d& M, const Matrix6d& N, const Vector6d& start, 
     if (x.dot(t) < 0) x = -x;
     const double moved = (x - t).norm();
     t = x;
-    if (moved < 1e-13) break;
+    if (moved < 1e-10) break;  // cubic: the next step would be at rounding level
   }
-  const double lambda = t.dot(M * t) / t.dot(N * t);
-  const double res = (M * t - lambda * (N * t)).norm();
-  if (!std::isfinite(res) || res > 1e-10 * M.norm() || sign_aligned_distance(t, start) > 0.1) return false;
+  const double tNt = t.dot(N * t), tMt = t.dot(M * t);
+  const double res = (M * t - (tMt / tNt) * (N * t)).norm();
+  if (!std::isfinite(res) || res > 1e-10 * M.norm()) return false;
+  const double c = std::abs(tNt / tMt) * (1 + 1e-8);
+  const Eigen::LDLT<Matrix6d> above(N - c * M), below(N + c * M);
+  if (above.info() != Eigen::Success || below.info() != Eigen::Success) return false;
+  if ((above.vectorD().array() > 0).any() || (below.vectorD().array() < 0).any()) return false;
   theta = t;
   return true;
 }
@@ -347,7 +352,9 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
       N -= (m2.v0() + S + S.transpose()) * (inv_n * inv_n);
     }
     Vector6d th;
-    if (!(!first && refine_pencil(M, N, c.theta, th)) && !solve_pencil(M, N, th)) {
+    // Start: the previous pass, or on the first pass the smallest eigenvector of M (the LS fit).
+    const Vector6d start = first ? Vector6d(es0.eigenvectors().col(0)) : c.theta;
+    if (!refine_pencil(M, N, start, th) && !solve_pencil(M, N, th)) {
       c.theta = exact_null_vector(d);
       c.exact = true;
       c.iterations = it + 1;
