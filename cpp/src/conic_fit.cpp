@@ -276,21 +276,25 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
   Col X(d.n), Y(d.n), Wt(d.n);
   for (Eigen::Index i = 0, k = 0; i < d.p.rows(); ++i)
     if (d.weight(i) > 0) X[k] = d.x(i), Y[k] = d.y(i), Wt[k] = d.weight(i), ++k;
-  Cols Xi(d.n, 6), MX(d.n, 6), Vc(d.n, 6);
+  Cols Xi(d.n, 6), MX(d.n, 6);
   Xi.col(0) = X * X, Xi.col(1) = 2 * X * Y, Xi.col(2) = Y * Y, Xi.col(3) = 2 * X, Xi.col(4) = 2 * Y;
   Xi.col(5).setOnes();
+  // Monomials 1, x, y, x², xy, y², x³, x²y, xy², y³, x⁴, x³y, x²y², xy³, y⁴: every sum below is a
+  // weighted moment of these, which costs a third of the 6x6 outer products it replaces.
+  Eigen::Array<double, Eigen::Dynamic, 15> mono(d.n, 15);
+  mono.col(0).setOnes(), mono.col(1) = X, mono.col(2) = Y;
+  mono.col(3) = X * X, mono.col(4) = X * Y, mono.col(5) = Y * Y;
+  mono.col(6) = mono.col(3) * X, mono.col(7) = mono.col(3) * Y, mono.col(8) = mono.col(5) * X, mono.col(9) = mono.col(5) * Y;
+  mono.col(10) = mono.col(6) * X, mono.col(11) = mono.col(6) * Y, mono.col(12) = mono.col(7) * Y;
+  mono.col(13) = mono.col(8) * Y, mono.col(14) = mono.col(9) * Y;
+  auto moments = [&](const Col& w, int count, double* out) {
+    for (int k = 0; k < count; ++k) out[k] = (w * mono.col(k)).sum();
+  };
+  // ξ_j = c_j m_{i_j}; x ξ_j = c_j m_{ix_j}; y ξ_j = c_j m_{iy_j}.
+  static constexpr double xc[6] = {1, 2, 1, 2, 2, 1};
+  static constexpr int xi_[6] = {3, 4, 5, 1, 2, 0}, ix[6] = {6, 7, 8, 3, 4, 1}, iy[6] = {7, 8, 9, 4, 5, 2};
   Col iq = Col::Ones(d.n), Wv(d.n);
   const double inv_n = 1.0 / d.n;
-  // AᵀB of two N x 6 column sets (upper triangle when symmetric): contiguous dot products.
-  auto gram = [&](const Cols& A, const Cols& B, bool symmetric) {
-    Matrix6d R;
-    for (int i = 0; i < 6; ++i)
-      for (int j = symmetric ? i : 0; j < 6; ++j) R(i, j) = (A.col(i) * B.col(j)).sum();
-    if (symmetric)
-      for (int i = 0; i < 6; ++i)
-        for (int j = 0; j < i; ++j) R(i, j) = R(j, i);
-    return R;
-  };
 
   Core c;
   c.theta = init;
@@ -320,11 +324,16 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
     }
     // Heteroscedastic form: V0' = V0/w, W = w/(θ, V0θ); so W V0' = V0/(θ,V0θ) (= V0 on pass 1).
     Wv = Wt * iq;
-    for (int j = 0; j < 6; ++j) MX.col(j) = Xi.col(j) * Wv;  // (scratch: W ξ)
-    const Matrix6d M = gram(Xi, MX, true) * inv_n;
+    double w4[15], q2[6];
+    moments(Wv, 15, w4);
+    Moments4 mm;
+    mm.one = w4[0], mm.x = w4[1], mm.y = w4[2], mm.x2 = w4[3], mm.xy = w4[4], mm.y2 = w4[5];
+    mm.x3 = w4[6], mm.x2y = w4[7], mm.xy2 = w4[8], mm.y3 = w4[9];
+    mm.x4 = w4[10], mm.x3y = w4[11], mm.x2y2 = w4[12], mm.xy3 = w4[13], mm.y4 = w4[14];
+    const Matrix6d M = mm.matrix() * inv_n;
+    moments(iq, 6, q2);
     Moments mv;
-    mv.xx = (iq * X * X).sum(), mv.xy = (iq * X * Y).sum(), mv.yy = (iq * Y * Y).sum();
-    mv.x = (iq * X).sum(), mv.y = (iq * Y).sum(), mv.one = iq.sum();
+    mv.one = q2[0], mv.x = q2[1], mv.y = q2[2], mv.xx = q2[3], mv.xy = q2[4], mv.yy = q2[5];
     Matrix6d N = mv.v0() * inv_n;
     if (hyper) {
       // mean W ξ e'ᵀ with e' = e/w: Σ ξ/q, whose entries are the 1/q-weighted moments of mv.
@@ -343,12 +352,19 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
       // V0[ξ] M⁻ξ = J (Jᵀ M⁻ξ), J the two columns of ∂ξ/∂(x, y) (see v0_times).
       const Col a = 2 * c2 * (X * MX.col(0) + Y * MX.col(1) + MX.col(3));
       const Col b = 2 * c2 * (X * MX.col(1) + Y * MX.col(2) + MX.col(4));
-      Vc.col(0) = 2 * X * a, Vc.col(1) = 2 * (Y * a + X * b), Vc.col(2) = 2 * Y * b;
-      Vc.col(3) = 2 * a, Vc.col(4) = 2 * b, Vc.col(5).setZero();
-      const Matrix6d S = gram(Vc, Xi, false);
+      // S = Σ v ξᵀ with v = V0 M⁻ξ = (2xa, 2(ya + xb), 2yb, 2a, 2b, 0): moments of a and b.
+      double A[10], B[10], r6[6];
+      moments(a, 10, A);
+      moments(b, 10, B);
+      Matrix6d S = Matrix6d::Zero();
+      for (int j = 0; j < 6; ++j) {
+        const double cj = 2 * xc[j];
+        S(0, j) = cj * A[ix[j]], S(1, j) = cj * (A[iy[j]] + B[ix[j]]), S(2, j) = cj * B[iy[j]];
+        S(3, j) = cj * A[xi_[j]], S(4, j) = cj * B[xi_[j]];
+      }
+      moments(r, 6, r6);
       Moments m2;
-      m2.xx = (r * X * X).sum(), m2.xy = (r * X * Y).sum(), m2.yy = (r * Y * Y).sum();
-      m2.x = (r * X).sum(), m2.y = (r * Y).sum(), m2.one = r.sum();
+      m2.one = r6[0], m2.x = r6[1], m2.y = r6[2], m2.xx = r6[3], m2.xy = r6[4], m2.yy = r6[5];
       N -= (m2.v0() + S + S.transpose()) * (inv_n * inv_n);
     }
     Vector6d th;
