@@ -358,3 +358,28 @@ def test_conic_is_read_only_with_repr():
     assert r.startswith("Conic(ellipse") and "axes=(3, 2)" in r
     d = conic.describe_conic(c.coeffs)
     assert np.allclose(d.axes, [3, 2]) and d.type == "ellipse"
+
+
+def _orthogonal_sse(conic_fit, pts):
+    """Sum of squared orthogonal distances of pts to an ellipse, by dense sampling of the
+    ellipse (independent of the library's foot-point iteration)."""
+    a, b = conic_fit.axes
+    phi = conic_fit.angle
+    t = np.linspace(0, 2 * np.pi, 200_000, endpoint=False)
+    curve = ellipse_points(conic_fit.center[0], conic_fit.center[1], a, b, phi, t)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(curve).query(pts)
+    return float((d**2).sum())
+
+
+def test_geometric_minimises_orthogonal_distances():
+    rng = np.random.default_rng(9)
+    for _ in range(5):
+        pts = ellipse_points(2, 1, 45, 30, 0.3, np.linspace(0.2, np.pi + 0.2, 40)) + rng.normal(0, 1.0, (40, 2))
+        sse = {m: _orthogonal_sse(ev.fit_conic(pts, m), pts) for m in ("geometric", "hyper", "fns", "ls")}
+        # sampling error of the distance: spacing ~1.2e-3 mm -> < 1e-6 mm² per point
+        assert sse["geometric"] <= min(sse["hyper"], sse["fns"], sse["ls"]) + 1e-4, sse
+        c = ev.fit_conic(pts, "geometric")
+        assert c.converged
+        assert np.isclose(c.sigma, np.sqrt(sse["geometric"] / (40 - 5)), rtol=1e-3)
