@@ -122,6 +122,7 @@ def _monte_carlo(geom, sigma, methods, seed=123):
     noise = rng.normal(0.0, sigma, (TRIALS, N_POINTS, 2))
     errs = {m: np.empty((TRIALS, 6)) for m in methods}
     cov_tr = {m: 0.0 for m in methods}
+    unconverged = {m: 0 for m in methods}
     for k in range(TRIALS):
         q = pts + noise[k]
         for m in methods:
@@ -131,13 +132,15 @@ def _monte_carlo(geom, sigma, methods, seed=123):
             th *= np.sign(th @ uk)
             errs[m][k] = P @ (th - uk)
             cov_tr[m] += np.trace(J @ c.covariance @ J.T)
+            unconverged[m] += not c.converged
     out = {}
     for m in methods:
         E = errs[m]
         rms = np.sqrt((E**2).sum(1).mean())
         b = E.mean(0)
         T2 = TRIALS * b @ np.linalg.pinv(np.cov(E.T), rcond=1e-10) @ b
-        out[m] = dict(ratio=rms / np.sqrt(np.trace(kcr)), T2=T2, cov_ratio=cov_tr[m] / TRIALS / np.trace(kcr))
+        out[m] = dict(ratio=rms / np.sqrt(np.trace(kcr)), T2=T2, cov_ratio=cov_tr[m] / TRIALS / np.trace(kcr),
+                      unconverged=unconverged[m])
     return out
 
 
@@ -158,6 +161,7 @@ def test_hyper_and_renormalization_reach_kcr_bound(monte_carlo, geom, sigma):
         # Within 1.05 of the bound; and not below it by more than the sampling error (~2 %):
         # a bound that the scatter undercuts would be a wrong bound.
         assert 0.96 < r[m]["ratio"] < 1.05, (m, r[m])
+        assert r[m]["unconverged"] == 0, (m, r[m])
 
 
 @pytest.mark.parametrize("geom", list(GEOMETRIES))

@@ -74,6 +74,9 @@ struct Conic {
   /// covariance of the 3 (or 2) circle parameters.
   Matrix6d covariance = Matrix6d::Zero();
   int iterations = 0;
+  /// False when the iteration hit max_iterations (the last iterate is returned). Happens on
+  /// ill-posed data — e.g. arcs of ±15° with noise — where renormalization, FNS and ML can
+  /// oscillate; on ±90° arcs of shell slices at σ <= 1 mm they converge in 3-9 passes.
   bool converged = false;
   ConicMethod method = ConicMethod::Hyper;
   int num_points = 0;
