@@ -44,17 +44,11 @@ inline Vector6d xi_of(double x, double y) {
   return v;
 }
 
-// V0[ξ] = J Jᵀ with J = ∂ξ/∂(x,y) ([K96] eq. (5)); never formed per point: these two helpers
-// give (θ, V0 θ) and V0 v from the two columns of J.
+// V0[ξ] = J Jᵀ with J = ∂ξ/∂(x,y) ([K96] eq. (5)), columns (2x, 2y, 0, 2, 0, 0) and
+// (0, 2x, 2y, 0, 2, 0); never formed per point: (θ, V0 θ) = |Jᵀθ|² and V0 v = J (Jᵀ v).
 inline double theta_v0_theta(const Vector6d& t, double x, double y) {
   const double gx = t[0] * x + t[1] * y + t[3], gy = t[1] * x + t[2] * y + t[4];
   return 4 * (gx * gx + gy * gy);
-}
-inline Vector6d v0_times(const Vector6d& v, double x, double y) {
-  const double a = 2 * (x * v[0] + y * v[1] + v[3]), b = 2 * (x * v[1] + y * v[2] + v[4]);
-  Vector6d r;
-  r << 2 * x * a, 2 * y * a + 2 * x * b, 2 * y * b, 2 * a, 2 * b, 0;
-  return r;
 }
 
 /// Σ c_α V0[ξ_α] is V0 of the c-weighted moments: V0 is linear in (x², xy, y², x, y, 1).
@@ -349,7 +343,7 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
       }
       const Col c2 = Wt * iq * iq;  // W² V0' = (w/q)² V0/w = (w/q²) V0
       const Col r = c2 * (Xi * MX).rowwise().sum();  // (w/q²)(ξ, M⁻ξ)
-      // V0[ξ] M⁻ξ = J (Jᵀ M⁻ξ), J the two columns of ∂ξ/∂(x, y) (see v0_times).
+      // V0[ξ] M⁻ξ = J (Jᵀ M⁻ξ), J the two columns of ∂ξ/∂(x, y).
       const Col a = 2 * c2 * (X * MX.col(0) + Y * MX.col(1) + MX.col(3));
       const Col b = 2 * c2 * (X * MX.col(1) + Y * MX.col(2) + MX.col(4));
       // S = Σ v ξᵀ with v = V0 M⁻ξ = (2xa, 2(ya + xb), 2yb, 2a, 2b, 0): moments of a and b.

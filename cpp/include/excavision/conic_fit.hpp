@@ -84,7 +84,7 @@ struct Conic {
 
 /// Fit a conic to N x 2 points. `weights` (optional, size N, >= 0, not all 0) scale each
 /// point's information (inverse relative variance). Throws InvalidInput on degenerate input
-/// (fewer than 5 points with positive weight — 3 for a free circle, 2 for a known radius —,
+/// (fewer than 5 points with positive weight — 3 for a circle —,
 /// NaN/inf, collinear points, fewer than 5 distinct points, coordinates beyond 1e100, a spread
 /// below 1e-10 of the coordinates' magnitude). A fit that is not an ellipse is returned as such.
 Conic fit_conic(const Eigen::Ref<const PointsXY>& points, const ConicFitOptions& options = {});
