@@ -23,12 +23,15 @@ __all__ = ["Conic", "METHODS", "describe_conic", "fit_conic", "kcr_bound"]
 
 
 def _points(points_xy, what: str) -> np.ndarray:
+    # Cheap checks only (dtype.kind, flags): this wrapper sits on the per-slice hot path.
     p = np.asarray(points_xy)
     if p.ndim != 2 or p.shape[1] != 2:
         raise InvalidInputError(f"{what} must be an (N, 2) array of (x, y), got shape {p.shape}")
-    if not np.issubdtype(p.dtype, np.number) or np.iscomplexobj(p):
+    if p.dtype.kind not in "biuf":
         raise InvalidInputError(f"{what} must be real numbers, got dtype {p.dtype}")
-    return np.ascontiguousarray(p, dtype=np.float64)
+    if p.dtype != np.float64 or not p.flags.c_contiguous:
+        p = np.ascontiguousarray(p, dtype=np.float64)
+    return p
 
 
 def fit_conic(
