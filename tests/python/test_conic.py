@@ -387,3 +387,16 @@ def test_geometric_minimises_orthogonal_distances():
         c = ev.fit_conic(pts, "geometric")
         assert c.converged
         assert np.isclose(c.sigma, np.sqrt(sse["geometric"] / (40 - 5)), rtol=1e-3)
+
+
+@pytest.mark.parametrize("radius", [None, 37.5])
+def test_circle_covariance_matches_scatter(radius):
+    rng = np.random.default_rng(8)
+    pts = ellipse_points(0, 0, 37.5, 37.5, 0, np.linspace(0, np.pi, N_POINTS))
+    fits = [ev.fit_conic(pts + rng.normal(0, 0.5, pts.shape), "circle", radius=radius) for _ in range(1500)]
+    scatter = np.cov(np.array([c.coeffs for c in fits]).T)
+    reported = np.mean([c.covariance for c in fits], axis=0)
+    assert 0.9 < np.trace(reported) / np.trace(scatter) < 1.1
+    # far below the general conic's KCR bound on the same half-arc (DESIGN.md: use the calibre)
+    kcr = conic.kcr_bound(ellipse_coeffs(0, 0, 37.5, 37.5, 0), pts, 0.5)
+    assert np.trace(reported) < (0.1 if radius is None else 0.03) * np.trace(kcr)
