@@ -13,6 +13,7 @@ void bind_identify(py::module_& m);
 void bind_sim(py::module_& m);
 void bind_stereo(py::module_& m);
 void bind_segment(py::module_& m);
+void bind_conic(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "excavision native core (C++17): stages, types and file I/O";
@@ -25,4 +26,5 @@ PYBIND11_MODULE(_core, m) {
   bind_sim(m);
   bind_stereo(m);
   bind_segment(m);
+  bind_conic(m);
 }

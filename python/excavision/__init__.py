@@ -26,6 +26,8 @@ from .identify import Result, identify
 from . import stereo
 from . import segment as segmentation
 from .segment import segment, watershed
+from . import conic
+from .conic import Conic, fit_conic
 
 __version__: str = _core.__version__
 
@@ -34,6 +36,7 @@ __all__ = [
     "BodyOfRevolution",
     "Camera",
     "Catalog",
+    "Conic",
     "Config",
     "Cylinder",
     "Detection",
@@ -46,6 +49,8 @@ __all__ = [
     "axis_from_angles",
     "fit_cylinder",
     "identify",
+    "conic",
+    "fit_conic",
     "io",
     "sim",
     "stereo",

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'fit_cylinder', 'identify_segments', 'io', 'match_multibaseline', 'match_pair', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Conic', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'describe_conic', 'fit_conic', 'fit_cylinder', 'identify_segments', 'io', 'kcr_bound', 'match_multibaseline', 'match_pair', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -522,6 +522,48 @@ class RectifiedRig:
     @property
     def width(self) -> int:
         ...
+class Conic:
+    """
+    Fitted conic A x^2 + B xy + C y^2 + D x + E y + F = 0 (unit-norm coeffs, A + C > 0)
+    """
+    def __repr__(self) -> str:
+        ...
+    @property
+    def angle(self) -> float:
+        ...
+    @property
+    def axes(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+        ...
+    @property
+    def center(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+        ...
+    @property
+    def coeffs(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[6, 1]"]:
+        ...
+    @property
+    def converged(self) -> bool:
+        ...
+    @property
+    def covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[6, 6]"]:
+        ...
+    @property
+    def is_ellipse(self) -> bool:
+        ...
+    @property
+    def iterations(self) -> int:
+        ...
+    @property
+    def method(self) -> str:
+        ...
+    @property
+    def num_points(self) -> int:
+        ...
+    @property
+    def sigma(self) -> float:
+        ...
+    @property
+    def type(self) -> str:
+        ...
 def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
     """
     (theta, phi) in radians of a world axis: inclination and heading (paper)
@@ -534,11 +576,17 @@ def builtin_catalog() -> list[BodyOfRevolution]:
     """
     The built-in 75 mm and 90 mm shells
     """
+def describe_conic(coeffs: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[6, 1]"]) -> Conic:
+    ...
+def fit_conic(points_xy: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], method: str = 'hyper', weights: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"] | None = None, sigma: typing.SupportsFloat | typing.SupportsIndex | None = None, radius: typing.SupportsFloat | typing.SupportsIndex | None = None, max_iterations: typing.SupportsInt | typing.SupportsIndex = 100, tolerance: typing.SupportsFloat | typing.SupportsIndex = 1e-06) -> Conic:
+    ...
 def fit_cylinder(points_xyz: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], radius: typing.SupportsFloat | typing.SupportsIndex | None = None, inlier_mm: typing.SupportsFloat | typing.SupportsIndex | None = None, seed: typing.SupportsInt | typing.SupportsIndex = 1) -> Cylinder:
     """
     Robust cylinder fit to (N, 3) points in mm (tolerates >= 50 % outliers); radius given = known-radius fit
     """
 def identify_segments(depth_mm: numpy.ndarray, camera: Camera, catalog: collections.abc.Sequence[BodyOfRevolution], config: Config, labels: numpy.ndarray) -> IdentifyResult:
+    ...
+def kcr_bound(true_coeffs: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[6, 1]"], true_points: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], sigma: typing.SupportsFloat | typing.SupportsIndex) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[6, 6]"]:
     ...
 def match_multibaseline(reference: numpy.ndarray, targets: collections.abc.Sequence[numpy.ndarray], directions: collections.abc.Sequence[str], scales: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], min_disparity: typing.SupportsInt | typing.SupportsIndex, num_disparities: typing.SupportsInt | typing.SupportsIndex, options: MatchOptions = ...) -> numpy.typing.NDArray[numpy.float32]:
     ...
