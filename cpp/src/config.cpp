@@ -50,6 +50,8 @@ void Config::validate() const {
   require(match.window_margin_px >= 0, "match.window_margin_px", "must be >= 0");
   require(std::isfinite(match.axial_observable_mm) && match.axial_observable_mm > 0.0, "match.axial_observable_mm",
           "must be > 0");
+  require(match.min_explained >= 0.0 && match.min_explained <= 1.0, "match.min_explained", "must be in [0, 1]");
+  require(std::isfinite(match.min_protrusion_mm), "match.min_protrusion_mm", "must be finite");
   require(stereo.prefilter == "sobel" || stereo.prefilter == "none", "stereo.prefilter", "must be 'sobel' or 'none'");
   require(stereo.prefilter_cap >= 1 && stereo.prefilter_cap <= 127, "stereo.prefilter_cap", "must be in [1, 127]");
   require(stereo.texture_threshold >= 0, "stereo.texture_threshold", "must be >= 0");

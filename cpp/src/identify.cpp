@@ -443,6 +443,25 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         (labels.at<int>(v, u) == l ? sd.seg : sd.around).push_back(X);
       }
     out.stage_ms["backproject"] += ms_since(tb);
+    // A shell stands out of its surroundings (soil bumps under range noise would be fitted by
+    // a deeply buried shell otherwise); checked before any fit, it also saves their cost: 95th percentile height of the segment above the
+    // median height of the window's other points (world z up).
+    double protrusion = 0.0;
+    if (!sd.around.empty()) {
+      std::vector<double> zs, za;
+      for (const auto& x : sd.seg) zs.push_back(x.z());
+      for (const auto& x : sd.around) za.push_back(x.z());
+      std::nth_element(zs.begin(), zs.begin() + (zs.size() * 95) / 100, zs.end());
+      std::nth_element(za.begin(), za.begin() + za.size() / 2, za.end());
+      protrusion = zs[(zs.size() * 95) / 100] - za[za.size() / 2];
+    }
+    if (protrusion < mc.min_protrusion_mm) {
+      std::ostringstream s;
+      s.precision(3);
+      s << "segment " << l << ": stands only " << protrusion << " mm out of its surroundings (< match.min_protrusion_mm)";
+      out.notes.push_back(s.str());
+      continue;
+    }
     const auto tf = Clock::now();
     std::vector<TypeFit> fits;
     for (const auto& m : catalog) fits.push_back(fit_type(m, sd, mc, cam));
@@ -456,6 +475,17 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     }
     const TypeFit& f = fits[best];
     const BodyOfRevolution& m = catalog[best];
+    // Not every segment is a shell (soil clods, stones, roots): the best type must also explain
+    // most of the segment's points within the noise band, or the segment is reported only.
+    const double explained = double(f.cyl.inliers.size()) / double(sd.seg.size());
+    if (explained < mc.min_explained) {
+      std::ostringstream s;
+      s.precision(2);
+      s << "segment " << l << ": not a catalog object (best type " << m.name << " explains " << explained * 100
+        << " % of its points)";
+      out.notes.push_back(s.str());
+      continue;
+    }
     // Type posterior: costs are chi-square-like sums over correlated pixels.
     std::vector<double> w(fits.size(), 0.0);
     double wsum = 0.0;

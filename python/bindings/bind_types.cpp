@@ -199,7 +199,9 @@ void bind_types(py::module_& m) {
       .def_readwrite("correlation_px", &MatchConfig::correlation_px)
       .def_readwrite("min_segment_px", &MatchConfig::min_segment_px)
       .def_readwrite("window_margin_px", &MatchConfig::window_margin_px)
-      .def_readwrite("axial_observable_mm", &MatchConfig::axial_observable_mm);
+      .def_readwrite("axial_observable_mm", &MatchConfig::axial_observable_mm)
+      .def_readwrite("min_explained", &MatchConfig::min_explained)
+      .def_readwrite("min_protrusion_mm", &MatchConfig::min_protrusion_mm);
   py::class_<Config>(m, "Config")
       .def(py::init<>())
       .def_readwrite("match", &Config::match)

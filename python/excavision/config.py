@@ -74,6 +74,8 @@ class MatchConfig(_Section):
     min_segment_px: int = Field(150, ge=6)
     window_margin_px: int = Field(40, ge=0)
     axial_observable_mm: float = Field(10.0, gt=0.0)
+    min_explained: float = Field(0.6, ge=0.0, le=1.0)
+    min_protrusion_mm: float = 15.0
 
 
 class Config(_Section):

@@ -52,6 +52,8 @@ struct MatchConfig {
   int min_segment_px = 150;          ///< smaller segments are reported, not fitted
   int window_margin_px = 40;         ///< free-space window around a segment
   double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
+  double min_explained = 0.6;        ///< fraction of a segment's points the model must explain
+  double min_protrusion_mm = 15.0;   ///< a segment must stand this far out of its surroundings
 };
 
 struct Config {
