@@ -52,6 +52,9 @@ void Config::validate() const {
           "must be > 0");
   require(match.min_explained >= 0.0 && match.min_explained <= 1.0, "match.min_explained", "must be in [0, 1]");
   require(std::isfinite(match.min_protrusion_mm), "match.min_protrusion_mm", "must be finite");
+  require(std::isfinite(match.model_floor_mm) && match.model_floor_mm >= 0.0, "match.model_floor_mm", "must be >= 0");
+  require(std::isfinite(match.model_floor_deg) && match.model_floor_deg >= 0.0, "match.model_floor_deg",
+          "must be >= 0");
   require(stereo.prefilter == "sobel" || stereo.prefilter == "none", "stereo.prefilter", "must be 'sobel' or 'none'");
   require(stereo.prefilter_cap >= 1 && stereo.prefilter_cap <= 127, "stereo.prefilter_cap", "must be in [1, 127]");
   require(stereo.texture_threshold >= 0, "stereo.texture_threshold", "must be >= 0");

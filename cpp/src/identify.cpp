@@ -379,6 +379,17 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
   return 0.5 * (out + out.transpose());
 }
 
+// Model error the fit's own statistics do not see (profile mismatch of corroded shells, soil
+// contact, correlated range noise): a floor on every position and axis variance. Measured on
+// the paper preset (issue 6 notes): errors of 0.1-1.5 mm and 0.1-0.7 deg where the fit itself
+// claims 0.05-0.4 mm.
+void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
+  const double p2 = mc.model_floor_mm * mc.model_floor_mm;
+  const double a = mc.model_floor_deg * M_PI / 180.0;
+  for (int k = 0; k < 3; ++k) C(k, k) += p2;
+  for (int k = 3; k < 5; ++k) C(k, k) += a * a;
+}
+
 }  // namespace
 
 void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
@@ -517,6 +528,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     d.pixels = count[l];
     const double lever = (d.position_mm - f.cyl.point).dot(a);
     d.covariance = world_covariance(f, lever);
+    add_model_floor(d.covariance, mc);
     // Observability of the slide and of the nose direction, and the candidates they imply.
     d.axial_min_mm = f.sign * (f.lo - f.delta);
     d.axial_max_mm = f.sign * (f.hi - f.delta);

@@ -201,7 +201,9 @@ void bind_types(py::module_& m) {
       .def_readwrite("window_margin_px", &MatchConfig::window_margin_px)
       .def_readwrite("axial_observable_mm", &MatchConfig::axial_observable_mm)
       .def_readwrite("min_explained", &MatchConfig::min_explained)
-      .def_readwrite("min_protrusion_mm", &MatchConfig::min_protrusion_mm);
+      .def_readwrite("min_protrusion_mm", &MatchConfig::min_protrusion_mm)
+      .def_readwrite("model_floor_mm", &MatchConfig::model_floor_mm)
+      .def_readwrite("model_floor_deg", &MatchConfig::model_floor_deg);
   py::class_<Config>(m, "Config")
       .def(py::init<>())
       .def_readwrite("match", &Config::match)

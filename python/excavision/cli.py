@@ -178,3 +178,83 @@ def simulate(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1) from None
     typer.echo(f"wrote {n} images ({preset}, seed {seed}) to {out}")
+
+
+def _progress(label: str):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True)
+
+
+@app.command()
+def identify(
+    dataset: str = typer.Argument(..., help="BOP dataset directory."),
+    split: str = typer.Option("test", "--split", help="Dataset split."),
+    source: str = typer.Option("depth", "--source", help="depth (depth/*.png) or stereo (stereo/*.png, trinocular)."),
+    out: str = typer.Option(None, "--out", help="BOP results CSV to write."),
+    report: str = typer.Option(None, "--report", help="JSON report to write (CONTRACT §5)."),
+    config: str = typer.Option(None, "--config", help="Configuration TOML (default: built-in defaults)."),
+    jobs: int = typer.Option(1, "--jobs", min=1, help="Worker processes."),
+    force: bool = typer.Option(False, "--force", help="Overwrite --out / --report."),
+) -> None:
+    """Identify every image: type, pose, covariance, observability, candidates."""
+    from pathlib import Path
+
+    from . import io
+    from .config import Config
+    from .pipeline import identify_dataset
+
+    for p in (out, report):
+        if p and Path(p).exists() and not force:
+            raise FileExistsError(f"{p}: exists; pass --force to replace it")
+    cfg = Config.from_toml(config) if config else Config()
+    with _progress("identify") as bar:
+        task = bar.add_task("images", total=None)
+        rows, rep = identify_dataset(dataset, split, source, cfg, jobs,
+                                     progress=lambda done, total: bar.update(task, completed=done, total=total))
+    if out:
+        io.write_results_csv(out, rows, overwrite=force)
+    if report:
+        io.write_report(report, rep, overwrite=force)
+    n_det = sum(len(i["detections"]) for i in rep["images"])
+    typer.echo(f"{len(rep['images'])} images, {n_det} detections" + (f" -> {out}" if out else "")
+               + (f", {report}" if report else ""))
+
+
+@app.command("eval")
+def evaluate_cmd(
+    dataset: str = typer.Argument(..., help="BOP dataset with scene_gt.json."),
+    results: str = typer.Argument(..., help="BOP results CSV of `excavision identify`."),
+    split: str = typer.Option("test", "--split", help="Dataset split."),
+    out: str = typer.Option(None, "--out", help="Also write the table as JSON."),
+    force: bool = typer.Option(False, "--force", help="Overwrite --out."),
+) -> None:
+    """Per-condition errors (paper Table 1: x, y, z of the centre, heading, inclination) and MSSD."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from .pipeline import evaluate
+
+    table_data = evaluate(dataset, results, split)
+    t = Table(title="excavision eval (RMS; max in brackets; mm and degrees)")
+    for col in ("condition", "objects", "found", "type ok", "x", "y", "z", "phi", "theta", "MSSD", "false"):
+        t.add_column(col)
+    for cond, r in table_data.items():
+        t.add_row(cond, str(r["objects"]), str(r["found"]), f"{r['type_accuracy']:.2f}",
+                  *[f"{r['rms_' + k]:.1f} ({r['max_' + k]:.1f})" for k in ("dx", "dy", "dz", "dphi", "dtheta")],
+                  f"{r['mssd_mean_mm']:.1f}", str(r["false_detections"]))
+    Console().print(t)
+    if out:
+        _write_json(out, table_data, force)
+
+
+@app.command()
+def demo(
+    out: str = typer.Option("excavision-demo", "--out", help="Directory for demo.json and the figures."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the simulated pit."),
+    force: bool = typer.Option(False, "--force", help="Replace the files of a previous demo in --out."),
+) -> None:
+    """Simulate a pit, identify, plan and fuse a simulated metal-finder scan, draw it all."""
+    from .demo import run_demo
+
+    run_demo(out, seed, force, log=typer.echo)

@@ -153,10 +153,15 @@ def _quality(label, V, pred, sigma, n_par, ev: Evidence, centre, axis, gain, n_e
                n_eval, ev)
 
 
-def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipoles: int = 7) -> Fit:
-    """Fit one shell hypothesis (pose within its vision prior, gain, offsets) and its evidence."""
+def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipoles: int = 7,
+                   known: TargetModel | None = None) -> Fit:
+    """Fit one shell hypothesis (pose within its vision prior, gain, offsets) and its evidence.
+    `known`: metal already identified elsewhere in the scan (other detections), added to the
+    hypothesis with the same gain."""
     V, coil, lines, L = readings.value, readings.coil_mm, readings.line, readings.n_lines
-    sigma = _sigma_for(shell_target_of(h, n_dipoles), readings, detector)
+    u_known = detector.unit_response(coil, known) if known is not None else 0.0
+    sigma = _sigma_for(shell_target_of(h, n_dipoles) if known is None else shell_target_of(h, n_dipoles) + known,
+                       readings, detector)
     E = tangent_basis(h.axis)
     Lp = np.linalg.cholesky(np.linalg.inv(h.covariance)).T  # prior whitening: |Lp theta|^2
     g0, sg = detector.gain, detector.gain * max(detector.gain_rel_sigma, 1e-6)
@@ -168,7 +173,7 @@ def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipo
     def unit(theta):
         c, a = pose(theta)
         return detector.unit_response(coil, TargetModel.shell(c, a, h.length_mm, h.alpha_axial_m3,
-                                                                h.alpha_transverse_m3, n_dipoles))
+                                                                h.alpha_transverse_m3, n_dipoles)) + u_known
 
     def residual(theta):
         U = unit(theta)
@@ -206,17 +211,25 @@ def _dipole_features(coil: np.ndarray, p_mm: np.ndarray, detector: Detector) -> 
     return np.stack([hx * hx, hy * hy, hz * hz, 2 * hx * hy, 2 * hx * hz, 2 * hy * hz], axis=1)
 
 
-def fit_other(centre_mm: np.ndarray, alpha_scale_m3: float, readings: Readings, detector: Detector) -> Fit:
-    """Other/clutter: one dipole of any symmetric polarizability anywhere near the detection."""
+def fit_other(centre_mm: np.ndarray, alpha_scale_m3: float, readings: Readings, detector: Detector,
+              known: TargetModel | None = None) -> Fit:
+    """Other/clutter: one dipole of any symmetric polarizability anywhere near the detection
+    (plus the known metal, with a gain of its own around the nominal one)."""
     V, coil, lines, L = readings.value, readings.coil_mm, readings.line, readings.n_lines
     sigma = _sigma_observed(readings, detector)
+    extra = detector.unit_response(coil, known)[:, None] if known is not None else np.zeros((len(V), 0))
     c0 = np.asarray(centre_mm, float)
     Lp = np.diag(1.0 / OTHER_POS_SIGMA_MM)
     beta_sigma = np.full(6, detector.gain * alpha_scale_m3)
+    n_extra = extra.shape[1]
+    prior_mean = np.concatenate([np.zeros(6), np.full(n_extra, detector.gain)])
+    prior_sigma = np.concatenate([beta_sigma, np.full(n_extra, detector.gain * max(detector.gain_rel_sigma, 1e-6))])
+
+    def features(q):
+        return np.hstack([_dipole_features(coil, c0 + q, detector), extra])
 
     def residual(q):
-        F = _dipole_features(coil, c0 + q, detector)
-        _, r, _, _ = _linear_solve(F, V, sigma, lines, L, np.zeros(6), beta_sigma, detector.offset_sigma)
+        _, r, _, _ = _linear_solve(features(q), V, sigma, lines, L, prior_mean, prior_sigma, detector.offset_sigma)
         return np.concatenate([r, Lp @ q])
 
     # Starts: the detection centre and below the strongest reading.
@@ -228,8 +241,7 @@ def fit_other(centre_mm: np.ndarray, alpha_scale_m3: float, readings: Readings, 
         if best is None or sol.cost < best.cost:
             best = sol
     q = best.x
-    F = _dipole_features(coil, c0 + q, detector)
-    x, r, A, _ = _linear_solve(F, V, sigma, lines, L, np.zeros(6), beta_sigma, detector.offset_sigma)
+    x, r, A, _ = _linear_solve(features(q), V, sigma, lines, L, prior_mean, prior_sigma, detector.offset_sigma)
     steps = np.full(3, 0.5)
     J_pos = np.zeros((len(V), 3))
     for k in range(3):
@@ -259,10 +271,13 @@ def _indistinguishable(fits: list[Fit], sigma: np.ndarray) -> list[tuple[str, st
 
 
 def fuse(hypotheses: list[Hypothesis], readings: Readings, detector: Detector, p_other: float = 0.1,
-         lines_left: int = 1, accept: float = ACCEPT, previous_audit: list[dict] | None = None) -> FusionResult:
+         lines_left: int = 1, accept: float = ACCEPT, previous_audit: list[dict] | None = None,
+         known: TargetModel | None = None) -> FusionResult:
     """Posterior over the candidates and `other`, refined pose, flags and a decision.
 
     `lines_left`: how many more scan lines the plan allows (0 = decide now: no scan_again).
+    `known`: metal identified elsewhere (the other detections of the image), part of every
+    hypothesis' prediction, so that a known neighbour in the scan is not a misfit.
     """
     if not hypotheses:
         raise InvalidInputError("fuse needs at least one hypothesis")
@@ -281,9 +296,9 @@ def fuse(hypotheses: list[Hypothesis], readings: Readings, detector: Detector, p
         return FusionResult(post, "other", "escalate", ["far"], reasons, {}, [],
                             (previous_audit or []) + [{"n_readings": len(readings.value), "decision": "escalate",
                                                        "reasons": reasons}])
-    fits = [fit_hypothesis(h, readings, detector) for h in hypotheses]
+    fits = [fit_hypothesis(h, readings, detector, known=known) for h in hypotheses]
     alpha_scale = max(h.alpha_axial_m3 for h in hypotheses)
-    fits.append(fit_other(centres.mean(axis=0), alpha_scale, readings, detector))
+    fits.append(fit_other(centres.mean(axis=0), alpha_scale, readings, detector, known=known))
     priors = np.array([h.prior for h in hypotheses] + [p_other])
     priors = priors / priors.sum()
     # The noise model holds the robot's position error at its specified bound; the readings

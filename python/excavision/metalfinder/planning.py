@@ -59,10 +59,11 @@ def _outside(points_xy: np.ndarray, zones: list[dict]) -> np.ndarray:
 
 
 def candidate_lines(hypotheses: list[Hypothesis], detector: Detector, soil_z_mm: float = 0.0,
-                    angles_deg=(0, 45, 90, 135), zones: list[dict] | None = None) -> list[np.ndarray]:
+                    angles_deg=(0, 45, 90, 135), zones: list[dict] | None = None,
+                    known: list[Hypothesis] = ()) -> list[np.ndarray]:
     """Straight lines at the coil height over the region the candidates span: four headings
     relative to the mean axis, offsets a footprint apart, samples inside keep-out zones dropped."""
-    zones = keep_out(hypotheses, detector, soil_z_mm) if zones is None else zones
+    zones = keep_out(list(hypotheses) + list(known), detector, soil_z_mm) if zones is None else zones
     ends = np.concatenate([[h.centre_mm - 0.5 * h.length_mm * h.axis, h.centre_mm + 0.5 * h.length_mm * h.axis]
                            for h in hypotheses])[:, :2]
     centre = ends.mean(axis=0)
@@ -100,25 +101,30 @@ def _bhattacharyya(mu1, mu2, U1, U2, sigma, detector: Detector) -> float:
     return float(0.125 * z @ z + 0.5 * (ld(S) - 0.5 * (ld(S1) + ld(S2))))
 
 
-def line_score(line_mm: np.ndarray, hypotheses: list[Hypothesis], weights: np.ndarray, detector: Detector) -> float:
+def line_score(line_mm: np.ndarray, hypotheses: list[Hypothesis], weights: np.ndarray, detector: Detector,
+               p_other: float = 0.1) -> float:
     """Bhattacharyya bound on the probability of confusing two hypotheses from this line,
-    summed over pairs weighted by their probabilities (lower is better)."""
-    U = [detector.unit_response(line_mm, shell_target(h)) for h in hypotheses]
+    summed over pairs weighted by their probabilities (lower is better). A no-target alternative
+    (weight p_other) is always included, so that a lone candidate is still scanned where its
+    hidden body gives signal."""
+    U = [detector.unit_response(line_mm, shell_target(h)) for h in hypotheses] + [np.zeros(len(line_mm))]
+    weights = np.concatenate([np.asarray(weights, float) * (1 - p_other), [p_other]])
     mu = [detector.gain * u for u in U]
     sigma = detector.sigma(np.maximum.reduce([np.abs(m) for m in mu]))
     bound = 0.0
-    for i in range(len(hypotheses)):
-        for j in range(i + 1, len(hypotheses)):
+    for i in range(len(U)):
+        for j in range(i + 1, len(U)):
             bound += np.sqrt(weights[i] * weights[j]) * np.exp(-_bhattacharyya(mu[i], mu[j], U[i], U[j], sigma, detector))
     return float(bound)
 
 
 def next_line(hypotheses: list[Hypothesis], posterior: dict[str, float] | None, detector: Detector,
-              used: list[np.ndarray] = (), soil_z_mm: float = 0.0) -> np.ndarray:
-    """The candidate line with the lowest confusion bound under the current posterior."""
+              used: list[np.ndarray] = (), soil_z_mm: float = 0.0, known: list[Hypothesis] = ()) -> np.ndarray:
+    """The candidate line with the lowest confusion bound under the current posterior; lines
+    stay out of the exposed parts of the candidates and of `known` bodies (other detections)."""
     w = np.array([(posterior or {}).get(h.label, h.prior) for h in hypotheses], float)
     w = np.maximum(w, 1e-6)
-    lines = candidate_lines(hypotheses, detector, soil_z_mm)
+    lines = candidate_lines(hypotheses, detector, soil_z_mm, known=known)
     used_keys = {(round(float(l[0, 0]), 3), round(float(l[0, 1]), 3)) for l in used}
     scores = [line_score(l, hypotheses, w, detector) if (round(float(l[0, 0]), 3), round(float(l[0, 1]), 3))
               not in used_keys else np.inf for l in lines]
@@ -126,7 +132,7 @@ def next_line(hypotheses: list[Hypothesis], posterior: dict[str, float] | None, 
 
 
 def plan(hypotheses: list[Hypothesis], detector: Detector, n_lines: int = 2, soil_z_mm: float = 0.0,
-         confidence_k: float = 2.0) -> dict:
+         confidence_k: float = 2.0, known: list[Hypothesis] = ()) -> dict:
     """Scan plan (CONTRACT §6): lines (world mm, coil centre), band width, keep-out zones."""
     if not hypotheses:
         raise InvalidInputError("plan needs at least one hypothesis")
@@ -134,12 +140,12 @@ def plan(hypotheses: list[Hypothesis], detector: Detector, n_lines: int = 2, soi
         raise InvalidInputError("n_lines must be >= 1")
     lines: list[np.ndarray] = []
     for _ in range(n_lines):
-        lines.append(next_line(hypotheses, None, detector, lines, soil_z_mm))
+        lines.append(next_line(hypotheses, None, detector, lines, soil_z_mm, known))
     w = np.array([h.prior for h in hypotheses])
     return {
         "lines": [[[float(v) for v in p] for p in l] for l in lines],
         "band_width_mm": band_width_mm(hypotheses, detector, confidence_k),
-        "keep_out": keep_out(hypotheses, detector, soil_z_mm),
+        "keep_out": keep_out(list(hypotheses) + list(known), detector, soil_z_mm),
         "coil_height_mm": detector.height_mm,
         "confusion_bound": [line_score(l, hypotheses, w, detector) for l in lines],
         "hypotheses": [{"label": h.label, "position_mm": [float(x) for x in h.centre_mm],

@@ -1,0 +1,168 @@
+"""Dataset-level runs behind the CLI: identify every image of a BOP dataset (results CSV + JSON
+report, CONTRACT §5) and evaluate results against the ground truth (paper Table 1 columns)."""
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import io
+from .catalog import Catalog
+from .config import Config
+from .errors import FileFormatError, InvalidInputError
+
+__all__ = ["identify_dataset", "evaluate"]
+
+
+def _identify_one(args) -> tuple[list[io.ResultRow], dict]:
+    root, split, scene_id, im_id, source, config_dict = args
+    from .identify import identify
+    from .stereo import range_from_trinocular
+
+    config = Config.model_validate(config_dict)
+    ds_rec = _record(root, split, scene_id, im_id)
+    catalog = Catalog.from_toml(Path(root) / "models" / "catalog.toml") if (
+        Path(root) / "models" / "catalog.toml").exists() else Catalog.builtin()
+    t0 = time.perf_counter()
+    stage: dict[str, float] = {}
+    if source == "stereo":
+        if ds_rec.stereo_images is None:
+            raise FileFormatError(f"{root}: image {scene_id}/{im_id} has no stereo/ images (scene_stereo.json)")
+        ts = time.perf_counter()
+        depth, _ = range_from_trinocular(ds_rec.stereo_images, ds_rec.stereo_cameras, config)
+        stage["stereo"] = 1e3 * (time.perf_counter() - ts)
+    else:
+        depth = ds_rec.depth_mm
+    result = identify(depth, ds_rec.camera, catalog, config)
+    elapsed = time.perf_counter() - t0
+    result.stage_ms.update(stage)
+    result.stage_ms["image_total"] = 1e3 * elapsed
+    rows = [io.ResultRow(scene_id, im_id, d.obj_id, d.score, np.asarray(d.pose_m2c.R), np.asarray(d.pose_m2c.t),
+                         elapsed) for d in result.detections]
+    return rows, result.report_entry(scene_id, im_id, ds_rec.camera)
+
+
+def _record(root, split, scene_id, im_id) -> io.ImageRecord:
+    ds = io.read_dataset(root, split, load_images=False)
+    rec = ds.image(scene_id, im_id)
+    io.load_image_data(Path(root) / split, rec)
+    return rec
+
+
+def identify_dataset(root: str | Path, split: str = "test", source: str = "depth", config: Config | None = None,
+                     jobs: int = 1, progress: Callable[[int, int], None] | None = None
+                     ) -> tuple[list[io.ResultRow], dict]:
+    """Identify every image; returns the results rows and the JSON report."""
+    if source not in ("depth", "stereo"):
+        raise InvalidInputError(f"source must be 'depth' or 'stereo', got {source!r}")
+    if jobs < 1:
+        raise InvalidInputError("jobs must be >= 1")
+    config = config or Config()
+    ds = io.read_dataset(root, split, load_images=False)
+    tasks = [(str(root), split, r.scene_id, r.im_id, source, config.model_dump()) for r in ds.images]
+    rows: list[io.ResultRow] = []
+    images: list[dict] = []
+    if jobs == 1:
+        outs = map(_identify_one, tasks)
+    else:
+        pool = ProcessPoolExecutor(max_workers=jobs)
+        outs = pool.map(_identify_one, tasks)
+    try:
+        for n, (r, entry) in enumerate(outs, start=1):
+            rows.extend(r)
+            images.append(entry)
+            if progress:
+                progress(n, len(tasks))
+    finally:
+        if jobs > 1:
+            pool.shutdown()
+    return rows, {"images": images}
+
+
+def _angles(axis) -> tuple[float, float]:
+    a = np.asarray(axis, float)
+    a = a / np.linalg.norm(a)
+    return math.degrees(math.asin(np.clip(a[2], -1, 1))), math.degrees(math.atan2(a[1], a[0]))
+
+
+def evaluate(root: str | Path, results_csv: str | Path, split: str = "test") -> dict:
+    """Per paper condition (scene_gt_info `condition`, else all): errors of the model centre in
+    world x/y/z, heading phi and inclination theta (paper Table 1), type accuracy, misses,
+    false detections; plus BOP MSSD (max symmetric surface distance, mm; the roll about the axis
+    is a symmetry, so the nose/base axis and centre define it)."""
+    ds = io.read_dataset(root, split, load_images=False)
+    rows = io.read_results_csv(results_csv)
+    by_image: dict[tuple[int, int], list[io.ResultRow]] = {}
+    for r in rows:
+        by_image.setdefault((r.scene_id, r.im_id), []).append(r)
+    keys = ("dx", "dy", "dz", "dphi", "dtheta", "type_ok", "mssd", "missed", "gt", "false")
+    stats: dict[str, dict[str, list]] = {}
+
+    def add(cond: str, key: str, value) -> None:
+        for c in {cond, "all"}:
+            stats.setdefault(c, {k: [] for k in keys})[key].append(value)
+
+    for rec in ds.images:
+        if rec.gt is None:
+            raise FileFormatError(f"{root}: image {rec.scene_id}/{rec.im_id} has no scene_gt.json to evaluate against")
+        cam = rec.camera
+        dets = list(by_image.get((rec.scene_id, rec.im_id), []))
+        conds = set()
+        for g in rec.gt:
+            cond = str(g.info.get("condition", "all"))
+            conds.add(cond)
+            add(cond, "gt", 1)
+            model = ds.catalog[g.obj_id]
+            L = model.length_mm
+            R_w = cam.R_w2c.T @ g.R
+            c_w = cam.R_w2c.T @ (g.t - cam.t_w2c) + R_w[:, 2] * L / 2
+            best, best_d = None, np.inf
+            for d in dets:
+                Rd = cam.R_w2c.T @ d.R
+                cd = cam.R_w2c.T @ (d.t - cam.t_w2c) + Rd[:, 2] * ds.catalog[d.obj_id].length_mm / 2
+                dist = np.linalg.norm(cd - c_w)
+                if dist < best_d:
+                    best, best_d = (d, Rd, cd), dist
+            if best is None or best_d > 0.5 * L:
+                add(cond, "missed", 1)
+                continue
+            d, Rd, cd = best
+            dets.remove(d)
+            e = cd - c_w
+            th_t, ph_t = _angles(R_w[:, 2])
+            th_d, ph_d = _angles(Rd[:, 2])
+            add(cond, "dx", e[0])
+            add(cond, "dy", e[1])
+            add(cond, "dz", e[2])
+            add(cond, "dtheta", th_d - th_t)
+            add(cond, "dphi", (ph_d - ph_t + 180) % 360 - 180)
+            add(cond, "type_ok", d.obj_id == g.obj_id)
+            # MSSD for a body of revolution (roll is a symmetry): the farther axis end's distance
+            # plus the radius times the axis tilt bounds the farthest surface point's motion.
+            ends_t = [c_w - R_w[:, 2] * L / 2, c_w + R_w[:, 2] * L / 2]
+            ends_d = [cd - Rd[:, 2] * L / 2, cd + Rd[:, 2] * L / 2]
+            tilt = math.acos(np.clip(R_w[:, 2] @ Rd[:, 2], -1, 1))
+            add(cond, "mssd", max(np.linalg.norm(a - b) for a, b in zip(ends_t, ends_d)) + model.max_radius_mm * tilt)
+        for _ in dets:
+            add(sorted(conds)[0] if conds else "all", "false", 1)
+    out = {}
+    for cond, s in sorted(stats.items()):
+        n = len(s["gt"])
+
+        def rms(k):
+            return float(np.sqrt(np.mean(np.square(s[k])))) if s[k] else float("nan")
+
+        def mx(k):
+            return float(np.max(np.abs(s[k]))) if s[k] else float("nan")
+
+        out[cond] = {"objects": n, "found": len(s["dx"]), "missed": len(s["missed"]),
+                     "type_accuracy": float(np.mean(s["type_ok"])) if s["type_ok"] else float("nan"),
+                     **{f"rms_{k}": rms(k) for k in ("dx", "dy", "dz", "dphi", "dtheta")},
+                     **{f"max_{k}": mx(k) for k in ("dx", "dy", "dz", "dphi", "dtheta")},
+                     "mssd_mean_mm": float(np.mean(s["mssd"])) if s["mssd"] else float("nan"),
+                     "false_detections": len(s["false"])}
+    return out
