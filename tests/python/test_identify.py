@@ -1,0 +1,166 @@
+"""identify (issue 6, robust method) on simulator scenes with known truth, the CLI round trip
+(simulate -> identify -> eval), the demo, and bad input."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import excavision as ev
+
+CAT = ev.Catalog.builtin()
+
+
+def _run(cond: int, model: str, seed: int, use_true_labels: bool = True):
+    scene = ev.sim.paper_scene(cond, model, seed=seed)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(seed))
+    cfg = ev.Config()
+    if use_true_labels:
+        # The protrusion gate is for segments of unknown origin (soil clods); a 60 %-exposed
+        # horizontal shell stands only 10-13 mm out, as much as the clods of this soil.
+        cfg.match.min_protrusion_mm = 5.0
+    res = ev.identify(depth, scene.camera, CAT, cfg, labels=r.labels if use_true_labels else None)
+    return scene, r, res
+
+
+def _errors(det, info):
+    a_t = np.asarray(info["axis"])
+    e = np.asarray(det.position_mm) - np.asarray(info["position_mm"])
+    axial = float(e @ a_t)
+    perp = float(np.linalg.norm(e - axial * a_t))
+    ang = math.degrees(math.acos(min(1.0, abs(float(np.dot(det.axis, a_t))))))
+    return perp, axial, ang, float(np.dot(det.axis, a_t)) > 0
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    """Paper conditions 1-4 and 7-9, both types, 2 seeds, true segmentation (the segmentation
+    stage is tested on its own): per object (cond, model, errors, detection, info)."""
+    out = []
+    for cond in (1, 2, 3, 4, 7, 8, 9):
+        for model in ("shell-75", "shell-90"):
+            for seed in (0, 1):
+                scene, r, res = _run(cond, model, seed)
+                for k, g in enumerate(scene.ground_truth(r)):
+                    dets = [d for d in res.detections if d.segment_label == k + 1]
+                    out.append((cond, model, g, dets[0] if dets else None, res))
+    return out
+
+
+def test_horizontal_and_moderately_inclined_objects_meet_the_goal(paper_runs):
+    """Where an end is visible: position error <= 3 mm per axis and angle <= 1 deg (issue 6),
+    measured on conditions 1, 2, 4, 7, 8 and the stack's lower shell."""
+    checked = 0
+    for cond, model, g, det, _ in paper_runs:
+        info = g["info"]
+        if cond in (3, 9) and info["exposed_ratio"] < 0.55:
+            continue  # reported separately below
+        assert det is not None, (cond, model)
+        perp, axial, ang, nose_ok = _errors(det, info)
+        assert nose_ok, (cond, model)
+        assert np.abs(np.asarray(det.position_mm) - info["position_mm"]).max() <= 3.0, (cond, model, perp, axial)
+        assert ang <= 1.0, (cond, model, ang)
+        assert det.name == model or g["obj_id"] == det.obj_id
+        checked += 1
+    assert checked >= 30
+
+
+def test_type_identification_and_covariance_shape(paper_runs):
+    found = [(g, d) for _, _, g, d, _ in paper_runs if d is not None]
+    assert np.mean([d.obj_id == g["obj_id"] for g, d in found]) >= 0.95
+    for g, d in found:
+        C = np.asarray(d.covariance)
+        assert C.shape == (5, 5) and np.all(np.isfinite(C))
+        assert np.allclose(C, C.T) and np.all(np.linalg.eigvalsh(C) > 0)
+        assert np.all(np.isfinite(d.position_mm)) and abs(np.linalg.norm(d.axis) - 1) < 1e-9
+        assert d.candidates and abs(sum(c.weight for c in d.candidates) - 1) < 1e-9
+
+
+def test_inclined_half_exposed_measured(paper_runs):
+    """Condition 3 (30 deg, 50 %): the robust method gives an axis within 2 deg in most runs
+    (the paper reported errors up to 38 deg); the remaining failures are listed in the notes."""
+    angs = [_errors(d, g["info"])[2] for cond, _, g, d, _ in paper_runs if cond == 3 and d is not None]
+    assert len(angs) == 4
+    assert np.median(angs) <= 2.0
+
+
+def test_pose_m2c_is_consistent_with_world_position():
+    scene, r, res = _run(1, "shell-90", 0)
+    d = res.detections[0]
+    cam = scene.camera
+    R_w = cam.R_w2c.T @ np.asarray(d.pose_m2c.R)
+    base_w = cam.R_w2c.T @ (np.asarray(d.pose_m2c.t) - cam.t_w2c)
+    np.testing.assert_allclose(base_w + R_w[:, 2] * CAT[2].length_mm / 2, d.position_mm, atol=1e-6)
+    np.testing.assert_allclose(R_w[:, 2], d.axis, atol=1e-9)
+
+
+def test_soil_bumps_are_not_detections():
+    _, _, res = _run(1, "shell-75", 0, use_true_labels=False)
+    assert len(res.detections) == 1
+    assert any("stands only" in n for n in res.notes)
+
+
+def test_bad_input():
+    cam = ev.Camera.paper_rig()
+    with pytest.raises(ev.InvalidInputError, match="camera"):
+        ev.identify(np.full((100, 100), 700.0, np.float32), cam, labels=np.zeros((100, 100), np.int32))
+    with pytest.raises(ev.InvalidInputError, match="invalid value"):
+        d = np.full((480, 640), 700.0, np.float32)
+        d[3, 3] = np.inf
+        ev.identify(d, cam, labels=np.zeros((480, 640), np.int32))
+    with pytest.raises(ev.InvalidInputError, match="integer"):
+        ev.identify(np.full((480, 640), 700.0, np.float32), cam, labels=np.zeros((480, 640)))
+    nan = np.full((480, 640), np.nan, np.float32)
+    res = ev.identify(nan, cam)
+    assert res.detections == []
+    with pytest.raises((TypeError, ev.InvalidInputError), match="floating"):
+        ev.identify(np.zeros((480, 640), np.int16), cam)
+
+
+def _exe() -> str:
+    return str(Path(sys.executable).with_name("excavision"))
+
+
+def test_cli_simulate_identify_eval_round_trip(tmp_path):
+    ds = tmp_path / "ds"
+    r = subprocess.run([_exe(), "simulate", str(ds), "--preset", "paper", "--count", "1", "--seed", "5",
+                        "--no-stereo"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([_exe(), "identify", str(ds), "--out", str(tmp_path / "res.csv"), "--report",
+                        str(tmp_path / "rep.json"), "--jobs", "2"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rows = ev.io.read_results_csv(tmp_path / "res.csv")
+    report = ev.io.read_report(tmp_path / "rep.json")
+    assert len(report["images"]) == 18 and rows
+    det = report["images"][0]["detections"][0]
+    assert set(det) >= {"id", "obj_id", "name", "score", "R", "t", "position_mm", "axis", "theta_deg", "phi_deg",
+                        "covariance", "observable", "candidates"}
+    times = {(r.scene_id, r.im_id): r.time for r in rows}
+    assert all(t > 0 for t in times.values())
+    from excavision.pipeline import evaluate
+
+    table = evaluate(ds, tmp_path / "res.csv")
+    assert table["1"]["found"] == 2 and table["1"]["rms_dx"] < 3.0 and table["8"]["rms_dphi"] < 1.0
+    r = subprocess.run([_exe(), "eval", str(ds), str(tmp_path / "res.csv")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([_exe(), "identify", str(ds), "--out", str(tmp_path / "res.csv")], capture_output=True,
+                       text=True)
+    assert r.returncode != 0 and "exists" in r.stderr
+
+
+def test_demo_runs_end_to_end(tmp_path):
+    r = subprocess.run([_exe(), "demo", "--out", str(tmp_path / "demo")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "demo" / "demo.json").read_text())
+    assert summary["fused"]["decision"] in ("accept", "scan_again", "escalate")
+    assert summary["fused"]["decision"] == "accept" and summary["fused"]["best"] == "0"
+    assert (tmp_path / "demo" / "identify.png").stat().st_size > 10_000
+    assert (tmp_path / "demo" / "metalfinder.png").stat().st_size > 10_000
+    r = subprocess.run([_exe(), "demo", "--out", str(tmp_path / "demo")], capture_output=True, text=True)
+    assert r.returncode != 0 and "--force" in r.stderr
