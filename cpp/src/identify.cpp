@@ -17,6 +17,7 @@
 
 #include "excavision/cylinder_fit.hpp"
 #include "excavision/errors.hpp"
+#include "excavision/segment.hpp"
 
 namespace excavision {
 namespace {
@@ -565,6 +566,19 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   out.stage_ms["fit_and_match"] = t_fit;
   out.stage_ms["total"] = ms_since(t0);
   return out;
+}
+
+IdentifyResult identify(const cv::Mat& depth, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
+                        const Config& config) {
+  config.validate();
+  validate_depth(depth);
+  const auto t0 = Clock::now();
+  const cv::Mat labels = segment(depth, config.segment);
+  const double t_seg = ms_since(t0);
+  IdentifyResult r = identify_segments(depth, camera, catalog, config, labels);
+  r.stage_ms["segment"] = t_seg;
+  r.stage_ms["total"] += t_seg;
+  return r;
 }
 
 }  // namespace excavision

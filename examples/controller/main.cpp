@@ -1,7 +1,7 @@
 // excavision_controller SCENE_DIR IM_ID
 // Loads SCENE_DIR/depth/<IM_ID>.png and SCENE_DIR/scene_camera.json (BOP layout, CONTRACT §4)
-// and runs the stages the library has: depth checks, back-projection to the world (pit) frame,
-// and a summary a controller would log before moving (nearest point, soil level, extent).
+// and runs what a controller logs before moving: depth checks, back-projection to the world
+// (pit) frame, a summary (nearest point, soil level) and the identified shells.
 #include <excavision/excavision.hpp>
 
 #include <algorithm>
@@ -56,6 +56,16 @@ int main(int argc, char** argv) {
     for (const auto& m : ev::builtin_catalog())
       std::printf("catalog: %d %s calibre %.0f mm, length %.0f mm\n", m.id, m.name.c_str(), m.calibre_mm,
                   m.length_mm());
+    // The whole robust pipeline: segment, then fit every catalog type.
+    const ev::IdentifyResult r = ev::identify(depth, cam, ev::builtin_catalog());
+    for (const auto& d : r.detections)
+      std::printf("detection: %s at world (%.1f, %.1f, %.1f) mm, axis (%.3f, %.3f, %.3f), type confidence %.2f, "
+                  "axial %s, nose %s, %zu candidate(s)\n",
+                  d.name.c_str(), d.position_mm.x(), d.position_mm.y(), d.position_mm.z(), d.axis.x(), d.axis.y(),
+                  d.axis.z(), d.type_confidence, d.observable.axial ? "observable" : "NOT observable",
+                  d.observable.nose_sign ? "observable" : "NOT observable", d.candidates.size());
+    for (const auto& n : r.notes) std::printf("note: %s\n", n.c_str());
+    std::printf("%zu detection(s), %.1f ms\n", r.detections.size(), r.stage_ms.count("total") ? r.stage_ms.at("total") : 0.0);
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());

@@ -1,5 +1,5 @@
-"""Write a one-image BOP dataset for the controller example: the paper's rig over flat soil with
-one raised box (a stand-in object), so the controller's summary has something to find."""
+"""Write a one-image BOP dataset for the controller example: a simulated pit with a 75 mm shell
+(paper condition 1) seen by the paper's rig, with stereo-like range noise."""
 import sys
 
 import numpy as np
@@ -7,9 +7,9 @@ import numpy as np
 import excavision as ev
 
 out = sys.argv[1]
-cam = ev.Camera.paper_rig()
-depth = np.full((cam.height, cam.width), 700.0, np.float32)
-depth[200:260, 250:400] = 650.0  # 50 mm above the soil
+scene = ev.sim.paper_scene(1, "shell-75", seed=0)
+r = scene.render_depth()
+depth = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(0))
 with ev.io.DatasetWriter(out) as w:
-    w.add_image(1, 0, cam, depth, depth_scale=0.1)
+    w.add_image(1, 0, scene.camera, depth, depth_scale=1.0)
 print(f"wrote {out}")

@@ -32,4 +32,8 @@ IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
                                  const std::vector<BodyOfRevolution>& catalog, const Config& config,
                                  const cv::Mat& labels);
 
+/// The whole robust pipeline on a range image: segment (config.segment) then identify_segments.
+IdentifyResult identify(const cv::Mat& depth_mm, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
+                        const Config& config = Config());
+
 }  // namespace excavision
