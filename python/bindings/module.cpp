@@ -14,6 +14,7 @@ void bind_sim(py::module_& m);
 void bind_stereo(py::module_& m);
 void bind_segment(py::module_& m);
 void bind_conic(py::module_& m);
+void bind_axis_paper(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "excavision native core (C++17): stages, types and file I/O";
@@ -27,4 +28,5 @@ PYBIND11_MODULE(_core, m) {
   bind_stereo(m);
   bind_segment(m);
   bind_conic(m);
+  bind_axis_paper(m);
 }

@@ -28,6 +28,7 @@ from . import segment as segmentation
 from .segment import segment, watershed
 from . import conic
 from .conic import Conic, fit_conic
+from .axis_paper import PaperAxisResult, paper_axis
 
 __version__: str = _core.__version__
 
@@ -43,6 +44,7 @@ __all__ = [
     "FileFormatError",
     "InvalidInputError",
     "NumericalError",
+    "PaperAxisResult",
     "Pose",
     "Result",
     "axis_angles",
@@ -51,6 +53,7 @@ __all__ = [
     "identify",
     "conic",
     "fit_conic",
+    "paper_axis",
     "io",
     "sim",
     "stereo",

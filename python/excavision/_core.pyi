@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Conic', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'describe_conic', 'fit_conic', 'fit_cylinder', 'identify_segments', 'io', 'kcr_bound', 'match_multibaseline', 'match_pair', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Conic', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'PaperAxisResult', 'PaperAxisSlice', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'describe_conic', 'fit_conic', 'fit_cylinder', 'identify_segments', 'io', 'kcr_bound', 'match_multibaseline', 'match_pair', 'paper_axis', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -564,6 +564,90 @@ class Conic:
     @property
     def type(self) -> str:
         ...
+class PaperAxisSlice:
+    """
+    One slice of the paper's axis method (paper 4.4)
+    """
+    def __repr__(self) -> str:
+        ...
+    @property
+    def angle(self) -> float:
+        ...
+    @property
+    def center_2d(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+        ...
+    @property
+    def center_world(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def conic_type(self) -> str:
+        ...
+    @property
+    def converged(self) -> bool:
+        ...
+    @property
+    def is_ellipse(self) -> bool:
+        ...
+    @property
+    def nearest_point(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def num_selected_points(self) -> int:
+        ...
+    @property
+    def num_slab_points(self) -> int:
+        ...
+    @property
+    def position_mm(self) -> float:
+        ...
+    @property
+    def semi_axes(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+        ...
+    @property
+    def status(self) -> str:
+        ...
+class PaperAxisResult:
+    """
+    Paper axis method result: principal axis of the ellipse centres, inertial axis, slices
+    """
+    def __repr__(self) -> str:
+        ...
+    @property
+    def direction(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def found(self) -> bool:
+        ...
+    @property
+    def inertial_direction(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def inertial_eigenvalues(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def inertial_point(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def num_points(self) -> int:
+        ...
+    @property
+    def num_slices_used(self) -> int:
+        ...
+    @property
+    def plane_u(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def plane_v(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def point(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def reason(self) -> str:
+        ...
+    @property
+    def slices(self) -> list[PaperAxisSlice]:
+        ...
 def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
     """
     (theta, phi) in radians of a world axis: inclination and heading (paper)
@@ -591,6 +675,8 @@ def kcr_bound(true_coeffs: typing.Annotated[numpy.typing.ArrayLike, numpy.float6
 def match_multibaseline(reference: numpy.ndarray, targets: collections.abc.Sequence[numpy.ndarray], directions: collections.abc.Sequence[str], scales: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], min_disparity: typing.SupportsInt | typing.SupportsIndex, num_disparities: typing.SupportsInt | typing.SupportsIndex, options: MatchOptions = ...) -> numpy.typing.NDArray[numpy.float32]:
     ...
 def match_pair(left: numpy.ndarray, right: numpy.ndarray, min_disparity: typing.SupportsInt | typing.SupportsIndex, num_disparities: typing.SupportsInt | typing.SupportsIndex, options: MatchOptions = ...) -> numpy.typing.NDArray[numpy.float32]:
+    ...
+def paper_axis(points_xyz: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], camera_centre: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], radius_mm: typing.SupportsFloat | typing.SupportsIndex, config: AxisConfig = ...) -> PaperAxisResult:
     ...
 def range_from_rig(images: collections.abc.Sequence[numpy.ndarray], rig: Rig, config: StereoConfig, threads: typing.SupportsInt | typing.SupportsIndex = 0) -> tuple[numpy.typing.NDArray[numpy.float32], numpy.typing.NDArray[numpy.bool], numpy.typing.NDArray[numpy.float32]]:
     """
