@@ -15,6 +15,7 @@
 #include <unsupported/Eigen/NonLinearOptimization>
 #include <unsupported/Eigen/NumericalDiff>
 
+#include "excavision/axis_paper.hpp"
 #include "excavision/cylinder_fit.hpp"
 #include "excavision/errors.hpp"
 #include "excavision/segment.hpp"
@@ -182,6 +183,45 @@ double sign_dot(const Eigen::Vector3d& a, const Eigen::Vector3d& from, const Eig
 // free space) wins. Starts: the known-radius cylinder fit (right for exposed bodies at any
 // inclination), the PCA major axis (long, shallow views) and the normal of the visible patch
 // (the cap of a near-vertical body, where no cylinder is visible).
+// The paper's method (Sections 4.4-4.5), kept selectable so that its failures are measured:
+// the axis from PCA + per-slice conics + PCA of the ellipse centres, then the 1-D slide of the
+// profile along that axis; no multi-start, no joint refinement.
+TypeFit fit_type_paper(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc,
+                       const AxisConfig& ac, const Camera& cam) {
+  const Profile m(model);
+  TypeFit f;
+  PaperAxisResult pa;
+  try {
+    pa = paper_axis(sd.seg, cam.center_world(), model.max_radius_mm(), ac);
+  } catch (const std::exception& e) {
+    f.why = std::string("paper axis: ") + e.what();
+    return f;
+  }
+  if (!pa.found) {
+    f.why = "paper axis: no axis (" + pa.reason + ")";
+    return f;
+  }
+  f.cyl.axis = pa.direction.normalized();
+  f.cyl.point = pa.point;
+  // Radial residuals around the paper's axis give the inliers and the RMS for the covariance.
+  const double c = std::max(1.0, 2.5 * mc.noise_mm);
+  double ss = 0.0;
+  for (size_t i = 0; i < sd.seg.size(); ++i) {
+    const Eigen::Vector3d v = sd.seg[i] - f.cyl.point;
+    const double e = (v - v.dot(f.cyl.axis) * f.cyl.axis).norm() - model.max_radius_mm();
+    if (std::abs(e) < c) {
+      f.cyl.inliers.push_back(static_cast<int>(i));
+      ss += e * e;
+    }
+  }
+  f.cyl.rms_mm = f.cyl.inliers.empty() ? mc.noise_mm : std::sqrt(ss / f.cyl.inliers.size());
+  slide_search(m, sd, mc, f, true);
+  f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
+  f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
+  if (!f.ok) f.why = "paper axis: too few points near the fitted surface";
+  return f;
+}
+
 TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc, const Camera& cam) {
   const Profile m(model);
   const double radius = model.max_radius_mm();
@@ -476,7 +516,9 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     }
     const auto tf = Clock::now();
     std::vector<TypeFit> fits;
-    for (const auto& m : catalog) fits.push_back(fit_type(m, sd, mc, cam));
+    for (const auto& m : catalog)
+      fits.push_back(config.axis.method == "paper" ? fit_type_paper(m, sd, mc, config.axis, cam)
+                                                   : fit_type(m, sd, mc, cam));
     t_fit += ms_since(tf);
     int best = -1;
     for (size_t k = 0; k < fits.size(); ++k)
@@ -490,7 +532,8 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     // Not every segment is a shell (soil clods, stones, roots): the best type must also explain
     // most of the segment's points within the noise band, or the segment is reported only.
     const double explained = double(f.cyl.inliers.size()) / double(sd.seg.size());
-    if (explained < mc.min_explained) {
+    // (The paper's method had no such test; it is not applied to it, so its errors are measured.)
+    if (config.axis.method != "paper" && explained < mc.min_explained) {
       std::ostringstream s;
       s.precision(2);
       s << "segment " << l << ": not a catalog object (best type " << m.name << " explains " << explained * 100
