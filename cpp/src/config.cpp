@@ -28,6 +28,10 @@ void Config::validate() const {
   require(segment.connectivity == 4 || segment.connectivity == 8, "segment.connectivity", "must be 4 or 8");
   require(segment.smoothing_radius_px >= 0, "segment.smoothing_radius_px", "must be >= 0");
   require(segment.min_region_area_px >= 1, "segment.min_region_area_px", "must be >= 1");
+  require(segment.seed_rule == "soil_height" || segment.seed_rule == "nearest_fraction", "segment.seed_rule",
+          "must be 'soil_height' or 'nearest_fraction', got '" + segment.seed_rule + "'");
+  require(std::isfinite(segment.min_seed_height_mm) && segment.min_seed_height_mm > 0.0,
+          "segment.min_seed_height_mm", "must be finite and > 0");
   require(axis.method == "robust" || axis.method == "paper", "axis.method",
           "must be 'robust' or 'paper', got '" + axis.method + "'");
   require(std::isfinite(axis.slice_step_mm) && axis.slice_step_mm > 0.0, "axis.slice_step_mm", "must be > 0");

@@ -50,6 +50,85 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
 
 }  // namespace
 
+bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm, SeedResult& r) {
+  const int rows = depth.rows, cols = depth.cols;
+  const double cu = 0.5 * cols, cv_ = 0.5 * rows;
+  r.height_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  r.soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
+  // Subsample: (u, v, z) of every 2nd row and column.
+  std::vector<float> su, sv, sz;
+  for (int y = 0; y < rows; y += 2) {
+    const float* z = depth.ptr<float>(y);
+    for (int x = 0; x < cols; x += 2)
+      if (std::isfinite(z[x])) {
+        su.push_back(static_cast<float>(x - cu));
+        sv.push_back(static_cast<float>(y - cv_));
+        sz.push_back(z[x]);
+      }
+  }
+  const size_t n = sz.size();
+  if (n < 3) return false;
+  std::vector<uint8_t> in(n);
+  for (size_t i = 0; i < n; ++i) in[i] = sz[i] >= median_mm;
+  double p[3] = {0, 0, 0};
+  std::vector<double> res(n), absr;
+  double sigma = 0;
+  bool ok = false;
+  for (int it = 0; it < 10; ++it) {
+    cv::Matx33d A = cv::Matx33d::zeros();
+    cv::Vec3d b(0, 0, 0);
+    size_t m = 0;
+    for (size_t i = 0; i < n; ++i) {
+      if (!in[i]) continue;
+      const cv::Vec3d a(su[i], sv[i], 1.0);
+      const double w = 1.0 / sz[i];
+      A += a * a.t();
+      b += a * w;
+      ++m;
+    }
+    if (m < 3) break;
+    cv::Vec3d q;
+    if (!cv::solve(A, b, q, cv::DECOMP_CHOLESKY)) {
+      // Degenerate layout (e.g. one row): fall back to a constant 1/z.
+      if (A(2, 2) <= 0) break;
+      q = cv::Vec3d(0, 0, b[2] / A(2, 2));
+    }
+    p[0] = q[0]; p[1] = q[1]; p[2] = q[2];
+    ok = true;
+    absr.clear();
+    for (size_t i = 0; i < n; ++i) {
+      const double inv = p[0] * su[i] + p[1] * sv[i] + p[2];
+      res[i] = inv > 0 ? 1.0 / inv - sz[i] : INFINITY;
+      if (in[i] && std::isfinite(res[i])) absr.push_back(std::fabs(res[i]));
+    }
+    if (absr.empty()) { ok = false; break; }
+    std::nth_element(absr.begin(), absr.begin() + absr.size() / 2, absr.end());
+    sigma = 1.4826 * absr[absr.size() / 2];
+    const double band = std::max(3.0 * sigma, 2.0 * level_step_mm);
+    bool changed = false;
+    for (size_t i = 0; i < n; ++i) {
+      const uint8_t now = std::fabs(res[i]) < band;
+      changed |= now != in[i];
+      in[i] = now;
+    }
+    if (!changed) break;
+  }
+  if (!ok) return false;
+  r.soil_plane[0] = p[0]; r.soil_plane[1] = p[1]; r.soil_plane[2] = p[2];
+  r.soil_sigma_mm = sigma;
+  for (int y = 0; y < rows; ++y) {
+    const float* z = depth.ptr<float>(y);
+    float* h = r.height_mm.ptr<float>(y);
+    const double row0 = p[1] * (y - cv_) + p[2];
+    for (int x = 0; x < cols; ++x) {
+      if (!std::isfinite(z[x])) continue;
+      const double inv = p[0] * (x - cu) + row0;
+      h[x] = inv > 0 ? static_cast<float>(1.0 / inv - z[x]) : std::numeric_limits<float>::quiet_NaN();
+    }
+  }
+  return true;
+}
+
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
@@ -59,6 +138,10 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     throw InvalidInput("segment.level_step_mm must be finite and > 0");
   if (cfg.min_seed_area_px < 1) throw InvalidInput("segment.min_seed_area_px must be >= 1");
   if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
+  if (cfg.seed_rule != "soil_height" && cfg.seed_rule != "nearest_fraction")
+    throw InvalidInput("segment.seed_rule must be 'soil_height' or 'nearest_fraction'");
+  if (!(std::isfinite(cfg.min_seed_height_mm) && cfg.min_seed_height_mm > 0.0))
+    throw InvalidInput("segment.min_seed_height_mm must be finite and > 0");
 
   SeedResult r;
   r.bin_width_mm = cfg.level_step_mm;
@@ -115,7 +198,21 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   last = std::min(last, bins - 1);
   r.threshold_mm = dmin + (last + 1) * step;
   r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
-  if (last == bins - 1) {
+  bool no_contrast = last == bins - 1;
+  if (cfg.seed_rule == "soil_height") {
+    // The far half of the histogram starts the soil fit.
+    int mid = 0;
+    int64_t c = 0;
+    for (; mid < bins; ++mid) {
+      c += h[mid];
+      if (2 * c >= n_valid) break;
+    }
+    const double median_mm = dmin + std::min(mid, bins - 1) * step;
+    r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
+    no_contrast = !fit_soil_plane(depth, median_mm, step, r);
+    if (!no_contrast) cv::compare(r.height_mm, cfg.min_seed_height_mm, r.binary, cv::CMP_GT);  // NaN -> 0
+    r.kept_fraction = static_cast<double>(cv::countNonZero(r.binary)) / static_cast<double>(n_valid);
+  } else if (last == bins - 1) {
     r.binary.setTo(255, depth == depth);  // every valid pixel
   } else {
     // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
@@ -150,7 +247,6 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
   // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
   // nothing stands out of the rest: no seeds.
-  const bool no_contrast = last == bins - 1;
   for (int c = 1; c < nc && !no_contrast; ++c) {
     if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
     const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));

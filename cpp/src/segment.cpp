@@ -33,8 +33,13 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
     if (h[b] > h[mode]) mode = b;
   int near_half = mode;
   while (near_half > 0 && 2 * h[near_half - 1] >= h[mode]) --near_half;
-  const double bg_mm =
-      std::max(seeds.histogram_origin_mm + near_half * seeds.bin_width_mm, seeds.threshold_mm);
+  double bg_mm = std::max(seeds.histogram_origin_mm + near_half * seeds.bin_width_mm, seeds.threshold_mm);
+  if (!seeds.height_mm.empty()) {
+    // seed_rule "soil_height" (depth = the relief, soil at zref): the background is the soil
+    // within half the seed height of the plane.
+    const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
+    bg_mm = zref - 0.5 * cfg.min_seed_height_mm;
+  }
   const int32_t background = k_objects + 1;
   for (int y = 0; y < depth.rows; ++y) {
     const float* z = depth.ptr<float>(y);
@@ -51,6 +56,46 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
   return smooth_and_filter_regions(flooded, valid, cfg);
 }
 
+// seed_rule "soil_height": the depth with the soil plane removed (zref - height, zref = the plane's
+// depth at the image centre), so that the water level is a height above the soil; positive for
+// validate_depth.
+cv::Mat soil_relief(const SeedResult& seeds) {
+  const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
+  cv::Mat relief(seeds.height_mm.size(), CV_32F);
+  for (int y = 0; y < relief.rows; ++y) {
+    const float* h = seeds.height_mm.ptr<float>(y);
+    float* o = relief.ptr<float>(y);
+    for (int x = 0; x < relief.cols; ++x)
+      o[x] = std::isfinite(h[x]) ? static_cast<float>(std::max(zref - h[x], 1e-3)) : h[x];
+  }
+  return relief;
+}
+
+// seed_rule "soil_height": drop the labels that nowhere reach min_seed_height_mm above the soil
+// (soil pieces split off a region by the smoothing), renumbering the rest in order.
+cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height_mm) {
+  double kmax = 0;
+  cv::minMaxLoc(labels, nullptr, &kmax);
+  const int k = static_cast<int>(kmax);
+  if (k == 0) return labels;
+  std::vector<uint8_t> high(k + 1, 0);
+  for (int y = 0; y < labels.rows; ++y) {
+    const int32_t* l = labels.ptr<int32_t>(y);
+    const float* h = height.ptr<float>(y);
+    for (int x = 0; x < labels.cols; ++x)
+      if (l[x] > 0 && h[x] > min_height_mm) high[l[x]] = 1;
+  }
+  std::vector<int32_t> to(k + 1, 0);
+  int32_t next = 0;
+  for (int i = 1; i <= k; ++i) to[i] = high[i] ? ++next : 0;
+  if (next == k) return labels;
+  for (int y = 0; y < labels.rows; ++y) {
+    int32_t* l = labels.ptr<int32_t>(y);
+    for (int x = 0; x < labels.cols; ++x) l[x] = to[l[x]];
+  }
+  return labels;
+}
+
 }  // namespace
 
 cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& roi) {
@@ -63,6 +108,9 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   all.validate();
   const cv::Mat depth = roi.kind == Roi::Kind::None ? depth_in : apply_roi(depth_in, roi);
   const SeedResult seeds = find_seeds(depth, cfg);
+  const bool soil = cfg.seed_rule == "soil_height";
+  if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+  const cv::Mat relief = soil ? soil_relief(seeds) : depth;
   if (cfg.method == "markers") {
     cv::Mat valid(depth.size(), CV_8U);
     for (int y = 0; y < depth.rows; ++y) {
@@ -70,9 +118,11 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
       uint8_t* v = valid.ptr<uint8_t>(y);
       for (int x = 0; x < depth.cols; ++x) v[x] = std::isfinite(z[x]) ? 1 : 0;
     }
-    return segment_markers(depth, seeds, valid, cfg);
+    cv::Mat out = segment_markers(relief, seeds, valid, cfg);
+    return soil ? drop_low_labels(out, seeds.height_mm, cfg.min_seed_height_mm) : out;
   }
-  return dynamic_watershed(depth, seeds.seeds, cfg).labels;
+  cv::Mat out = dynamic_watershed(relief, seeds.seeds, cfg).labels;
+  return soil ? drop_low_labels(out, seeds.height_mm, cfg.min_seed_height_mm) : out;
 }
 
 }  // namespace excavision

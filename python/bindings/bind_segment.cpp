@@ -105,6 +105,12 @@ void bind_segment(py::module_& m) {
         out["seed_component"] = py::array_t<int32_t>(r.seed_component.size(), r.seed_component.data());
         out["centroids"] = centroids;
         out["seeds"] = points_to_numpy(r.seeds);
+        if (r.height_mm.empty())
+          out["height_mm"] = py::array_t<float>(std::vector<py::ssize_t>{0, 0});
+        else
+          out["height_mm"] = py_conv::to_numpy<float>(std::move(r.height_mm));
+        out["soil_plane"] = py::array_t<double>(3, r.soil_plane);
+        out["soil_sigma_mm"] = r.soil_sigma_mm;
         return out;
       }, py::arg("depth_mm"), py::arg("config"));
 

@@ -172,7 +172,9 @@ void bind_types(py::module_& m) {
       .def_readwrite("level_step_mm", &SegmentConfig::level_step_mm)
       .def_readwrite("connectivity", &SegmentConfig::connectivity)
       .def_readwrite("smoothing_radius_px", &SegmentConfig::smoothing_radius_px)
-      .def_readwrite("min_region_area_px", &SegmentConfig::min_region_area_px);
+      .def_readwrite("min_region_area_px", &SegmentConfig::min_region_area_px)
+      .def_readwrite("seed_rule", &SegmentConfig::seed_rule)
+      .def_readwrite("min_seed_height_mm", &SegmentConfig::min_seed_height_mm);
   py::class_<AxisConfig>(m, "AxisConfig")
       .def(py::init<>())
       .def_readwrite("method", &AxisConfig::method)

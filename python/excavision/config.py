@@ -25,7 +25,7 @@ class _Section(BaseModel):
 class SegmentConfig(_Section):
     """Paper Section 4.3: histogram seeds and the dynamic-threshold watershed."""
 
-    method: Literal["paper", "markers"] = "paper"
+    method: Literal["paper", "markers"] = "markers"
     nearest_fraction: float = Field(0.20, gt=0.0, le=1.0)
     min_seed_area_px: int = Field(150, ge=1)
     max_area_step_px: int = Field(1300, ge=1)
@@ -36,6 +36,10 @@ class SegmentConfig(_Section):
     connectivity: Literal[4, 8] = 8
     smoothing_radius_px: int = Field(1, ge=0)
     min_region_area_px: int = Field(150, ge=1)
+    # "nearest_fraction": paper 4.3 (1); "soil_height" (default): seeds stand min_seed_height_mm
+    # above a soil plane fitted in the depth image (see config.hpp).
+    seed_rule: Literal["soil_height", "nearest_fraction"] = "soil_height"
+    min_seed_height_mm: float = Field(10.0, gt=0.0)
 
 
 class AxisConfig(_Section):

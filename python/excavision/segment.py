@@ -38,6 +38,9 @@ class Seeds:
     seed_component: np.ndarray     # (K,) int32 component of each seed
     centroids: np.ndarray          # (K, 2) float64 centre of gravity (x, y) of each seed's component
     points: np.ndarray             # (K, 2) int32 seed pixels (x, y), on the component
+    height_mm: np.ndarray          # seed_rule "soil_height": (H, W) float32 height above the soil plane, else (0, 0)
+    soil_plane: np.ndarray         # (3,) 1/z = a (u - W/2) + b (v - H/2) + c ("soil_height"; else zeros)
+    soil_sigma_mm: float           # robust spread of the soil about the plane ("soil_height"; else NaN)
 
 
 def _native_segment_config(config: Config | SegmentConfig | None) -> "_core.SegmentConfig":
@@ -83,8 +86,10 @@ def _depth(depth_mm) -> np.ndarray:
 
 
 def seeds(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> Seeds:
-    """Paper 4.3 (1): histogram threshold keeping the nearest fraction, binary image, connected
-    components, centres of gravity of the components larger than `min_seed_area_px`."""
+    """Seeds: binary image, connected components, centres of gravity of the components larger than
+    `min_seed_area_px`. The binary image is paper 4.3 (1)'s histogram threshold keeping the
+    nearest fraction (`seed_rule="nearest_fraction"`) or, by default (`"soil_height"`), the pixels
+    more than `min_seed_height_mm` in front of a fitted soil plane."""
     d = _depth(depth_mm)
     r = _as_roi(roi)
     if r.kind != "none":

@@ -6,7 +6,7 @@
 namespace excavision {
 
 struct SegmentConfig {
-  std::string method = "paper";      ///< "paper" (dynamic-threshold watershed) | "markers"
+  std::string method = "markers";    ///< "paper" (dynamic-threshold watershed) | "markers" (default, measured: tests/python/test_segment_sim.py)
   double nearest_fraction = 0.20;    ///< paper 4.3 (1): histogram threshold keeps the nearest 20 %
   int min_seed_area_px = 150;        ///< paper 4.3 (1): labels over 150 px give seeds
   int max_area_step_px = 1300;       ///< paper 4.3 (2): stop when one level adds >= 1300 px
@@ -22,6 +22,15 @@ struct SegmentConfig {
   int connectivity = 8;              ///< 4 or 8 neighbourhood
   int smoothing_radius_px = 1;       ///< morphological open/close radius after growing
   int min_region_area_px = 150;      ///< area filter on the final labels
+  /// Which pixels give seeds. "nearest_fraction": paper 4.3 (1), the nearest `nearest_fraction`
+  /// of the depth histogram; it reaches into the soil when the objects cover less than that
+  /// fraction of the view (every soil bump becomes a seed). "soil_height" (default): a soil
+  /// surface 1/z = a u + b v + c (exact for a plane seen by a pinhole camera) is fitted by
+  /// trimmed least squares from the far half of the valid pixels; seed pixels are those more
+  /// than `min_seed_height_mm` in front of it, the growing runs on the depth with that plane
+  /// removed, and a final label is kept only if it reaches `min_seed_height_mm` above the soil.
+  std::string seed_rule = "soil_height";
+  double min_seed_height_mm = 10.0;  ///< "soil_height": seeds stand this far above the soil plane
 };
 
 struct AxisConfig {

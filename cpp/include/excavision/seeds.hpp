@@ -4,6 +4,7 @@
 // of gravity of every component larger than `min_seed_area_px` as a seed.
 #pragma once
 #include <opencv2/core.hpp>
+#include <limits>
 #include <vector>
 
 #include "excavision/config.hpp"
@@ -22,8 +23,25 @@ struct SeedResult {
   std::vector<int> seed_component;      ///< component label of each seed
   std::vector<cv::Point2d> centroids;   ///< centre of gravity of each seed's component
   std::vector<cv::Point> seeds;         ///< the seed pixel: the centroid, moved onto the component
+  /// seed_rule "soil_height" only (else empty / NaN): CV_32F height in front of the soil plane
+  /// (plane depth - depth, mm, NaN invalid), the plane 1/z = a (u - W/2) + b (v - H/2) + c and
+  /// the robust (MAD) spread of the soil inliers about it.
+  cv::Mat height_mm;
+  double soil_plane[3] = {0, 0, 0};
+  double soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
 };
 
+/// The soil plane of seed_rule "soil_height": 1/z affine in the pixel coordinates, fitted by
+/// least squares to a regular subsample (every 2nd row and column) of the valid pixels, starting
+/// from the far half of the histogram and refitted (up to 10 times) to the pixels within
+/// max(3 sigma, 2 level steps) of the plane, sigma = 1.4826 median |residual|. Fills r.height_mm,
+/// r.soil_plane, r.soil_sigma_mm; returns false (height all NaN) when fewer than 3 pixels or a
+/// degenerate layout leave the plane undetermined. `median_mm` starts the trimming.
+bool fit_soil_plane(const cv::Mat& depth_mm, double median_mm, double level_step_mm, SeedResult& r);
+
+/// With cfg.seed_rule "soil_height" the binary image is instead height_mm > min_seed_height_mm
+/// (threshold_mm = NaN, kept_fraction = the share of valid pixels it keeps); the histogram is
+/// still computed. Without a determined soil plane there are no seeds.
 /// Paper 4.3 (1) on `depth_mm` (CV_32FC1, NaN = invalid). Uses cfg.nearest_fraction,
 /// min_seed_area_px (strictly larger components give seeds), level_step_mm (histogram bin) and
 /// connectivity. The threshold is the upper edge of the first bin at which the cumulative count
