@@ -157,7 +157,7 @@ def best_iou(labels: np.ndarray, truth_mask: np.ndarray) -> float:
 
 def test_seeds_expose_the_paper_intermediates():
     depth, truth = cylinders_scene()
-    cfg = SegmentConfig(nearest_fraction=0.1)
+    cfg = SegmentConfig(nearest_fraction=0.1, seed_rule="nearest_fraction", method="paper")
     s = seeds(depth, cfg)
     valid = np.isfinite(depth)
     assert s.histogram.sum() == valid.sum()
@@ -184,7 +184,7 @@ def test_segment_finds_cylinders(method):
 
 def test_segment_roi_and_config_forms():
     depth, truth = cylinders_scene()
-    cfg = SegmentConfig(nearest_fraction=0.1)
+    cfg = SegmentConfig(nearest_fraction=0.1, seed_rule="nearest_fraction", method="paper")
     full = ev.segment(depth, cfg)
     np.testing.assert_array_equal(full, ev.segment(depth, ev.Config(segment=cfg)))
     right = ev.segment(depth, cfg, roi=(160, 0, 160, 240))  # x, y, width, height
@@ -216,7 +216,7 @@ def test_degenerate_depth_gives_defined_results():
 
 def test_dynamic_watershed_formulations_agree_on_isolated_objects():
     depth, _ = cylinders_scene()
-    cfg = SegmentConfig(nearest_fraction=0.1)
+    cfg = SegmentConfig(nearest_fraction=0.1, seed_rule="nearest_fraction", method="paper")
     pts = seeds(depth, cfg).points
     flood = dynamic_watershed(depth, pts, cfg)
     tree = dynamic_watershed(depth, pts, cfg, formulation="tree")
@@ -281,16 +281,17 @@ def test_kinect_every_object_found_by_a_method(kinect):
     assert len(found) >= 3
     for j, v in found.items():
         assert v >= 0.8, f"{name}: object {j} best IoU {v:.3f}"
-    for j, v in paper.items():  # the default method alone does it too
+    for j, v in paper.items():  # the paper method alone does it too
         assert v >= 0.8, f"{name}: paper method, object {j} IoU {v:.3f}"
 
 
 def test_kinect_literal_stop_rule_loses_flat_topped_objects(kinect):
     # Kinect noise (~2 mm at 1 m) spreads a flat top over a few levels, each adding > 1300 px:
-    # the literal rule (min_growth_mm = 0) stops on the top; the default waits 5 mm.
+    # the literal rule (min_growth_mm = 0) stops on the top; the default wait is 5 mm.
     name, depth, objects = kinect
-    literal = ev.segment(depth, SegmentConfig(min_growth_mm=0.0))
-    default = ev.segment(depth, SegmentConfig())
+    paper = dict(method="paper", seed_rule="nearest_fraction")
+    literal = ev.segment(depth, SegmentConfig(min_growth_mm=0.0, **paper))
+    default = ev.segment(depth, SegmentConfig(**paper))
     ious = [(best_iou(literal, objects == j), best_iou(default, objects == j))
             for j in np.unique(objects[objects > 0]) if (objects == j).sum() > 500]
     assert any(lit < 0.5 <= 0.8 <= dflt for lit, dflt in ious), ious
