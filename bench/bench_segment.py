@@ -67,13 +67,19 @@ def bench_speed(name: str, depth: np.ndarray, cfg: ev.Config, repeat: int) -> No
     gray = np.clip((filled - lo) / max(hi - lo, 1e-6) * 255.0, 0, 255).astype(np.uint8)
     bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
 
-    t_ours = cpu_ms(lambda: ev.segment(depth, cfg), repeat)
+    # The speed criterion is for seeds + the paper's dynamic watershed; the default
+    # (soil-height seeds + markers watershed) is timed as well.
+    paper = cfg.model_copy(deep=True)
+    paper.segment.method = "paper"
+    t_ours = cpu_ms(lambda: ev.segment(depth, paper), repeat)
+    t_default = cpu_ms(lambda: ev.segment(depth, cfg), repeat)
     t_dws = cpu_ms(lambda: ev.segmentation.dynamic_watershed(depth, pts, cfg), repeat)
     t_sk = cpu_ms(lambda: sk_watershed(filled, markers, mask=valid), max(3, repeat // 5))
     t_cv = cpu_ms(lambda: cv2.watershed(bgr, markers.copy()), repeat)
     t_vs = cpu_ms(lambda: ev.watershed(filled, markers, mask=valid), max(3, repeat // 5))
     print(f"{name}: {len(pts)} seeds, {valid.sum()} valid px")
-    print(f"  ev.segment (seeds + dynamic watershed) {t_ours:7.2f} ms")
+    print(f"  ev.segment (seeds + dynamic watershed) {t_ours:7.2f} ms   (seed_rule {cfg.segment.seed_rule})")
+    print(f"  ev.segment, default method {cfg.segment.method:8s}  {t_default:7.2f} ms")
     print(f"  skimage.segmentation.watershed         {t_sk:7.2f} ms   ratio skimage/ours = {t_sk / t_ours:5.1f}")
     print(f"  cv2.watershed                          {t_cv:7.2f} ms   ratio cv2/ours     = {t_cv / t_ours:5.1f}")
     print(f"  dynamic watershed alone (given seeds)  {t_dws:7.2f} ms   ratio skimage/it   = {t_sk / t_dws:5.1f}")
@@ -94,9 +100,11 @@ def ari(truth: np.ndarray, pred: np.ndarray) -> float:
 def quality(name: str, depth: np.ndarray, objects: np.ndarray) -> None:
     valid = np.isfinite(depth)
     ids = [j for j in np.unique(objects[objects > 0]) if (objects == j).sum() > 500]
-    for method in ("paper", "markers"):
+    for method, rule in (("paper", "nearest_fraction"), ("markers", "nearest_fraction"),
+                         ("paper", "soil_height"), ("markers", "soil_height")):
         cfg = ev.Config()
         cfg.segment.method = method
+        cfg.segment.seed_rule = rule
         labels = ev.segment(depth, cfg)
         ious, over = [], 0
         for j in ids:
@@ -110,7 +118,7 @@ def quality(name: str, depth: np.ndarray, objects: np.ndarray) -> None:
             covered = [j for j in ids if (lk & (objects == j)).sum() >= 0.1 * (objects == j).sum()]
             under += int(len(covered) >= 2)
         table_fp = float((labels[(objects == 0) & valid] > 0).mean())
-        print(f"  {name} {method:7s}: labels {labels.max():2d}  IoU per object "
+        print(f"  {name} {method:7s} {rule:16s}: labels {labels.max():2d}  IoU per object "
               + " ".join(f"{j}:{v:.3f}" for j, v in zip(ids, ious))
               + f"  ARI {ari(objects[valid], labels[valid]):.3f}  over-seg {over}  under-seg {under}"
               + f"  table px labelled {100 * table_fp:.1f} %")

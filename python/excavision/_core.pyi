@@ -193,6 +193,7 @@ class Detection:
         ...
 class SegmentConfig:
     method: str
+    seed_rule: str
     def __init__(self) -> None:
         ...
     @property
@@ -230,6 +231,12 @@ class SegmentConfig:
         ...
     @min_seed_area_px.setter
     def min_seed_area_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_seed_height_mm(self) -> float:
+        ...
+    @min_seed_height_mm.setter
+    def min_seed_height_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def nearest_fraction(self) -> float:

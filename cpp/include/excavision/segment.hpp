@@ -9,6 +9,12 @@ namespace excavision {
 
 /// One label per object: CV_32S, 0 = background / invalid, 1..K objects.
 ///
+/// Seeds by cfg.seed_rule (see SegmentConfig): "nearest_fraction" is the paper's histogram rule;
+/// "soil_height" (default) thresholds the height above a fitted soil plane, and then both methods
+/// below run on the depth with that plane removed (zref - height), the markers' background is
+/// the soil within min_seed_height_mm / 2 of the plane, and labels that nowhere reach
+/// min_seed_height_mm above it are dropped.
+///
 /// cfg.method "paper": ROI, seeds (4.3 (1)), dynamic-threshold watershed (4.3 (2)), smoothing,
 /// labelling, area filter. "markers": the same seeds, but every seed's component is a marker of a
 /// Vincent-Soille flood of the depth itself (altitude = distance, as in "paper"), with one more
