@@ -79,8 +79,16 @@ const std::vector<SceneCylinder> kTwoApart = {{150, 100, 320, 37.5, 0.0}, {330, 
 // These objects cover 10 % of the view, so the paper's nearest 20 % would reach the soil bin (and
 // give no seed at all); 6 % keeps only object pixels. The paper's figure assumes objects fill
 // more of the container (the ROI).
-SegmentConfig scene_cfg() {
+// The paper's own pipeline: histogram seeds (4.3 (1)) and the dynamic watershed (4.3 (2)).
+SegmentConfig paper_cfg() {
   SegmentConfig cfg;
+  cfg.seed_rule = "nearest_fraction";
+  cfg.method = "paper";
+  return cfg;
+}
+
+SegmentConfig scene_cfg() {
+  SegmentConfig cfg = paper_cfg();
   cfg.nearest_fraction = 0.06;
   return cfg;
 }
@@ -126,7 +134,7 @@ TEST(Seeds, ThresholdKeepsTheNearestFraction) {
   cv::Mat depth(50, 100, CV_32F);
   for (int y = 0; y < 50; ++y)
     for (int x = 0; x < 100; ++x) depth.at<float>(y, x) = 600.0f + x + 0.5f;
-  SegmentConfig cfg;
+  SegmentConfig cfg = paper_cfg();
   const SeedResult s = find_seeds(depth, cfg);
   EXPECT_EQ(s.histogram.cols, 100);
   EXPECT_DOUBLE_EQ(s.histogram_origin_mm, 600.5);
@@ -157,7 +165,7 @@ TEST(Seeds, OnlyComponentsLargerThanMinSeedArea) {
   depth(cv::Rect(10, 10, 10, 15)).setTo(650.0f);  // 150 px: not "> 150"
   depth(cv::Rect(50, 50, 11, 15)).setTo(650.0f);  // 165 px
   depth.at<float>(90, 90) = 600.0f;                // single-pixel object
-  SegmentConfig cfg;
+  SegmentConfig cfg = paper_cfg();
   cfg.nearest_fraction = 0.01;
   const SeedResult s = find_seeds(depth, cfg);
   ASSERT_EQ(s.seeds.size(), 1u);
@@ -172,7 +180,7 @@ TEST(Seeds, CentroidOffTheComponentIsMovedOntoIt) {
       const double r = std::hypot(x - 50.0, y - 50.0);
       if (r > 20 && r < 26) depth.at<float>(y, x) = 650.0f;  // ring: centroid in the hole
     }
-  SegmentConfig cfg;
+  SegmentConfig cfg = paper_cfg();
   cfg.nearest_fraction = 0.05;
   const SeedResult s = find_seeds(depth, cfg);
   ASSERT_EQ(s.seeds.size(), 1u);
@@ -357,10 +365,44 @@ TEST(Segment, PaperAndMarkersFindIsolatedCylinders) {
   }
 }
 
+TEST(Segment, DefaultSoilHeightRuleFindsCylindersOnATiltedSoil) {
+  cv::Mat truth;
+  cv::Mat depth = render_cylinders(kTwoApart, &truth);
+  // Tilt the scene: add a plane in 1/z to every pixel (1/z affine in (u, v) is a plane).
+  for (int y = 0; y < depth.rows; ++y)
+    for (int x = 0; x < depth.cols; ++x) {
+      float& z = depth.at<float>(y, x);
+      z = static_cast<float>(1.0 / (1.0 / z + 2e-7 * (x - 320) - 1e-7 * (y - 240)));
+    }
+  const SegmentConfig dflt;
+  EXPECT_EQ(dflt.seed_rule, "soil_height");
+  const SeedResult s = find_seeds(depth, dflt);
+  EXPECT_LT(s.soil_sigma_mm, 0.05);
+  EXPECT_EQ(s.seeds.size(), 2u);
+  cv::Mat soil_h;
+  s.height_mm.copyTo(soil_h, truth == 0);
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(soil_h, &lo, &hi, nullptr, nullptr, truth == 0);
+  EXPECT_LT(std::max(std::abs(lo), std::abs(hi)), 0.1);
+  for (const char* method : {"markers", "paper"}) {
+    SegmentConfig cfg;
+    cfg.method = method;
+    const cv::Mat labels = segment(depth, cfg);
+    EXPECT_EQ(n_labels(labels), 2) << method;
+    for (int id = 1; id <= 2; ++id) EXPECT_GE(best_iou(labels, truth, id), 0.9) << method << " " << id;
+  }
+}
+
 TEST(Segment, BadInputThrowsTyped) {
   cv::Mat depth(10, 10, CV_32F, cv::Scalar(700.0f));
   SegmentConfig cfg;
   cfg.method = "magic";
+  EXPECT_THROW(segment(depth, cfg), InvalidInput);
+  cfg.method = "markers";
+  cfg.seed_rule = "nearest";
+  EXPECT_THROW(segment(depth, cfg), InvalidInput);
+  cfg.seed_rule = "soil_height";
+  cfg.min_seed_height_mm = 0.0;
   EXPECT_THROW(segment(depth, cfg), InvalidInput);
   depth.at<float>(2, 2) = std::numeric_limits<float>::infinity();
   EXPECT_THROW(segment(depth, SegmentConfig()), InvalidInput);
