@@ -118,7 +118,9 @@ def dynamic_watershed(depth_mm: np.ndarray, seed_points: np.ndarray,
 
 def segment(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> np.ndarray:
     """Labels (H, W) int32, 0 = background/invalid: ROI -> seeds -> `config.segment.method`
-    ("paper": dynamic-threshold watershed; "markers": seeds + Vincent-Soille on the depth)."""
+    ("markers", the default: seeds + Vincent-Soille on the depth; "paper": dynamic-threshold
+    watershed). With the default `seed_rule="soil_height"` both run on the depth with the fitted
+    soil plane removed; `method="paper", seed_rule="nearest_fraction"` is the paper's pipeline."""
     d = _depth(depth_mm)
     return _core.segment.segment(d, _native_segment_config(config), _as_roi(roi))
 
