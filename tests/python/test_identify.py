@@ -101,9 +101,16 @@ def test_pose_m2c_is_consistent_with_world_position():
 
 
 def test_soil_bumps_are_not_detections():
-    _, _, res = _run(1, "shell-75", 0, use_true_labels=False)
+    scene, r, res = _run(1, "shell-75", 0, use_true_labels=False)
     assert len(res.detections) == 1
-    assert any("stands only" in n for n in res.notes)
+    # The paper's seed rule floods rough soil with segments; the protrusion gate keeps them out.
+    depth = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(0))
+    cfg = ev.Config()
+    cfg.segment.method, cfg.segment.seed_rule = "paper", "nearest_fraction"
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    assert len(np.unique(res.labels)) > 20
+    assert len(res.detections) == 1
+    assert sum("stands only" in n for n in res.notes) > 10
 
 
 def test_bad_input():
