@@ -69,7 +69,7 @@ case "$MODE" in
     mkdir -p build
     install_python
     step "demo"
-    .venv/bin/excavision demo --out build/demo
+    .venv/bin/excavision demo --out build/demo --force
     ;;
   test)
     install_apt
