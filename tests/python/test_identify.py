@@ -171,3 +171,15 @@ def test_demo_runs_end_to_end(tmp_path):
     assert (tmp_path / "demo" / "metalfinder.png").stat().st_size > 10_000
     r = subprocess.run([_exe(), "demo", "--out", str(tmp_path / "demo")], capture_output=True, text=True)
     assert r.returncode != 0 and "--force" in r.stderr
+
+
+def test_covariance_axis_basis_is_the_metal_finders():
+    """The report's covariance (position 3 + axis 2) is read by the metal finder in its own
+    tangent basis: the C++ and Python bases must be the same."""
+    from excavision.metalfinder.hypotheses import tangent_basis
+
+    rng = np.random.default_rng(0)
+    for u in list(rng.normal(size=(20, 3))) + [np.array([0, 0, 1.0]), np.array([1.0, 0, 0])]:
+        u = u / np.linalg.norm(u)
+        e1, e2 = ev._core.axis_tangent_basis(u)
+        np.testing.assert_allclose(np.stack([e1, e2]), tangent_basis(u), atol=1e-12)
