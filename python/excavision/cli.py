@@ -243,7 +243,7 @@ def evaluate_cmd(
         t.add_row(cond, str(r["objects"]), str(r["found"]), f"{r['type_accuracy']:.2f}",
                   *[f"{r['rms_' + k]:.1f} ({r['max_' + k]:.1f})" for k in ("dx", "dy", "dz", "dphi", "dtheta")],
                   f"{r['mssd_mean_mm']:.1f}", str(r["false_detections"]))
-    Console().print(t)
+    Console(width=max(140, Console().width)).print(t)
     if out:
         _write_json(out, table_data, force)
 
