@@ -274,6 +274,31 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
     f.cyl.point = mean;
     starts.push_back(f);
   }
+  {
+    // Steep bodies: the highest visible point (the nose or base sticking out) to the centroid of
+    // the lowest fifth, one radius behind the surface towards the far side from the camera.
+    std::vector<double> z;
+    for (const auto& x : sd.seg) z.push_back(x.z());
+    std::vector<double> zs = z;
+    std::nth_element(zs.begin(), zs.begin() + zs.size() / 5, zs.end());
+    const double z20 = zs[zs.size() / 5];
+    Eigen::Vector3d low = Eigen::Vector3d::Zero();
+    int nl = 0;
+    size_t top = 0;
+    for (size_t i = 0; i < sd.seg.size(); ++i) {
+      if (z[i] <= z20) {
+        low += sd.seg[i];
+        ++nl;
+      }
+      if (z[i] > z[top]) top = i;
+    }
+    if (nl > 0 && (sd.seg[top] - low / nl).norm() > radius) {
+      TypeFit f;
+      f.cyl.axis = (sd.seg[top] - low / nl).normalized();
+      f.cyl.point = low / nl - 0.7 * radius * Eigen::Vector3d::UnitZ();
+      starts.push_back(f);
+    }
+  }
   TypeFit best;
   best.why = why;
   for (auto& f : starts) {
