@@ -317,9 +317,9 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
 }
 
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
-  // The refinement runs on at most ~1500 points (a regular subsample); inliers use all.
+  // The refinement runs on at most ~600 points (a regular subsample); inliers use all.
   std::vector<Eigen::Vector3d> sub;
-  const size_t stride = std::max<size_t>(1, sd.seg.size() / 1500);
+  const size_t stride = std::max<size_t>(1, sd.seg.size() / 600);
   for (size_t i = 0; i < sd.seg.size(); i += stride) sub.push_back(sd.seg[i]);
   ProfileFunctor pf;
   pf.m = &m;
@@ -331,7 +331,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   Eigen::VectorXd x = Eigen::VectorXd::Zero(5);
   x[4] = f.delta;
   const double c = std::max(1.0, 2.5 * mc.noise_mm);
-  for (int outer = 0; outer < 3; ++outer) {
+  for (int outer = 0; outer < 2; ++outer) {
     Eigen::Vector3d a, p;
     double delta;
     pf.unpack(x, a, p, delta);
@@ -342,7 +342,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
     }
     Eigen::NumericalDiff<ProfileFunctor> nd(pf);
     Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
-    lm.parameters.maxfev = 300;
+    lm.parameters.maxfev = 150;
     lm.minimize(x);
   }
   Eigen::Vector3d a, p;
@@ -376,6 +376,8 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   const double smax = *std::max_element(seg.s.begin(), seg.s.end());
   const double cap = 9.0;
   const int stride = std::max<int>(1, static_cast<int>((seg.s.size() + around.s.size()) / 3000));
+  // The coarse scan only has to find the basin: a ~800-point subsample.
+  const int coarse_stride = std::max<int>(stride, static_cast<int>((seg.s.size() + around.s.size()) / 800));
   // Coarse scan of both nose directions over every placement that overlaps the segment, then a
   // fine scan around the best of each.
   struct Best {
@@ -387,9 +389,10 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     // sign +1: the model spans s in [delta, delta + L]; sign -1: [delta - L, delta].
     const double d0 = sign > 0 ? smin - L : smin, d1 = sign > 0 ? smax : smax + L;
     for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride);
+      const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, coarse_stride);
       if (c < best[si].cost) best[si] = {d, c};
     }
+    best[si].cost = slide_cost(m, seg, around, best[si].delta, sign, mc.noise_mm, cap, stride);
     const double fine = mc.slide_step_mm / 8.0;
     for (double d = best[si].delta - 2 * mc.slide_step_mm; d <= best[si].delta + 2 * mc.slide_step_mm; d += fine) {
       const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride);
@@ -399,7 +402,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     // coarse step over the whole range (the cost may be flat over a long body part).
     const double thr = best[si].cost + 4.0 * mc.correlation_px;
     double lo = best[si].delta, hi = best[si].delta;
-    for (double d = d0; interval && d <= d1 + 1e-9; d += mc.slide_step_mm / 2) {
+    for (double d = d0; interval && d <= d1 + 1e-9; d += mc.slide_step_mm) {
       if (slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride) <= thr) {
         lo = std::min(lo, d);
         hi = std::max(hi, d);
