@@ -83,13 +83,11 @@ def _detector(path: str | None):
 
 
 def _write_json(path: str, data: dict, force: bool) -> None:
-    import json
     from pathlib import Path
 
-    p = Path(path)
-    if p.exists() and not force:
-        raise FileExistsError(f"{p}: exists; pass --force to replace it")
-    p.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    from .io import write_json
+
+    write_json(Path(path), data, overwrite=force)
 
 
 def _hypotheses(report: str, detection: str, catalog: str | None):

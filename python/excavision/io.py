@@ -23,7 +23,7 @@ from .types import Camera
 __all__ = [
     "Cloud", "Dataset", "DatasetWriter", "GtObject", "ImageRecord", "ResultRow",
     "read_cloud", "read_dataset", "read_depth", "read_depth_npy", "read_gray_png", "read_report",
-    "read_results_csv", "write_dataset", "write_depth_png", "write_gray_png", "write_report",
+    "read_results_csv", "write_dataset", "write_depth_png", "write_gray_png", "write_json", "write_report",
     "write_results_csv",
 ]
 
@@ -49,9 +49,17 @@ def _load_json(path: Path) -> Any:
         raise FileFormatError(f"{path}: invalid JSON: {exc}") from None
 
 
-def _dump_json(path: Path, data: Any, overwrite: bool) -> None:
+def write_json(path: str | Path, data: Any, overwrite: bool = False) -> None:
+    """Indented JSON, no NaN/inf (InvalidInputError), never over an existing file unless asked."""
+    path = Path(path)
     _check_new(path, overwrite)
-    path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    try:
+        text = json.dumps(data, indent=1, allow_nan=False)
+    except ValueError as exc:
+        raise InvalidInputError(f"{path}: non-finite number in JSON ({exc})") from None
+    path.write_text(text + "\n", encoding="utf-8")
+
+
 
 
 def _numbers(path: Path, where: str, value: Any, n: int) -> np.ndarray:
@@ -375,7 +383,7 @@ class DatasetWriter:
                 raise FileExistsError(f"{toml_path}: exists with another catalog; pass overwrite=True (--force)")
             return
         self.catalog.write_toml(toml_path, overwrite=True)
-        _dump_json(mdir / "models_info.json", self.catalog.models_info(), overwrite=True)
+        write_json(mdir / "models_info.json", self.catalog.models_info(), overwrite=True)
         for m in self.catalog:
             write_ply_mesh(mdir / f"obj_{m.id:06d}.ply", m, segments, overwrite=True)
 
@@ -425,12 +433,12 @@ class DatasetWriter:
     def close(self) -> None:
         for scene_id, scene in self._scenes.items():
             sdir = self.root / self.split / f"{scene_id:06d}"
-            _dump_json(sdir / "scene_camera.json", scene["camera"], True)
+            write_json(sdir / "scene_camera.json", scene["camera"], True)
             if scene["gt"]:
-                _dump_json(sdir / "scene_gt.json", scene["gt"], True)
-                _dump_json(sdir / "scene_gt_info.json", scene["gt_info"], True)
+                write_json(sdir / "scene_gt.json", scene["gt"], True)
+                write_json(sdir / "scene_gt_info.json", scene["gt_info"], True)
             if scene["stereo"]:
-                _dump_json(sdir / "scene_stereo.json", scene["stereo"], True)
+                write_json(sdir / "scene_stereo.json", scene["stereo"], True)
         self._scenes = {}
 
     def __enter__(self) -> "DatasetWriter":
@@ -549,10 +557,7 @@ def write_report(path: str | Path, report: dict, overwrite: bool = False) -> Non
     """The JSON report of CONTRACT §5 (checked before writing)."""
     path = Path(path)
     _check_report(path, report)
-    try:
-        _dump_json(path, report, overwrite)
-    except ValueError as exc:  # allow_nan=False
-        raise InvalidInputError(f"{path}: report has non-finite numbers ({exc})") from None
+    write_json(path, report, overwrite)
 
 
 def read_report(path: str | Path) -> dict:
