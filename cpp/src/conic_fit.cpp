@@ -246,6 +246,25 @@ Vector6d exact_null_vector(const Data& d) {
   return svd.matrixV().col(5).normalized();
 }
 
+/// Monomials x^p y^q ordered by degree, then q: index d(d+1)/2 + q with d = p + q (0: 1, 1: x,
+/// 2: y, 3: x², ..., 27: y⁶). kMonoAdd.t[a][b] is the index of the product of monomials a and b
+/// (-1 beyond degree 6).
+struct MonoAdd {
+  int t[28][28];
+  constexpr MonoAdd() : t{} {
+    int p[28] = {}, q[28] = {};
+    for (int d = 0, m = 0; d <= 6; ++d)
+      for (int k = 0; k <= d; ++k, ++m) p[m] = d - k, q[m] = k;
+    for (int a = 0; a < 28; ++a)
+      for (int b = 0; b < 28; ++b) {
+        const int d = p[a] + p[b] + q[a] + q[b];
+        t[a][b] = d > 6 ? -1 : d * (d + 1) / 2 + q[a] + q[b];
+      }
+  }
+};
+constexpr MonoAdd kMonoAdd{};
+inline int mono_add(int a, int b) { return kMonoAdd.t[a][b]; }
+
 struct Core {
   Vector6d theta;
   int iterations = 0;
@@ -270,7 +289,7 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
   Col X(d.n), Y(d.n), Wt(d.n);
   for (Eigen::Index i = 0, k = 0; i < d.p.rows(); ++i)
     if (d.weight(i) > 0) X[k] = d.x(i), Y[k] = d.y(i), Wt[k] = d.weight(i), ++k;
-  Cols Xi(d.n, 6), MX(d.n, 6);
+  Cols Xi(d.n, 6);
   Xi.col(0) = X * X, Xi.col(1) = 2 * X * Y, Xi.col(2) = Y * Y, Xi.col(3) = 2 * X, Xi.col(4) = 2 * Y;
   Xi.col(5).setOnes();
   // Monomials 1, x, y, x², xy, y², x³, x²y, xy², y³, x⁴, x³y, x²y², xy³, y⁴: every sum below is a
@@ -281,6 +300,14 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
   mono.col(6) = mono.col(3) * X, mono.col(7) = mono.col(3) * Y, mono.col(8) = mono.col(5) * X, mono.col(9) = mono.col(5) * Y;
   mono.col(10) = mono.col(6) * X, mono.col(11) = mono.col(6) * Y, mono.col(12) = mono.col(7) * Y;
   mono.col(13) = mono.col(8) * Y, mono.col(14) = mono.col(9) * Y;
+  // Hyper also needs the 28 moments of degree <= 6 of one weight per pass (see below).
+  const bool hyper = method == ConicMethod::Hyper;
+  Eigen::Array<double, Eigen::Dynamic, 13> mono6;
+  if (hyper) {
+    mono6.resize(d.n, 13);
+    for (int q = 0; q <= 5; ++q) mono6.col(q) = mono.col(10 + std::min(q, 4)) * (q < 5 ? X : Y);  // degree 5
+    for (int q = 0; q <= 6; ++q) mono6.col(6 + q) = mono6.col(std::min(q, 5)) * (q < 6 ? X : Y);  // degree 6
+  }
   auto moments = [&](const Col& w, int count, double* out) {
     for (int k = 0; k < count; ++k) out[k] = (w * mono.col(k)).sum();
   };
@@ -293,7 +320,6 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
   Core c;
   c.theta = init;
   const bool iterate = method != ConicMethod::Taubin;
-  const bool hyper = method == ConicMethod::Hyper;
   Vector6d prev = Vector6d::Zero();
   c.converged = !iterate;
   for (int it = 0; it < (iterate ? o.max_iterations : 1); ++it) {
@@ -337,26 +363,42 @@ Core renormalization_family(const Data& d, ConicMethod method, const ConicFitOpt
       // unweighted M; later passes project out the current θ (the same rank-5 inverse to O(σ),
       // which is the order at which it enters N, and one 6x6 LDLT instead of an eigen-solve).
       const Matrix6d Mi = first ? truncated_pinv(es0) : projected_pinv(M, c.theta);
-      for (int j = 0; j < 6; ++j) {  // rows M⁻ξ_α (M⁻ symmetric)
-        MX.col(j) = Mi(0, j) * Xi.col(0);
-        for (int k = 1; k < 6; ++k) MX.col(j) += Mi(k, j) * Xi.col(k);
-      }
-      const Col c2 = Wt * iq * iq;  // W² V0' = (w/q)² V0/w = (w/q²) V0
-      const Col r = c2 * (Xi * MX).rowwise().sum();  // (w/q²)(ξ, M⁻ξ)
-      // V0[ξ] M⁻ξ = J (Jᵀ M⁻ξ), J the two columns of ∂ξ/∂(x, y).
-      const Col a = 2 * c2 * (X * MX.col(0) + Y * MX.col(1) + MX.col(3));
-      const Col b = 2 * c2 * (X * MX.col(1) + Y * MX.col(2) + MX.col(4));
-      // S = Σ v ξᵀ with v = V0 M⁻ξ = (2xa, 2(ya + xb), 2yb, 2a, 2b, 0): moments of a and b.
+      // The correction terms are sums over points of c_α = W_α² V0' (= w/q²) times polynomials
+      // in (x, y) whose coefficients are entries of M⁻: (ξ, M⁻ξ) has degree 4 and V0[ξ] M⁻ξ
+      // degree 3, and they are taken against monomials of degree <= 2 and <= 3. So all of it
+      // is a linear map of the 28 c-weighted moments of degree <= 6: one pass over the points
+      // instead of forming M⁻ξ_α for every point (half the work of a hyper pass at N = 100).
+      const Col c2 = Wt * iq * iq;
+      double Mc[28];
+      moments(c2, 15, Mc);
+      for (int k = 0; k < 13; ++k) Mc[15 + k] = (c2 * mono6.col(k)).sum();
+      // r6[l] = Σ c (ξ, M⁻ξ) m_l = Σ_jk M⁻_jk c_j c_k Mc[ξ_j + ξ_k + m_l] (exponents add)
       double A[10], B[10], r6[6];
-      moments(a, 10, A);
-      moments(b, 10, B);
+      for (int l = 0; l < 6; ++l) {
+        double acc = 0;
+        for (int j = 0; j < 6; ++j)
+          for (int k = 0; k < 6; ++k) acc += Mi(j, k) * xc[j] * xc[k] * Mc[mono_add(mono_add(xi_[j], xi_[k]), l)];
+        r6[l] = acc;
+      }
+      // a = 2c (x (M⁻ξ)_0 + y (M⁻ξ)_1 + (M⁻ξ)_3), b = 2c (x (M⁻ξ)_1 + y (M⁻ξ)_2 + (M⁻ξ)_4):
+      // the two rows of Jᵀ M⁻ξ; A[m], B[m] their moments against m of degree <= 3.
+      for (int m = 0; m < 10; ++m) {
+        double a = 0, b = 0;
+        for (int k = 0; k < 6; ++k) {
+          const int e = mono_add(xi_[k], m);
+          const double mx = Mc[mono_add(e, 1)], my = Mc[mono_add(e, 2)], m1 = Mc[e];
+          a += xc[k] * (Mi(k, 0) * mx + Mi(k, 1) * my + Mi(k, 3) * m1);
+          b += xc[k] * (Mi(k, 1) * mx + Mi(k, 2) * my + Mi(k, 4) * m1);
+        }
+        A[m] = 2 * a, B[m] = 2 * b;
+      }
+      // S = Σ v ξᵀ with v = V0 M⁻ξ = (2xa, 2(ya + xb), 2yb, 2a, 2b, 0): moments of a and b.
       Matrix6d S = Matrix6d::Zero();
       for (int j = 0; j < 6; ++j) {
         const double cj = 2 * xc[j];
         S(0, j) = cj * A[ix[j]], S(1, j) = cj * (A[iy[j]] + B[ix[j]]), S(2, j) = cj * B[iy[j]];
         S(3, j) = cj * A[xi_[j]], S(4, j) = cj * B[xi_[j]];
       }
-      moments(r, 6, r6);
       Moments m2;
       m2.one = r6[0], m2.x = r6[1], m2.y = r6[2], m2.xx = r6[3], m2.xy = r6[4], m2.yy = r6[5];
       N -= (m2.v0() + S + S.transpose()) * (inv_n * inv_n);

@@ -100,7 +100,12 @@ GEOMETRIES = {
     "circle": (0.0, 0.0, 37.5, 37.5, 0.0),
     # the same shell inclined by ~41°: ellipse 50 x 37.5 mm, rotated, off-centre
     "ellipse": (5.0, -3.0, 50.0, 37.5, 0.4),
+    # a 2:1 slice: the slicing plane 60° off the axis of a 75 mm shell (the paper's steepest case)
+    "ellipse-2:1": (5.0, -3.0, 75.0, 37.5, 0.4),
 }
+# Outside the catalog (minor semi-axis 25 mm < the 37.5 mm smallest calibre) the first-order
+# bound is loose at σ = 1 mm: on a 50 x 25 mm half-arc hyper is 1.06x, renormalization 1.07x and
+# even the ML (geometric) fit 1.04x of KCR (2000 trials); see the issue 5 note.
 
 
 def _monte_carlo(geom, sigma, methods, seed=123):
