@@ -256,3 +256,23 @@ def demo(
     from .demo import run_demo
 
     run_demo(out, seed, force, log=typer.echo)
+
+
+@app.command()
+def show(
+    dataset: str = typer.Argument(..., help="BOP dataset directory."),
+    scene: int = typer.Option(..., "--scene", help="Scene id."),
+    image: int = typer.Option(..., "--image", help="Image id."),
+    out: str = typer.Option(..., "--out", help="Directory for the figures."),
+    split: str = typer.Option("test", "--split", help="Dataset split."),
+    source: str = typer.Option("depth", "--source", help="depth or stereo (trinocular range first)."),
+    config: str = typer.Option(None, "--config", help="Configuration TOML (default: built-in defaults)."),
+    force: bool = typer.Option(False, "--force", help="Replace figures already in --out."),
+) -> None:
+    """Figures of every stage of one image: range, seeds, segments, axes and profiles, fitted models."""
+    from .config import Config
+    from .figures import show_image
+
+    cfg = Config.from_toml(config) if config else Config()
+    for p in show_image(dataset, scene, image, out, split, source, cfg, force):
+        typer.echo(str(p))
