@@ -1,7 +1,12 @@
 // PCD and PLY point clouds through PCL's readers (the only translation unit that includes PCL).
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <limits>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include <pcl/PCLPointCloud2.h>
 #include <pcl/console/print.h>
@@ -42,6 +47,104 @@ double read_value(const uint8_t* p, uint8_t datatype) {
   }
 }
 
+/// PCL's PCD reader dereferences fields it has not found when the header is malformed (a file
+/// without FIELDS kills the process), and its ASCII parser turns "abc" into 0. So the header is
+/// checked here first, and ASCII data line by line; binary data must be as long as it says.
+void check_pcd(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileFormatError(path, "cannot open the file");
+  std::vector<std::string> keys;
+  std::vector<std::vector<std::string>> values;
+  std::string line, data;
+  for (int n = 0; std::getline(in, line); ++n) {
+    if (n > 64) break;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    std::string key, v;
+    ls >> key;
+    std::vector<std::string> vals;
+    while (ls >> v) vals.push_back(v);
+    keys.push_back(key);
+    values.push_back(vals);
+    if (key == "DATA") {
+      if (vals.size() != 1) throw FileFormatError(path, "PCD header: DATA needs one of ascii, binary, binary_compressed");
+      data = vals[0];
+      break;
+    }
+  }
+  auto get = [&](const std::string& key, bool required) -> const std::vector<std::string>* {
+    for (size_t i = 0; i < keys.size(); ++i)
+      if (keys[i] == key) return &values[i];
+    if (required) throw FileFormatError(path, "not a PCD file: the header has no " + key + " line");
+    return nullptr;
+  };
+  get("DATA", true);
+  const auto& fields = *get("FIELDS", true);
+  const auto& size = *get("SIZE", true);
+  const auto& type = *get("TYPE", true);
+  const auto* count = get("COUNT", false);
+  if (fields.empty()) throw FileFormatError(path, "PCD header: FIELDS lists no field");
+  if (size.size() != fields.size() || type.size() != fields.size() || (count && count->size() != fields.size()))
+    throw FileFormatError(path, "PCD header: FIELDS, SIZE, TYPE and COUNT have different lengths");
+  auto positive = [&](const std::string& key, const std::string& text) {
+    char* end = nullptr;
+    const long long v = std::strtoll(text.c_str(), &end, 10);
+    if (end == text.c_str() || *end != '\0' || v < 0)
+      throw FileFormatError(path, "PCD header: " + key + " '" + text + "' is not a non-negative integer");
+    return v;
+  };
+  long long point_bytes = 0, values_per_point = 0;
+  for (size_t i = 0; i < fields.size(); ++i) {
+    const long long sz = positive("SIZE", size[i]), c = count ? positive("COUNT", (*count)[i]) : 1;
+    if (sz != 1 && sz != 2 && sz != 4 && sz != 8) throw FileFormatError(path, "PCD header: SIZE " + size[i] + " is not 1, 2, 4 or 8");
+    if (type[i] != "F" && type[i] != "I" && type[i] != "U") throw FileFormatError(path, "PCD header: TYPE " + type[i] + " is not F, I or U");
+    point_bytes += sz * c;
+    values_per_point += c;
+  }
+  const auto& w = *get("WIDTH", true);
+  const auto& h = *get("HEIGHT", true);
+  if (w.size() != 1 || h.size() != 1) throw FileFormatError(path, "PCD header: WIDTH and HEIGHT take one number each");
+  const long long width = positive("WIDTH", w[0]), height = positive("HEIGHT", h[0]);
+  const auto* pts = get("POINTS", false);
+  if (pts && (pts->size() != 1 || positive("POINTS", (*pts)[0]) != width * height))
+    throw FileFormatError(path, "PCD header: POINTS differs from WIDTH x HEIGHT");
+  const long long n = width * height;
+  if (data == "ascii") {
+    for (long long i = 0; i < n; ++i) {
+      if (!std::getline(in, line)) throw FileFormatError(path, "PCD data ends after " + std::to_string(i) + " of " + std::to_string(n) + " points");
+      std::istringstream ls(line);
+      std::string tok;
+      long long k = 0;
+      for (; ls >> tok; ++k) {
+        char* end = nullptr;
+        std::strtod(tok.c_str(), &end);
+        if (end == tok.c_str() || *end != '\0')
+          throw FileFormatError(path, "PCD point " + std::to_string(i) + ": '" + tok + "' is not a number");
+      }
+      if (k != values_per_point)
+        throw FileFormatError(path, "PCD point " + std::to_string(i) + " has " + std::to_string(k) + " values, the header says " +
+                                        std::to_string(values_per_point));
+    }
+  } else if (data == "binary") {
+    const std::streamoff here = in.tellg();
+    in.seekg(0, std::ios::end);
+    if (in.tellg() - here < n * point_bytes) throw FileFormatError(path, "PCD binary data is shorter than its header says");
+  } else if (data != "binary_compressed") {
+    throw FileFormatError(path, "PCD header: DATA '" + data + "' is not ascii, binary or binary_compressed");
+  }
+}
+
+/// A PLY file starts with "ply" and a "format" line and has an end_header.
+void check_ply(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  if (!std::getline(in, line) || line.rfind("ply", 0) != 0) throw FileFormatError(path, "not a PLY file (no 'ply' magic)");
+  for (int n = 0; n < 4096 && std::getline(in, line); ++n)
+    if (line.rfind("end_header", 0) == 0) return;
+  throw FileFormatError(path, "PLY header has no end_header");
+}
+
 }  // namespace
 
 LabeledCloud read_cloud(const std::string& path) {
@@ -53,8 +156,10 @@ LabeledCloud read_cloud(const std::string& path) {
   {
     QuietPcl quiet;
     if (ext == ".pcd" || ext == ".PCD") {
+      check_pcd(path);
       rc = pcl::io::loadPCDFile(path, blob);
     } else if (ext == ".ply" || ext == ".PLY") {
+      check_ply(path);
       rc = pcl::io::loadPLYFile(path, blob);
     } else {
       throw FileFormatError(path, "unknown point cloud extension '" + ext + "' (expected .pcd or .ply)");
@@ -79,6 +184,8 @@ LabeledCloud read_cloud(const std::string& path) {
     out.points(i, 0) = read_value(p + fx->offset, fx->datatype);
     out.points(i, 1) = read_value(p + fy->offset, fy->datatype);
     out.points(i, 2) = read_value(p + fz->offset, fz->datatype);
+    if (std::isinf(out.points(i, 0)) || std::isinf(out.points(i, 1)) || std::isinf(out.points(i, 2)))
+      throw FileFormatError(path, "point " + std::to_string(i) + " has an infinite coordinate (NaN marks invalid points)");
     if (fl) out.labels[i] = static_cast<uint32_t>(read_value(p + fl->offset, fl->datatype));
   }
   return out;

@@ -260,3 +260,46 @@ def test_corrupt_cloud(tmp_path):
     (tmp_path / "x.xyz").write_text("1 2 3\n")
     with pytest.raises(ev.FileFormatError, match="extension"):
         io.read_cloud(tmp_path / "x.xyz")
+
+
+HEADER = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\n"
+CORRUPT_CLOUDS = {
+    "garbage.pcd": (b"garbage\n", "no DATA line"),
+    "empty.pcd": (b"", "no DATA line"),
+    "random.pcd": (bytes(range(256)) * 8, "not a PCD file"),
+    "version_only.pcd": (b"VERSION 0.7\n", "no DATA line"),
+    "no_fields.pcd": (b"VERSION 0.7\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n", "no FIELDS line"),
+    "lengths.pcd": (b"FIELDS x y z\nSIZE 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nDATA ascii\n1 2 3\n", "different lengths"),
+    "points.pcd": (HEADER.replace("POINTS 2", "POINTS 3").encode() + b"DATA ascii\n1 2 3\n4 5 6\n", "POINTS differs"),
+    "word.pcd": ((HEADER + "DATA ascii\n1 2 3\n4 abc 6\n").encode(), "'abc' is not a number"),
+    "short_line.pcd": ((HEADER + "DATA ascii\n1 2 3\n4 5\n").encode(), "has 2 values"),
+    "truncated.pcd": ((HEADER + "DATA ascii\n1 2 3\n").encode(), "ends after 1 of 2"),
+    "binary_short.pcd": ((HEADER + "DATA binary\n").encode() + b"\0" * 20, "shorter than its header"),
+    "inf.pcd": ((HEADER + "DATA ascii\n1 2 3\n4 inf 6\n").encode(), "infinite coordinate"),
+    "garbage.ply": (b"garbage\n", "no 'ply' magic"),
+    "no_end.ply": (b"ply\nformat ascii 1.0\nelement vertex 1\n", "no end_header"),
+}
+
+
+@pytest.mark.parametrize("name", list(CORRUPT_CLOUDS))
+def test_corrupt_cloud_files_raise_typed_errors(tmp_path, name):
+    """PCL's reader crashes the process on some malformed headers: each case runs in a child
+    process, so a crash fails this test instead of killing the test run."""
+    import subprocess
+    import sys
+
+    data, message = CORRUPT_CLOUDS[name]
+    (tmp_path / name).write_bytes(data)
+    code = ("import excavision as ev, sys\n"
+            "try:\n    ev.io.read_cloud(sys.argv[1])\nexcept ev.FileFormatError as e:\n    print(e)\n"
+            "else:\n    print('no error')\n")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / name)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, (r.returncode, r.stderr[-500:])
+    assert message in r.stdout and name in r.stdout, r.stdout
+    assert "libpng" not in r.stderr and "PCL" not in r.stderr.upper(), r.stderr
+
+
+def test_good_ascii_cloud_still_reads(tmp_path):
+    (tmp_path / "ok.pcd").write_text(HEADER + "DATA ascii\n1 2 3\nnan nan nan\n")
+    c = io.read_cloud(tmp_path / "ok.pcd")
+    assert c.points_mm.shape == (2, 3) and np.allclose(c.points_mm[0], [1000, 2000, 3000]) and np.isnan(c.points_mm[1]).all()
