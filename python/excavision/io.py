@@ -363,7 +363,13 @@ def _read_stereo_json(sdir: Path, cams: dict) -> dict[int, list[Camera]] | None:
 
 class DatasetWriter:
     """Writes a BOP dataset image by image; JSON files are written by `close()` (or on leaving a
-    `with` block without an exception). Refuses to write into an existing scene unless overwrite."""
+    `with` block without an exception).
+
+    Without `overwrite` it refuses to write into an existing scene, or over model files of another
+    catalog (or of a BOP dataset without our catalog.toml), before writing anything. With
+    `overwrite` (`--force`) the dataset is replaced: the split's scene directories (six-digit
+    names) and our model files (catalog.toml, models_info.json, obj_*.ply) are deleted first, so
+    nothing of an earlier dataset is read back as if it were new."""
 
     def __init__(self, path: str | Path, catalog: Catalog | None = None, split: str = "test",
                  overwrite: bool = False, mesh_segments: int = 64):
@@ -372,16 +378,42 @@ class DatasetWriter:
         self.catalog = catalog or Catalog.builtin()
         self.overwrite = overwrite
         self._scenes: dict[int, dict[str, dict]] = {}
+        if overwrite:
+            self._clear()
         self._write_models(mesh_segments)
+
+    def _model_files(self) -> list[Path]:
+        mdir = self.root / "models"
+        if not mdir.is_dir():
+            return []
+        return sorted(p for p in [mdir / "catalog.toml", mdir / "models_info.json", *mdir.glob("obj_*.ply")]
+                      if p.is_file())
+
+    def _clear(self) -> None:
+        import re
+        import shutil
+
+        split_dir = self.root / self.split
+        if split_dir.is_dir():
+            for d in split_dir.iterdir():
+                if d.is_dir() and re.fullmatch(r"\d{6}", d.name):
+                    shutil.rmtree(d)
+        for f in self._model_files():
+            f.unlink()
 
     def _write_models(self, segments: int) -> None:
         mdir = self.root / "models"
-        mdir.mkdir(parents=True, exist_ok=True)
         toml_path = mdir / "catalog.toml"
         if toml_path.exists() and not self.overwrite:
             if Catalog.from_toml(toml_path) != self.catalog:
                 raise FileExistsError(f"{toml_path}: exists with another catalog; pass overwrite=True (--force)")
             return
+        existing = self._model_files()
+        if existing and not self.overwrite:
+            raise FileExistsError(f"{mdir}: holds model files ({', '.join(p.name for p in existing[:3])}"
+                                  f"{', ...' if len(existing) > 3 else ''}) but no catalog.toml; "
+                                  "pass overwrite=True (--force) to replace them")
+        mdir.mkdir(parents=True, exist_ok=True)
         self.catalog.write_toml(toml_path, overwrite=True)
         write_json(mdir / "models_info.json", self.catalog.models_info(), overwrite=True)
         for m in self.catalog:

@@ -404,13 +404,43 @@ def test_cli_random_dataset_is_deterministic_with_stereo(tmp_path):
     assert len(rec.stereo_images) == 3 and len(rec.stereo_cameras) == 3
     np.testing.assert_allclose(rec.stereo_cameras[0].K, rec.camera.K)
     np.testing.assert_allclose(rec.stereo_cameras[1].center_world - rec.camera.center_world, [100, 0, 0], atol=1e-9)
-    # Without --force an existing dataset is not overwritten; with it, it is.
+    # Without --force an existing dataset is not overwritten; with it, it is replaced entirely:
+    # nothing of the earlier dataset (its stereo images, its other scenes) survives to be read back.
     from typer.testing import CliRunner
 
     from excavision.cli import app
 
-    res = CliRunner().invoke(app, ["simulate", str(a), "--preset", "random", "--count", "1", "--seed", "9"])
+    before = {p: p.read_bytes() for p in a.rglob("*") if p.is_file()}
+    res = CliRunner().invoke(app, ["simulate", str(a), "--preset", "random", "--count", "1", "--seed", "5"])
     assert res.exit_code == 1 and "exists" in res.output
+    assert {p: p.read_bytes() for p in a.rglob("*") if p.is_file()} == before
+    (a / "test/000007").mkdir()
+    (a / "test/000007/scene_camera.json").write_text("{}")
+    res = CliRunner().invoke(app, ["simulate", str(a), "--preset", "random", "--count", "1", "--seed", "5",
+                                   "--no-stereo", "--force"])
+    assert res.exit_code == 0, res.output
+    assert not (a / "test/000001/scene_stereo.json").exists() and not (a / "test/000001/stereo").exists()
+    assert not (a / "test/000007").exists()
+    ds = ev.io.read_dataset(a)
+    assert [(r.scene_id, r.im_id) for r in ds.images] == [(1, 0)] and ds.images[0].stereo_images is None
+
+
+def test_simulate_does_not_touch_a_user_bop_dataset(tmp_path):
+    # A plain BOP dataset has models/ without our catalog.toml: simulate must refuse before
+    # writing anything, not replace the user's models and then complain about the scenes.
+    from typer.testing import CliRunner
+
+    from excavision.cli import app
+
+    root = tmp_path / "userbop"
+    (root / "models").mkdir(parents=True)
+    (root / "models/models_info.json").write_text('{"1": {"diameter": 10.0}}')
+    (root / "models/obj_000001.ply").write_bytes(b"user mesh")
+    (root / "test/000001").mkdir(parents=True)
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    res = CliRunner().invoke(app, ["simulate", str(root), "--preset", "random", "--count", "1", "--no-stereo"])
+    assert res.exit_code == 1 and "no catalog.toml" in res.output and "--force" in res.output
+    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before
 
 
 def test_cli_exact_depth_and_bad_preset(tmp_path):
