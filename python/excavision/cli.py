@@ -237,10 +237,14 @@ def evaluate_cmd(
     t = Table(title="excavision eval (RMS; max in brackets; mm and degrees)")
     for col in ("condition", "objects", "found", "type ok", "x", "y", "z", "phi", "theta", "MSSD", "false"):
         t.add_column(col)
+    def num(v, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
     for cond, r in table_data.items():
-        t.add_row(cond, str(r["objects"]), str(r["found"]), f"{r['type_accuracy']:.2f}",
-                  *[f"{r['rms_' + k]:.1f} ({r['max_' + k]:.1f})" for k in ("dx", "dy", "dz", "dphi", "dtheta")],
-                  f"{r['mssd_mean_mm']:.1f}", str(r["false_detections"]))
+        t.add_row(cond, str(r["objects"]), str(r["found"]), num(r["type_accuracy"], ".2f"),
+                  *[f"{num(r['rms_' + k], '.1f')} ({num(r['max_' + k], '.1f')})"
+                    for k in ("dx", "dy", "dz", "dphi", "dtheta")],
+                  num(r["mssd_mean_mm"], ".1f"), str(r["false_detections"]))
     Console(width=max(140, Console().width)).print(t)
     if out:
         _write_json(out, table_data, force)

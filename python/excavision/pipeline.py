@@ -89,6 +89,47 @@ def _angles(axis) -> tuple[float, float]:
     return math.degrees(math.asin(np.clip(a[2], -1, 1))), math.degrees(math.atan2(a[1], a[0]))
 
 
+def _surface_vertices(model, n_around: int = 36) -> np.ndarray:
+    """Model-frame points of a body of revolution: every profile vertex on `n_around` meridians."""
+    prof = np.asarray(model.profile, float)
+    a = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    z = np.repeat(prof[:, 0], n_around)
+    r = np.repeat(prof[:, 1], n_around)
+    aa = np.tile(a, len(prof))
+    return np.c_[r * np.cos(aa), r * np.sin(aa), z]
+
+
+def mssd(model, R_est, t_est, R_gt, t_gt, n_around: int = 36) -> float:
+    """BOP MSSD (mm) of a body of revolution: min over the symmetry (roll about the model axis) of
+    the max over model vertices of |P_est S x - P_gt x|. The roll is searched on a 5° grid and
+    refined by golden section around the best grid angle."""
+    V = _surface_vertices(model, n_around)
+    R_est, R_gt = np.asarray(R_est, float), np.asarray(R_gt, float)
+    t_est, t_gt = np.asarray(t_est, float).reshape(3), np.asarray(t_gt, float).reshape(3)
+    gt = V @ R_gt.T + t_gt
+
+    def err(beta: np.ndarray) -> np.ndarray:
+        c, s = np.cos(beta)[:, None], np.sin(beta)[:, None]
+        x = c * V[None, :, 0] - s * V[None, :, 1]
+        y = s * V[None, :, 0] + c * V[None, :, 1]
+        P = np.stack([x, y, np.broadcast_to(V[None, :, 2], x.shape)], axis=-1) @ R_est.T + t_est
+        return np.linalg.norm(P - gt[None], axis=-1).max(axis=1)
+
+    grid = np.radians(np.arange(0.0, 360.0, 5.0))
+    e = err(grid)
+    k = int(np.argmin(e))
+    lo, hi = grid[k] - np.radians(5.0), grid[k] + np.radians(5.0)
+    g = (math.sqrt(5) - 1) / 2
+    for _ in range(40):
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        ea, eb = err(np.array([a, b]))
+        if ea < eb:
+            hi = b
+        else:
+            lo = a
+    return float(min(e[k], err(np.array([0.5 * (lo + hi)]))[0]))
+
+
 def evaluate(root: str | Path, results_csv: str | Path, split: str = "test") -> dict:
     """Per paper condition (scene_gt_info `condition`, else all): errors of the model centre in
     world x/y/z, heading phi and inclination theta (paper Table 1), type accuracy, misses,
@@ -141,28 +182,28 @@ def evaluate(root: str | Path, results_csv: str | Path, split: str = "test") -> 
             add(cond, "dtheta", th_d - th_t)
             add(cond, "dphi", (ph_d - ph_t + 180) % 360 - 180)
             add(cond, "type_ok", d.obj_id == g.obj_id)
-            # MSSD for a body of revolution (roll is a symmetry): the farther axis end's distance
-            # plus the radius times the axis tilt bounds the farthest surface point's motion.
-            ends_t = [c_w - R_w[:, 2] * L / 2, c_w + R_w[:, 2] * L / 2]
-            ends_d = [cd - Rd[:, 2] * L / 2, cd + Rd[:, 2] * L / 2]
-            tilt = math.acos(np.clip(R_w[:, 2] @ Rd[:, 2], -1, 1))
-            add(cond, "mssd", max(np.linalg.norm(a - b) for a, b in zip(ends_t, ends_d)) + model.max_radius_mm * tilt)
+            # BOP MSSD with the true model's vertices; a detection of another type is placed with
+            # its centre and axis (model origin at the base, so shift by the length difference).
+            t_est = cd - Rd[:, 2] * L / 2
+            add(cond, "mssd", mssd(model, Rd, t_est, R_w, c_w - R_w[:, 2] * L / 2))
         for _ in dets:
             add(sorted(conds)[0] if conds else "all", "false", 1)
     out = {}
     for cond, s in sorted(stats.items()):
         n = len(s["gt"])
 
+        # Statistics of an empty set are None (JSON null), not NaN: nothing was matched.
         def rms(k):
-            return float(np.sqrt(np.mean(np.square(s[k])))) if s[k] else float("nan")
+            return float(np.sqrt(np.mean(np.square(s[k])))) if s[k] else None
 
         def mx(k):
-            return float(np.max(np.abs(s[k]))) if s[k] else float("nan")
+            return float(np.max(np.abs(s[k]))) if s[k] else None
 
         out[cond] = {"objects": n, "found": len(s["dx"]), "missed": len(s["missed"]),
-                     "type_accuracy": float(np.mean(s["type_ok"])) if s["type_ok"] else float("nan"),
+                     "type_accuracy": float(np.mean(s["type_ok"])) if s["type_ok"] else None,
                      **{f"rms_{k}": rms(k) for k in ("dx", "dy", "dz", "dphi", "dtheta")},
                      **{f"max_{k}": mx(k) for k in ("dx", "dy", "dz", "dphi", "dtheta")},
-                     "mssd_mean_mm": float(np.mean(s["mssd"])) if s["mssd"] else float("nan"),
+                     "mssd_mean_mm": float(np.mean(s["mssd"])) if s["mssd"] else None,
+                     "mssd_max_mm": float(np.max(s["mssd"])) if s["mssd"] else None,
                      "false_detections": len(s["false"])}
     return out
