@@ -71,15 +71,22 @@ def _detector(path: str | None):
 
     from .errors import FileFormatError
 
+    from pathlib import Path
+
     try:
-        data = tomllib.loads(open(path, encoding="utf-8").read())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise FileFormatError(f"{path}: cannot read detector TOML ({exc})") from None
     known = {f.name for f in fields(Detector)}
     unknown = set(data) - known
     if unknown:
         raise FileFormatError(f"{path}: unknown detector field(s) {sorted(unknown)}; known: {sorted(known)}")
-    return Detector(**data)
+    from .errors import InvalidInputError
+
+    try:
+        return Detector(**data)
+    except InvalidInputError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None
 
 
 def _write_json(path: str, data: dict, force: bool) -> None:

@@ -37,12 +37,7 @@ def _check_new(path: Path, overwrite: bool) -> None:
 
 
 def _load_json(path: Path) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileFormatError(f"{path}: no such file") from None
-    except UnicodeDecodeError as exc:
-        raise FileFormatError(f"{path}: not UTF-8 text ({exc})") from None
+    text = _read_text(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
@@ -530,17 +525,14 @@ def write_results_csv(path: str | Path, rows: Iterable[ResultRow], overwrite: bo
         vals = [r.score, r.time, *R, *t]
         if not all(math.isfinite(v) for v in vals):
             raise InvalidInputError(f"result {r.scene_id}/{r.im_id}/{r.obj_id} has non-finite numbers")
-        lines.append(f"{int(r.scene_id)},{int(r.im_id)},{int(r.obj_id)},{r.score!r},"
-                     f"{' '.join(repr(float(x)) for x in R)},{' '.join(repr(float(x)) for x in t)},{r.time!r}")
+        lines.append(f"{int(r.scene_id)},{int(r.im_id)},{int(r.obj_id)},{float(r.score)!r},"
+                     f"{' '.join(repr(float(x)) for x in R)},{' '.join(repr(float(x)) for x in t)},{float(r.time)!r}")
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 def read_results_csv(path: str | Path) -> list[ResultRow]:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileFormatError(f"{path}: no such file") from None
+    text = _read_text(path)
     reader = csv.reader(text.splitlines())
     header = next(reader, None)
     if header != RESULTS_HEADER:
@@ -561,12 +553,64 @@ def read_results_csv(path: str | Path) -> list[ResultRow]:
             raise FileFormatError(f"{path}: line {n}: {exc}") from None
         if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
             raise FileFormatError(f"{path}: line {n}: non-finite pose")
+        if not (math.isfinite(row.score) and math.isfinite(row.time) and row.time >= 0):
+            raise FileFormatError(f"{path}: line {n}: score and time must be finite (time >= 0)")
+        _rotation(path, f"line {n}: R", R.ravel().tolist())
         rows.append(row)
     return rows
 
 
 _DETECTION_KEYS = ("id", "obj_id", "name", "score", "R", "t", "position_mm", "axis", "theta_deg", "phi_deg",
                    "covariance", "observable", "candidates")
+
+
+def _read_text(path: Path) -> str:
+    """A UTF-8 text file, with typed errors for the ways reading it can fail."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileFormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FileFormatError(f"{path}: is a directory, not a file") from None
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+
+
+def _check_vector(path: Path, where: str, value: Any, n: int) -> None:
+    if not (isinstance(value, list) and len(value) == n and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise FileFormatError(f"{path}: {where} must be a list of {n} finite numbers")
+
+
+def _check_detection(path: Path, where: str, det: dict) -> None:
+    if not isinstance(det["obj_id"], int) or isinstance(det["obj_id"], bool):
+        raise FileFormatError(f"{path}: {where}.obj_id must be an integer")
+    if not isinstance(det["name"], str):
+        raise FileFormatError(f"{path}: {where}.name must be a string")
+    _check_vector(path, f"{where}.score", [det["score"]], 1)
+    _check_vector(path, f"{where}.R", det["R"], 9)
+    for key in ("t", "position_mm", "axis"):
+        _check_vector(path, f"{where}.{key}", det[key], 3)
+    if not np.isclose(np.linalg.norm(det["axis"]), 1.0, atol=1e-3):
+        raise FileFormatError(f"{path}: {where}.axis must be a unit vector")
+    cov = det["covariance"]
+    if not (isinstance(cov, list) and len(cov) == 5 and all(isinstance(r, list) for r in cov)):
+        raise FileFormatError(f"{path}: {where}.covariance must be a 5 x 5 list of lists (position 3 + axis 2)")
+    for k, row in enumerate(cov):
+        _check_vector(path, f"{where}.covariance[{k}]", row, 5)
+    obs = det["observable"]
+    if not (isinstance(obs, dict) and all(isinstance(obs.get(k), bool) for k in ("axial", "nose_sign"))):
+        raise FileFormatError(f"{path}: {where}.observable must hold booleans axial and nose_sign")
+    cands = det["candidates"]
+    if not isinstance(cands, list):
+        raise FileFormatError(f"{path}: {where}.candidates must be a list")
+    for k, c in enumerate(cands):
+        w = f"{where}.candidates[{k}]"
+        if not isinstance(c, dict) or any(key not in c for key in ("position_mm", "axis", "weight")):
+            raise FileFormatError(f"{path}: {w} needs position_mm, axis and weight")
+        _check_vector(path, f"{w}.position_mm", c["position_mm"], 3)
+        _check_vector(path, f"{w}.axis", c["axis"], 3)
+        _check_vector(path, f"{w}.weight", [c["weight"]], 1)
 
 
 def _check_report(path: Path, data: Any) -> None:
@@ -576,10 +620,13 @@ def _check_report(path: Path, data: Any) -> None:
     for i, img in enumerate(data["images"]):
         if not isinstance(img, dict) or not all(k in img for k in ("scene_id", "im_id", "stage_ms", "detections")):
             raise FileFormatError(f"{path}: images[{i}] needs scene_id, im_id, stage_ms, detections")
+        if not isinstance(img["detections"], list):
+            raise FileFormatError(f"{path}: images[{i}].detections must be a list")
         for j, det in enumerate(img["detections"]):
             missing = [k for k in _DETECTION_KEYS if not isinstance(det, dict) or k not in det]
             if missing:
                 raise FileFormatError(f"{path}: images[{i}].detections[{j}] misses {', '.join(missing)}")
+            _check_detection(path, f"detection {det['id']!r}", det)
             if det["id"] in seen:
                 raise FileFormatError(f"{path}: detection id {det['id']!r} appears twice")
             seen.add(det["id"])

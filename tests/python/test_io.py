@@ -303,3 +303,82 @@ def test_good_ascii_cloud_still_reads(tmp_path):
     (tmp_path / "ok.pcd").write_text(HEADER + "DATA ascii\n1 2 3\nnan nan nan\n")
     c = io.read_cloud(tmp_path / "ok.pcd")
     assert c.points_mm.shape == (2, 3) and np.allclose(c.points_mm[0], [1000, 2000, 3000]) and np.isnan(c.points_mm[1]).all()
+
+
+def test_results_csv_numpy_scalars_round_trip_and_bad_rows(tmp_path):
+    row = io.ResultRow(1, 0, 1, np.float64(0.5), np.eye(3), np.zeros(3), np.float32(0.25))
+    io.write_results_csv(tmp_path / "r.csv", [row])
+    assert "np.float" not in (tmp_path / "r.csv").read_text()
+    back = io.read_results_csv(tmp_path / "r.csv")
+    assert back[0].score == 0.5 and back[0].time == 0.25
+    head = ",".join(io.RESULTS_HEADER)
+    eye = " ".join(["1", "0", "0", "0", "1", "0", "0", "0", "1"])
+    for name, line, message in [
+        ("ones", f"1,0,1,0.5,{' '.join(['1'] * 9)},0 0 0,0.1", "not a rotation"),
+        ("nan_score", f"1,0,1,nan,{eye},0 0 0,0.1", "score and time must be finite"),
+        ("neg_time", f"1,0,1,0.5,{eye},0 0 0,-1", "time >= 0"),
+    ]:
+        (tmp_path / f"{name}.csv").write_text(head + "\n" + line + "\n")
+        with pytest.raises(ev.FileFormatError, match=message):
+            io.read_results_csv(tmp_path / f"{name}.csv")
+    (tmp_path / "latin.csv").write_bytes(head.encode() + b"\n\xff\xfe\n")
+    with pytest.raises(ev.FileFormatError, match="not UTF-8"):
+        io.read_results_csv(tmp_path / "latin.csv")
+    with pytest.raises(ev.FileFormatError, match="is a directory"):
+        io.read_results_csv(tmp_path)
+
+
+def _report():
+    det = {"id": "1/0/0", "obj_id": 1, "name": "shell-75", "score": 0.9, "R": np.eye(3).ravel().tolist(),
+           "t": [0.0, 0.0, 700.0], "position_mm": [0.0, 0.0, 30.0], "axis": [1.0, 0.0, 0.0], "theta_deg": 0.0,
+           "phi_deg": 0.0, "covariance": np.eye(5).tolist(), "observable": {"axial": True, "nose_sign": False},
+           "candidates": [{"position_mm": [0.0, 0.0, 30.0], "axis": [1.0, 0.0, 0.0], "weight": 1.0}]}
+    return {"images": [{"scene_id": 1, "im_id": 0, "stage_ms": {}, "detections": [det]}]}
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("covariance", np.eye(3).tolist(), "covariance must be a 5 x 5"),
+    ("obj_id", "x", "obj_id must be an integer"),
+    ("candidates", "abc", "candidates must be a list"),
+    ("position_mm", [1.0, 2.0], "position_mm must be a list of 3"),
+    ("axis", [2.0, 0.0, 0.0], "axis must be a unit vector"),
+    ("observable", {"axial": 1}, "observable must hold booleans"),
+    ("candidates", [{"position_mm": [0, 0, 0], "weight": 1.0}], "needs position_mm, axis and weight"),
+    ("R", [1.0] * 8, "R must be a list of 9"),
+])
+def test_read_report_rejects_malformed_detections(tmp_path, field, value, message):
+    import json
+
+    rep = _report()
+    rep["images"][0]["detections"][0][field] = value
+    (tmp_path / "rep.json").write_text(json.dumps(rep))
+    with pytest.raises(ev.FileFormatError, match=message) as info:
+        io.read_report(tmp_path / "rep.json")
+    assert "1/0/0" in str(info.value) and "rep.json" in str(info.value)
+
+
+def test_read_report_good_and_non_list_detections(tmp_path):
+    import json
+
+    (tmp_path / "ok.json").write_text(json.dumps(_report()))
+    assert io.find_detection(io.read_report(tmp_path / "ok.json"), "1/0/0")["obj_id"] == 1
+    rep = _report()
+    rep["images"][0]["detections"] = 5
+    (tmp_path / "bad.json").write_text(json.dumps(rep))
+    with pytest.raises(ev.FileFormatError, match="detections must be a list"):
+        io.read_report(tmp_path / "bad.json")
+
+
+def test_metalfinder_inputs_bad_encoding_and_detector_types(tmp_path):
+    from excavision.cli import _detector
+    from excavision.metalfinder.readings import read_readings_csv
+
+    (tmp_path / "r.csv").write_bytes(b"x_mm,y_mm,z_mm,value\n\xff,1,2,3\n")
+    with pytest.raises(ev.FileFormatError, match="not UTF-8"):
+        read_readings_csv(tmp_path / "r.csv")
+    (tmp_path / "d.toml").write_text('gain = "big"\n')
+    with pytest.raises(ev.FileFormatError, match="d.toml: Detector.gain must be a number"):
+        _detector(str(tmp_path / "d.toml"))
+    (tmp_path / "d2.toml").write_text("segments = 2.5\n")
+    with pytest.raises(ev.FileFormatError, match="segments must be a number"):
+        _detector(str(tmp_path / "d2.toml"))

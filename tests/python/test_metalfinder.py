@@ -320,7 +320,9 @@ def test_cli_plan_and_fuse(tmp_path):
     fused = json.loads((tmp_path / "fused.json").read_text())
     assert fused["best"] == "1" and fused["decision"] == "accept"
     assert set(fused["posterior"]) == {"0", "1", "other"}
-    assert set(fused["pose"]) == {"position_mm", "axis"} and fused["audit"]
+    assert set(fused["pose"]) == {"hypothesis", "position_mm", "axis"} and fused["audit"]
+    assert fused["pose"]["hypothesis"] == fused["best"]
+    assert (fused["pose"]["axis"] is None) == (fused["best"] == "other")
     r = subprocess.run([exe, "metalfinder", "fuse", str(tmp_path / "report.json"), str(tmp_path / "r.csv"),
                         "--detection", "9/9/9"], capture_output=True, text=True)
     assert r.returncode != 0 and "9/9/9" in r.stderr + r.stdout

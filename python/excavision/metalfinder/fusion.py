@@ -293,7 +293,8 @@ def fuse(hypotheses: list[Hypothesis], readings: Readings, detector: Detector, p
         reasons.append(f"every reading is more than {FAR_MM:.0f} mm from every candidate")
         post = {h.label: 0.0 for h in hypotheses}
         post["other"] = 1.0
-        return FusionResult(post, "other", "escalate", ["far"], reasons, {}, [],
+        return FusionResult(post, "other", "escalate", ["far"], reasons,
+                            {"hypothesis": "other", "position_mm": None, "axis": None}, [],
                             (previous_audit or []) + [{"n_readings": len(readings.value), "decision": "escalate",
                                                        "reasons": reasons}])
     fits = [fit_hypothesis(h, readings, detector, known=known) for h in hypotheses]
@@ -342,7 +343,9 @@ def fuse(hypotheses: list[Hypothesis], readings: Readings, detector: Detector, p
     else:
         decision = "escalate"
         reasons.append("no scan line left and no hypothesis reached the acceptance level")
-    pose = {"position_mm": [float(x) for x in best.centre_mm], "axis": [float(x) for x in best.axis]}
+    # The pose of the best hypothesis; "other" is a compact clutter source: a position, no axis.
+    pose = {"hypothesis": best.label, "position_mm": [float(x) for x in best.centre_mm],
+            "axis": None if best.label == "other" else [float(x) for x in best.axis]}
     audit = list(previous_audit or [])
     audit.append({"n_readings": int(len(readings.value)), "n_lines": readings.n_lines, "noise_scale": noise_scale,
                   "posterior": post, "decision": decision, "flags": list(flags),

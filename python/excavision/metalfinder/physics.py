@@ -125,6 +125,13 @@ class Detector:
     sample_spacing_mm: float = 10.0
 
     def __post_init__(self) -> None:
+        from dataclasses import fields
+
+        for f in fields(self):
+            v = getattr(self, f.name)
+            ok = isinstance(v, int) if f.name == "segments" else isinstance(v, (int, float))
+            if isinstance(v, bool) or not ok:
+                raise InvalidInputError(f"Detector.{f.name} must be a number, got {v!r}")
         for name in ("coil_radius_mm", "gain", "noise_floor", "sample_spacing_mm", "offset_sigma"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):

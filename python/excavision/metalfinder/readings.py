@@ -89,10 +89,9 @@ def split_lines(coil_mm: np.ndarray, spacing_mm: float) -> np.ndarray:
 
 def read_readings_csv(path: str | Path, spacing_mm: float = 10.0) -> Readings:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileFormatError(f"{path}: no such file") from None
+    from ..io import _read_text
+
+    text = _read_text(path)
     rows = list(csv.reader(text.splitlines()))
     if not rows or [c.strip() for c in rows[0][:4]] != COLUMNS:
         raise FileFormatError(f"{path}: header must start with {','.join(COLUMNS)}")
