@@ -20,7 +20,7 @@ from .types import Camera, Pose, BodyOfRevolution, Detection, axis_angles, axis_
 from .config import Config
 from .catalog import Catalog
 from . import io
-from ._core import Cylinder, fit_cylinder
+from .fit import Cylinder, fit_cylinder
 from . import sim
 from .identify import Result, identify
 from . import stereo

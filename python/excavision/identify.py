@@ -60,6 +60,13 @@ def identify(depth_mm: np.ndarray, camera: Camera, catalog: Catalog | None = Non
 
     `labels` (int, 0 = background) skips segmentation, e.g. for a segmentation of your own.
     """
+    depth_mm = np.asarray(depth_mm)
+    if depth_mm.ndim != 2:
+        raise InvalidInputError(f"depth_mm must be a 2-D (H, W) array, got shape {depth_mm.shape}")
+    if depth_mm.dtype.kind != "f":
+        raise InvalidInputError(f"depth_mm must be a floating-point array (mm, NaN invalid), got dtype {depth_mm.dtype}")
+    if not isinstance(camera, Camera):
+        raise InvalidInputError(f"camera must be an excavision Camera, got {type(camera).__name__}")
     catalog = catalog or Catalog.builtin()
     config = config or Config()
     if len(catalog) == 0:

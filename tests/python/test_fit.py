@@ -69,5 +69,8 @@ def test_bad_input():
         ev.fit_cylinder(np.outer(np.arange(20.0), [1, 2, 3]))
     with pytest.raises(ev.InvalidInputError, match="radius"):
         ev.fit_cylinder(np.random.default_rng(3).normal(size=(50, 3)), radius=-2.0)
-    with pytest.raises(TypeError):
+    with pytest.raises(ev.InvalidInputError, match=r"\(N, 3\).*\(10, 2\)"):
         ev.fit_cylinder(np.zeros((10, 2)))
+    with pytest.raises(ev.InvalidInputError, match="real numbers"):
+        ev.fit_cylinder(np.array([["a", "b", "c"]] * 10))
+    assert ev.fit_cylinder(np.random.default_rng(4).normal(size=(60, 3)).astype(np.float32)) is not None

@@ -126,8 +126,14 @@ def test_bad_input():
     nan = np.full((480, 640), np.nan, np.float32)
     res = ev.identify(nan, cam)
     assert res.detections == []
-    with pytest.raises((TypeError, ev.InvalidInputError), match="floating"):
+    with pytest.raises(ev.InvalidInputError, match="floating"):
         ev.identify(np.zeros((480, 640), np.int16), cam)
+    with pytest.raises(ev.InvalidInputError, match="2-D"):
+        ev.identify([1.0, 2.0], cam)
+    with pytest.raises(ev.InvalidInputError, match="Camera"):
+        ev.identify(nan, "paper")
+    with pytest.raises(ev.InvalidInputError, match="empty"):
+        ev.identify(np.zeros((0, 0), np.float32), cam, labels=np.zeros((0, 0), np.int32))
 
 
 def _exe() -> str:

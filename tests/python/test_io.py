@@ -186,9 +186,11 @@ def test_depth_npy(tmp_path):
 
 
 def test_depth_png_bad_arrays(tmp_path):
-    with pytest.raises(TypeError, match="floating-point"):
+    with pytest.raises(ev.InvalidInputError, match="floating-point"):
         io.write_depth_png(tmp_path / "a.png", np.zeros((3, 3), dtype=np.int32))
-    with pytest.raises(ValueError, match="2-D"):
+    with pytest.raises(ev.InvalidInputError, match="must be uint8"):
+        io.write_gray_png(tmp_path / "g.png", np.zeros((3, 3)))
+    with pytest.raises(ev.InvalidInputError, match="2-D"):
         io.write_depth_png(tmp_path / "a.png", np.zeros(3, dtype=np.float32))
     with pytest.raises(ev.InvalidInputError, match="invalid value"):
         io.write_depth_png(tmp_path / "a.png", np.full((3, 3), -1.0, np.float32))
