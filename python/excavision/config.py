@@ -13,7 +13,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from . import _core
-from .errors import FileFormatError
+from .errors import FileFormatError, InvalidInputError
 
 __all__ = ["Config", "SegmentConfig", "AxisConfig", "StereoConfig", "MatchConfig"]
 
@@ -102,10 +102,15 @@ class Config(_Section):
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise FileFormatError(f"{path}: invalid TOML: {exc}") from None
         try:
-            return cls.model_validate(data)
+            cfg = cls.model_validate(data)
         except ValidationError as exc:
             problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
             raise FileFormatError(f"{path}: invalid configuration: {problems}") from None
+        try:  # the cross-field and finiteness rules live in the C++ validate(): run them now
+            cfg.to_native()
+        except InvalidInputError as exc:
+            raise FileFormatError(f"{path}: invalid configuration: {exc}") from None
+        return cfg
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.model_dump())

@@ -109,6 +109,14 @@ def test_config_toml_round_trip_and_errors(tmp_path):
     (tmp_path / "broken.toml").write_text("[segment\n")
     with pytest.raises(ev.FileFormatError, match="invalid TOML"):
         ev.Config.from_toml(tmp_path / "broken.toml")
+    # cross-field and finiteness rules (checked by the C++ validate) fail when the file is read,
+    # naming the file, not later in identify
+    for name, text, field in [("even.toml", "[stereo]\nblock_size = 16\n", "block_size"),
+                              ("range.toml", "[stereo]\nmin_depth_mm = 900.0\nmax_depth_mm = 400.0\n", "depth"),
+                              ("nan.toml", "[match]\nmin_protrusion_mm = nan\n", "min_protrusion_mm")]:
+        (tmp_path / name).write_text(text)
+        with pytest.raises(ev.FileFormatError, match=f"{name}.*{field}"):
+            ev.Config.from_toml(tmp_path / name)
 
 
 def test_native_config_validation_names_field():
