@@ -353,6 +353,16 @@ def _read_stereo_json(sdir: Path, cams: dict) -> dict[int, list[Camera]] | None:
         if not isinstance(cl, list) or len(cl) != STEREO_CAMERAS:
             raise FileFormatError(f"{spath}: image {im_id}: 'cameras' must list {STEREO_CAMERAS} cameras")
         out[im_id] = [_camera_from_dict(spath, f"image {im_id} camera {c}", d) for c, d in enumerate(cl)]
+        # CONTRACT §4: camera 0 of the rig is the depth image's camera (identify --source stereo
+        # computes the range in camera 0 and identifies it with scene_camera.json's camera)
+        c0, ref = out[im_id][0], cams[im_id][0]
+        same = (c0.width == ref.width and c0.height == ref.height
+                and np.allclose(c0.K, ref.K, rtol=1e-6, atol=1e-6)
+                and np.allclose(c0.R_w2c, ref.R_w2c, atol=1e-6)
+                and np.allclose(c0.t_w2c, ref.t_w2c, rtol=1e-6, atol=1e-3))
+        if not same:
+            raise FileFormatError(f"{spath}: image {im_id}: camera 0 differs from scene_camera.json's camera "
+                                  "(camera 0 of the rig must be the depth image's camera)")
     return out
 
 

@@ -384,3 +384,15 @@ def test_metalfinder_inputs_bad_encoding_and_detector_types(tmp_path):
     (tmp_path / "d2.toml").write_text("segments = 2.5\n")
     with pytest.raises(ev.FileFormatError, match="segments must be a number"):
         _detector(str(tmp_path / "d2.toml"))
+
+
+def test_stereo_camera_0_must_be_the_depth_camera(small_dataset, tmp_path):
+    import json
+
+    root = _copy(small_dataset[0], tmp_path / "ds")
+    spath = root / "test/000001/scene_stereo.json"
+    data = json.loads(spath.read_text())
+    data["0"]["cameras"][0]["t_w2c"][0] += 5.0  # the rig's reference camera moved by 5 mm
+    spath.write_text(json.dumps(data))
+    with pytest.raises(ev.FileFormatError, match="scene_stereo.json: image 0: camera 0 differs"):
+        io.read_dataset(root)
