@@ -76,6 +76,16 @@ void BodyOfRevolution::validate() const {
   }
   if (!(length_mm() > 0.0)) fail(*this, "profile has zero length");
   if (!(max_radius_mm() > 0.0)) fail(*this, "profile has zero radius everywhere");
+  // The calibre is the body's diameter: the known-radius fits use calibre / 2, the renderer and
+  // the slide use the profile, so the two must describe the same body (driving bands and
+  // corrosion allow a little difference; a factor of 2 is a typo).
+  const double r = max_radius_mm(), half = 0.5 * calibre_mm;
+  if (std::abs(r - half) > 0.15 * half) {
+    std::ostringstream m;
+    m << "calibre_mm " << calibre_mm << " and the profile's largest radius " << r
+      << " mm disagree by more than 15 % (the calibre is the body's diameter)";
+    fail(*this, m.str());
+  }
 }
 
 double BodyOfRevolution::length_mm() const { return profile.empty() ? 0.0 : profile.back().z_mm; }

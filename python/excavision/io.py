@@ -327,6 +327,8 @@ def _read_gt(sdir: Path, cams: dict, ids: set[int]) -> dict[int, list[GtObject]]
             where = f"image {im_id} object {n}"
             if not isinstance(o, dict) or not all(k in o for k in ("obj_id", "cam_R_m2c", "cam_t_m2c")):
                 raise FileFormatError(f"{gpath}: {where}: needs obj_id, cam_R_m2c, cam_t_m2c")
+            if not isinstance(o["obj_id"], int) or isinstance(o["obj_id"], bool):
+                raise FileFormatError(f"{gpath}: {where}: obj_id must be an integer, got {o['obj_id']!r}")
             if o["obj_id"] not in ids:
                 raise FileFormatError(f"{gpath}: {where}: obj_id {o['obj_id']} is not in the catalog {sorted(ids)}")
             if not isinstance(inf, dict):

@@ -184,6 +184,7 @@ def test_catalog_reads_contract_example(tmp_path):
         (CONTRACT_EXAMPLE + CONTRACT_EXAMPLE.replace('"shell-75"', '"other"'), "duplicate id"),
         (CONTRACT_EXAMPLE.replace("calibre_mm", "calibre"), "unknown field"),
         (CONTRACT_EXAMPLE.replace("[[0.0, 33.0],", "[[0.0, 33.0, 1.0],"), "pairs"),
+        (CONTRACT_EXAMPLE.replace("calibre_mm = 75.0", "calibre_mm = 200.0"), "disagree by more than 15 %"),
         ("[[model]]\nid = \n", "invalid TOML"),
         ("", "at least one"),
     ],

@@ -396,3 +396,15 @@ def test_stereo_camera_0_must_be_the_depth_camera(small_dataset, tmp_path):
     spath.write_text(json.dumps(data))
     with pytest.raises(ev.FileFormatError, match="scene_stereo.json: image 0: camera 0 differs"):
         io.read_dataset(root)
+
+
+def test_gt_obj_id_must_be_an_integer(small_dataset, tmp_path):
+    import json
+
+    root = _copy(small_dataset[0], tmp_path / "ds")
+    gpath = root / "test/000001/scene_gt.json"
+    data = json.loads(gpath.read_text())
+    data["0"][0]["obj_id"] = [1]
+    gpath.write_text(json.dumps(data))
+    with pytest.raises(ev.FileFormatError, match="scene_gt.json.*obj_id must be an integer"):
+        io.read_dataset(root)
