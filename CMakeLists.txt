@@ -32,6 +32,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(PCL 1.13 REQUIRED COMPONENTS common io)
 find_package(nlohmann_json 3.10 REQUIRED)
+find_package(ZLIB REQUIRED)  # PNG data validated before OpenCV decodes it (libpng prints on errors)
 find_package(OpenMP)
 
 # ------------------------------------------------------------------ Build
@@ -51,7 +52,7 @@ target_compile_definitions(excavision PUBLIC EXCAVISION_VERSION="${PROJECT_VERSI
 # Public: Eigen and OpenCV types appear in the headers. Private: PCL (PCD reading) and JSON.
 target_link_libraries(excavision
   PUBLIC Eigen3::Eigen ${OpenCV_LIBS}
-  PRIVATE ${PCL_LIBRARIES} nlohmann_json::nlohmann_json)
+  PRIVATE ${PCL_LIBRARIES} nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_include_directories(excavision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_include_directories(excavision SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(excavision PRIVATE ${PCL_DEFINITIONS})

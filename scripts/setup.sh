@@ -10,7 +10,7 @@ MODE=${1:-test}
 JOBS=${EXCAVISION_JOBS:-$(nproc)}
 
 APT_PACKAGES=(build-essential cmake ninja-build pkg-config python3-venv python3-dev
-              libeigen3-dev libopencv-dev libpcl-dev libgtest-dev nlohmann-json3-dev)
+              libeigen3-dev libopencv-dev libpcl-dev libgtest-dev nlohmann-json3-dev zlib1g-dev)
 
 step() { printf '\n== %s\n' "$*"; }
 

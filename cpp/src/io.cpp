@@ -1,5 +1,6 @@
 #include "excavision/io.hpp"
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
@@ -10,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <zlib.h>
 
 #include "excavision/errors.hpp"
 
@@ -31,6 +33,68 @@ uint32_t be32(const uchar* p) {
 
 // Walks the PNG chunk structure before decoding: libpng reports truncation through warnings on
 // stderr and OpenCV may return a partly decoded image, so truncation is caught here instead.
+/// CRC-32 of the PNG specification (ISO 3309 polynomial), over a chunk's type and data.
+uint32_t png_crc(const uchar* p, size_t n) {
+  static const auto table = [] {
+    std::array<uint32_t, 256> t{};
+    for (uint32_t k = 0; k < 256; ++k) {
+      uint32_t c = k;
+      for (int j = 0; j < 8; ++j) c = (c & 1) ? 0xedb88320u ^ (c >> 1) : c >> 1;
+      t[k] = c;
+    }
+    return t;
+  }();
+  uint32_t c = 0xffffffffu;
+  for (size_t i = 0; i < n; ++i) c = table[(c ^ p[i]) & 0xff] ^ (c >> 8);
+  return c ^ 0xffffffffu;
+}
+
+/// The image data inflated once with zlib, and every row's filter byte checked: libpng prints
+/// its errors on stderr ("libpng error: IDAT: invalid stored block lengths") before OpenCV
+/// turns them into an empty Mat, and the library must not print.
+void check_png_data(const std::string& path, const std::vector<uchar>& b) {
+  uint32_t width = 0, height = 0;
+  int bit_depth = 0, color = 0, interlace = 0;
+  std::vector<uchar> z;
+  for (size_t pos = 8; pos + 12 <= b.size();) {
+    const uint32_t len = be32(&b[pos]);
+    const std::string type(reinterpret_cast<const char*>(&b[pos + 4]), 4);
+    if (type == "IHDR" && len >= 13) {
+      width = be32(&b[pos + 8]), height = be32(&b[pos + 12]);
+      bit_depth = b[pos + 16], color = b[pos + 17], interlace = b[pos + 20];
+    }
+    if (type == "IDAT") z.insert(z.end(), b.begin() + static_cast<long>(pos + 8), b.begin() + static_cast<long>(pos + 8 + len));
+    if (type == "IEND") break;
+    pos += 12 + len;
+  }
+  const int channels = color == 0 ? 1 : color == 2 ? 3 : color == 3 ? 1 : color == 4 ? 2 : color == 6 ? 4 : 0;
+  if (width == 0 || height == 0 || channels == 0 || bit_depth == 0 || width > (1u << 24) || height > (1u << 24))
+    throw FileFormatError(path, "corrupt PNG header (IHDR)");
+  const uint64_t row = 1 + (static_cast<uint64_t>(width) * channels * bit_depth + 7) / 8;
+  const uint64_t expected = row * height;
+  if (interlace != 0) return;  // Adam7 rows differ in length; left to the decoder
+  std::vector<uchar> out(expected + 1);
+  z_stream zs{};
+  if (inflateInit(&zs) != Z_OK) throw FileFormatError(path, "zlib initialisation failed");
+  zs.next_in = z.data();
+  zs.avail_in = static_cast<uInt>(z.size());
+  zs.next_out = out.data();
+  zs.avail_out = static_cast<uInt>(out.size());
+  const int rc = inflate(&zs, Z_FINISH);
+  const uint64_t got = zs.total_out;
+  const std::string msg = zs.msg ? zs.msg : "";
+  inflateEnd(&zs);
+  if (rc != Z_STREAM_END)
+    throw FileFormatError(path, "corrupt PNG image data (zlib: " + (msg.empty() ? std::to_string(rc) : msg) + ")");
+  if (got != expected)
+    throw FileFormatError(path, "PNG image data holds " + std::to_string(got) + " bytes, its header says " +
+                                    std::to_string(expected));
+  for (uint64_t r = 0; r < height; ++r)
+    if (out[r * row] > 4) throw FileFormatError(path, "corrupt PNG image data (row " + std::to_string(r) + " has filter type " + std::to_string(out[r * row]) + ")");
+}
+
+/// Structure and chunk CRCs checked before the decoder sees the bytes: libpng reports a bad
+/// CRC on stderr, and the library must not print.
 void check_png_structure(const std::string& path, const std::vector<uchar>& b) {
   static const uchar sig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
   if (b.size() < 8 || !std::equal(sig, sig + 8, b.begin())) throw FileFormatError(path, "not a PNG file");
@@ -42,11 +106,14 @@ void check_png_structure(const std::string& path, const std::vector<uchar>& b) {
     const std::string type(reinterpret_cast<const char*>(&b[pos + 4]), 4);
     if (len > b.size() || pos + 12 + len > b.size())
       throw FileFormatError(path, "truncated PNG (chunk '" + type + "' runs past the end of the file)");
+    if (png_crc(&b[pos + 4], 4 + len) != be32(&b[pos + 8 + len]))
+      throw FileFormatError(path, "corrupt PNG (CRC mismatch in chunk '" + type + "')");
     if (type == "IDAT") idat = true;
     if (type == "IEND") break;
     pos += 12 + len;
   }
   if (!idat) throw FileFormatError(path, "PNG has no image data");
+  check_png_data(path, b);
 }
 
 cv::Mat decode_png(const std::string& path) {

@@ -408,3 +408,46 @@ def test_gt_obj_id_must_be_an_integer(small_dataset, tmp_path):
     gpath.write_text(json.dumps(data))
     with pytest.raises(ev.FileFormatError, match="scene_gt.json.*obj_id must be an integer"):
         io.read_dataset(root)
+
+
+def test_corrupt_png_data_is_a_typed_error_and_nothing_is_printed(tmp_path):
+    """libpng prints its errors on stderr before OpenCV returns an empty image; the reader checks
+    chunk CRCs, inflates the data and checks the row filters first (child process: stderr)."""
+    import struct
+    import subprocess
+    import sys
+    import zlib
+
+    io.write_depth_png(tmp_path / "a.png", np.full((20, 30), 700.0, np.float32))
+    b = (tmp_path / "a.png").read_bytes()
+    i = b.find(b"IDAT")
+    n = struct.unpack(">I", b[i - 4:i])[0]
+
+    def with_idat(data: bytes) -> bytes:
+        chunk = b"IDAT" + data
+        return b[:i - 4] + struct.pack(">I", len(data)) + chunk + struct.pack(">I", zlib.crc32(chunk)) + b[i + 8 + n:]
+
+    raw = zlib.decompress(b[i + 4:i + 4 + n])
+    row = len(raw) // 20
+    bad_filter = bytearray(raw)
+    bad_filter[3 * row] = 9
+    cases = {
+        "crc.png": (b[:i + 4 + n // 2] + bytes([b[i + 4 + n // 2] ^ 0xFF]) + b[i + 5 + n // 2:], "CRC mismatch"),
+        "deflate.png": (with_idat(b[i + 4:i + 6] + bytes(n - 2)), "corrupt PNG image data (zlib"),
+        "short.png": (with_idat(zlib.compress(raw[:-row])), "header says"),
+        "filter.png": (with_idat(zlib.compress(bytes(bad_filter))), "row 3 has filter type 9"),
+    }
+    for name, (data, _) in cases.items():
+        (tmp_path / name).write_bytes(data)
+    code = ("import excavision as ev, sys\n"
+            "for p in sys.argv[1:]:\n"
+            "    try:\n        ev.io.read_depth(p)\n        print(p, 'no error')\n"
+            "    except ev.FileFormatError as e:\n        print(e)\n")
+    r = subprocess.run([sys.executable, "-c", code, *(str(tmp_path / k) for k in cases)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    for (name, (_, message)), line in zip(cases.items(), lines[-len(cases):]):
+        assert name in line and message in line, line
+    assert "libpng" not in r.stderr, r.stderr
+    np.testing.assert_array_equal(io.read_depth(tmp_path / "a.png"), np.full((20, 30), 700.0, np.float32))
