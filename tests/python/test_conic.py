@@ -244,7 +244,8 @@ def test_near_circular_many_points_where_opencv_ams_fails():
         pts = ellipse_points(27, 27, 17, 16.5, 0, t).astype(np.float32).astype(np.float64)
         ctr_ams, ax_ams = _cv_box(pts, cv2.fitEllipseAMS)
         ams_err = max(np.abs(ctr_ams - 27).max(), np.abs(ax_ams - [17, 16.5]).max())
-        assert ams_err > 1e-3, f"OpenCV {cv2.__version__} AMS no longer fails here (issue 28627 fixed?)"
+        if ams_err <= 1e-3:  # an OpenCV upgrade fixed issue 28627: nothing of ours to test on AMS
+            print(f"OpenCV {cv2.__version__}: fitEllipseAMS now correct on {n} near-circular points")
         ctr_dir, ax_dir = _cv_box(pts, cv2.fitEllipseDirect)
         assert np.allclose(ctr_dir, 27, atol=1e-4) and np.allclose(ax_dir, [17, 16.5], atol=1e-4)
         for m in ("ls", "hyper", "geometric"):

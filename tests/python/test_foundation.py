@@ -48,6 +48,15 @@ def test_camera_pickles():
     np.testing.assert_array_equal(back.t_w2c, cam.t_w2c)
 
 
+def test_axis_angles_closed_form():
+    # CONTRACT §2 / the paper: θ inclination above the horizontal, φ heading from +x towards +y
+    for theta, phi in [(0.0, 0.0), (math.radians(30), math.radians(90)), (math.radians(-20), math.radians(200))]:
+        expected = [math.cos(theta) * math.cos(phi), math.cos(theta) * math.sin(phi), math.sin(theta)]
+        np.testing.assert_allclose(ev.axis_from_angles(theta, phi), expected, atol=1e-12)
+    t, p = ev.axis_angles(np.array([0.0, 0.8660254037844387, 0.5]))
+    assert t == pytest.approx(math.radians(30)) and p == pytest.approx(math.radians(90))
+
+
 def test_axis_angles_round_trip():
     for theta, phi in [(0.0, 0.0), (math.radians(30), math.radians(120)), (math.radians(90), 0.0)]:
         a = ev.axis_from_angles(theta, phi)

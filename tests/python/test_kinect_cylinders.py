@@ -15,6 +15,11 @@ def _table_normal(points: np.ndarray) -> np.ndarray:
     return np.linalg.svd(c, full_matrices=False)[2][-1]
 
 
+# The cans of each cloud (mOSD object j = label // 10), identified by looking at the clouds; every
+# one must be found as an upright can-sized cylinder. The other objects are boxes or partial views.
+CANS = {"learn33": (5, 6), "learn40": (3,)}
+
+
 @pytest.mark.parametrize("name", ["learn33", "learn40"])
 def test_cans_stand_upright_on_the_table(shared_data, name):
     cloud = ev.io.read_cloud(shared_data / "pcl" / f"{name}.pcd")
@@ -31,9 +36,10 @@ def test_cans_stand_upright_on_the_table(shared_data, name):
         frac = len(cyl.inliers) / len(pts)
         tilt = np.degrees(np.arccos(min(1.0, abs(float(cyl.axis @ normal)))))
         report.append((int(obj), len(pts), round(cyl.radius, 1), round(cyl.rms, 2), round(frac, 2), round(tilt, 1)))
-        if 25 < cyl.radius < 60 and frac >= 0.65:  # a can-sized cylinder that the fit explains
+        if int(obj) in CANS[name]:
             cans += 1
+            assert 30 < cyl.radius < 45 and frac >= 0.65, report[-1]  # a can-sized cylinder the fit explains
             assert tilt < 3.0, report[-1]           # upright: axis along the table normal
             assert cyl.rms < 2.0, report[-1]        # Kinect noise at ~1 m
     print(name, "(object, points, radius mm, rms mm, inlier fraction, tilt to table normal deg):", report)
-    assert cans >= 1
+    assert cans == len(CANS[name]), report
