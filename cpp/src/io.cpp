@@ -245,13 +245,19 @@ std::map<int, SceneCamera> read_scene_camera(const std::string& path) {
     Eigen::Matrix3d Km = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(K.data());
     Eigen::Matrix3d Rm = Eigen::Matrix3d::Identity();
     Eigen::Vector3d tm = Eigen::Vector3d::Zero();
+    // BOP makes the extrinsics optional (then world = camera); one without the other is a
+    // broken file. depth_scale is required: a silent default of 1 would scale depth by 10 for
+    // datasets stored in 0.1 mm.
+    if (R.empty() != t.empty())
+      throw FileFormatError(path, where + ": 'cam_R_w2c' and 'cam_t_w2c' go together (give both or neither)");
     if (!R.empty()) Rm = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data());
     if (!t.empty()) tm = Eigen::Map<const Eigen::Vector3d>(t.data());
-    if (c.contains("depth_scale")) {
-      if (!c.at("depth_scale").is_number()) throw FileFormatError(path, where + ": 'depth_scale' must be a number");
-      sc.depth_scale = c.at("depth_scale").get<double>();
-      if (!(sc.depth_scale > 0.0)) throw FileFormatError(path, where + ": 'depth_scale' must be > 0");
-    }
+    if (!c.contains("depth_scale"))
+      throw FileFormatError(path, where + ": missing field 'depth_scale' (depth_mm = PNG value * depth_scale)");
+    if (!c.at("depth_scale").is_number()) throw FileFormatError(path, where + ": 'depth_scale' must be a number");
+    sc.depth_scale = c.at("depth_scale").get<double>();
+    if (!(sc.depth_scale > 0.0) || !std::isfinite(sc.depth_scale))
+      throw FileFormatError(path, where + ": 'depth_scale' must be finite and > 0");
     try {
       sc.camera = Camera(Km, integer("width"), integer("height"), Rm, tm);
     } catch (const InvalidInput& e) {

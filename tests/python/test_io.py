@@ -121,6 +121,11 @@ def _copy(src, dst):
     [
         ("test/000001/scene_camera.json", "{bad json", "scene_camera.json.*invalid JSON"),
         ("test/000001/scene_camera.json", '{"0": {"cam_K": [1, 2, 3]}}', "cam_K"),
+        ("test/000001/scene_camera.json",
+         '{"0": {"cam_K": [100, 0, 31.5, 0, 100, 23.5, 0, 0, 1], "width": 64, "height": 48}}', "depth_scale"),
+        ("test/000001/scene_camera.json",
+         '{"0": {"cam_K": [100, 0, 31.5, 0, 100, 23.5, 0, 0, 1], "width": 64, "height": 48, "depth_scale": 1,'
+         ' "cam_R_w2c": [1, 0, 0, 0, 1, 0, 0, 0, 1]}}', "go together"),
         ("test/000001/scene_gt.json", '{"0": [{"obj_id": 1}, {"obj_id": 2}]}', "cam_R_m2c"),
         ("test/000001/scene_gt.json", '{"9": []}', "not in scene_camera"),
         ("test/000001/scene_gt.json",
