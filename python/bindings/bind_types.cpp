@@ -25,6 +25,36 @@ std::string fmt_vec(const T& v) {
   return s.str();
 }
 
+/// A (rows, cols) float64 matrix from any array-like ((rows,) accepted for a column), or
+/// InvalidInput naming the argument.
+Eigen::MatrixXd matrix_arg(const py::object& o, int rows, int cols, const std::string& what) {
+  auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(o);
+  if (!a) throw InvalidInput(what + " must be an array of numbers");
+  const bool shape_ok = (a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == cols) ||
+                        (cols == 1 && a.ndim() == 1 && a.shape(0) == rows);
+  if (!shape_ok) {
+    std::ostringstream m;
+    m << what << " must have shape (" << rows << ", " << cols << ")" << (cols == 1 ? " or (" + std::to_string(rows) + ",)" : "")
+      << ", got (";
+    for (py::ssize_t i = 0; i < a.ndim(); ++i) m << (i ? ", " : "") << a.shape(i);
+    m << ")";
+    throw InvalidInput(m.str());
+  }
+  Eigen::MatrixXd out(rows, cols);
+  for (int i = 0; i < rows; ++i)
+    for (int j = 0; j < cols; ++j) out(i, j) = a.data()[i * cols + j];
+  if (!out.allFinite()) throw InvalidInput(what + " has NaN or inf entries");
+  return out;
+}
+
+int int_arg(const py::object& o, const std::string& what) {
+  if (py::isinstance<py::bool_>(o) || !PyIndex_Check(o.ptr()))
+    throw InvalidInput(what + " must be an integer, got " + std::string(py::str(py::type::of(o).attr("__name__"))));
+  const long long v = py::int_(o).cast<long long>();
+  if (v < 1 || v > (1 << 20)) throw InvalidInput(what + " must be in 1..1048576, got " + std::to_string(v));
+  return static_cast<int>(v);
+}
+
 }  // namespace
 
 void bind_types(py::module_& m) {
@@ -33,6 +63,20 @@ void bind_types(py::module_& m) {
                        std::optional<Eigen::Vector3d> t) {
              return Camera(K, width, height, R.value_or(Eigen::Matrix3d::Identity()),
                            t.value_or(Eigen::Vector3d::Zero()));
+           }),
+           py::arg("K"), py::arg("width"), py::arg("height"), py::arg("R_w2c") = py::none(),
+           py::arg("t_w2c") = py::none())
+      // Fallback overload, reached when the typed one cannot convert: the arguments are checked
+      // here, so that a 2x2 K or a float width is an InvalidInputError that says so (not
+      // pybind's "incompatible constructor arguments").
+      .def(py::init([](const py::object& K, const py::object& width, const py::object& height, const py::object& R,
+                       const py::object& t) {
+             const Eigen::Matrix3d Km = matrix_arg(K, 3, 3, "Camera: K");
+             const Eigen::Matrix3d Rm =
+                 R.is_none() ? Eigen::Matrix3d::Identity() : Eigen::Matrix3d(matrix_arg(R, 3, 3, "Camera: R_w2c"));
+             const Eigen::Vector3d tm =
+                 t.is_none() ? Eigen::Vector3d::Zero() : Eigen::Vector3d(matrix_arg(t, 3, 1, "Camera: t_w2c"));
+             return Camera(Km, int_arg(width, "Camera: width"), int_arg(height, "Camera: height"), Rm, tm);
            }),
            py::arg("K"), py::arg("width"), py::arg("height"), py::arg("R_w2c") = py::none(),
            py::arg("t_w2c") = py::none())

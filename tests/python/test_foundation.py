@@ -33,9 +33,9 @@ def test_camera_accepts_contract_signature_and_rejects_bad_input():
         ev.Camera(np.diag([0.0, 1.0, 1.0]), 10, 10)
     with pytest.raises(ev.InvalidInputError, match="not a rotation"):
         ev.Camera(K, 640, 480, R_w2c=np.diag([1.0, 1.0, 2.0]))
-    with pytest.raises(ev.InvalidInputError, match="size"):
+    with pytest.raises(ev.InvalidInputError, match="size must be positive"):
         ev.Camera(K, -1, 480)
-    with pytest.raises(TypeError):
+    with pytest.raises(ev.InvalidInputError, match="K must be an array of numbers"):
         ev.Camera("K", 640, 480)
 
 
@@ -221,3 +221,22 @@ def test_mesh_ply_is_read_back_by_pcl(tmp_path):
     r = np.hypot(cloud.points_mm[:, 0], cloud.points_mm[:, 1])
     assert r.max() == pytest.approx(m.max_radius_mm, abs=1e-4)
     assert cloud.points_mm[:, 2].max() == pytest.approx(m.length_mm)
+
+
+@pytest.mark.parametrize("args, message", [
+    ((np.eye(2), 640, 480), r"K must have shape \(3, 3\), got \(2, 2\)"),
+    (("abc", 640, 480), "K must be an array of numbers"),
+    ((np.eye(3), 640.0, 480), "width must be an integer, got float"),
+    ((np.eye(3), 640, 0), "size must be positive"),
+    ((np.eye(3), 640, 480, np.eye(3), [0, 0]), r"t_w2c must have shape \(3, 1\) or \(3,\)"),
+    ((np.eye(3), 640, 480, None, [0, 0, np.nan]), "NaN or inf"),
+])
+def test_camera_bad_arguments_are_typed_errors(args, message):
+    with pytest.raises(ev.InvalidInputError, match=message):
+        ev.Camera(*args)
+
+
+def test_camera_accepts_array_likes():
+    K = [[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]]
+    c = ev.Camera(K, np.int64(640), 480, t_w2c=np.array([[0.0], [0.0], [700.0]]))
+    assert c.width == 640 and np.allclose(c.t_w2c, [0, 0, 700]) and np.allclose(c.K, K)
