@@ -32,6 +32,12 @@ void Config::validate() const {
           "must be 'soil_height' or 'nearest_fraction', got '" + segment.seed_rule + "'");
   require(std::isfinite(segment.min_seed_height_mm) && segment.min_seed_height_mm > 0.0,
           "segment.min_seed_height_mm", "must be finite and > 0");
+  require(segment.soil_window_px >= 0, "segment.soil_window_px", "must be >= 0");
+  require(std::isfinite(segment.background_height_mm), "segment.background_height_mm", "must be finite");
+  require(std::isfinite(segment.min_object_height_mm), "segment.min_object_height_mm", "must be finite");
+  require(std::isfinite(segment.jump_mm) && segment.jump_mm >= 0.0, "segment.jump_mm", "must be finite and >= 0");
+  require(segment.fill_invalid_px >= 0, "segment.fill_invalid_px", "must be >= 0");
+  require(segment.border_band_px >= 0, "segment.border_band_px", "must be >= 0");
   require(axis.method == "robust" || axis.method == "paper", "axis.method",
           "must be 'robust' or 'paper', got '" + axis.method + "'");
   require(std::isfinite(axis.slice_step_mm) && axis.slice_step_mm > 0.0, "axis.slice_step_mm", "must be > 0");

@@ -48,7 +48,96 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   return count;
 }
 
+// Gaussian smoothing over the valid pixels only (normalised convolution); NaN stays NaN.
+cv::Mat smooth_valid(const cv::Mat& h, double sigma) {
+  cv::Mat valid = (h == h);  // 255 where finite
+  cv::Mat w, hz = h.clone();
+  hz.setTo(0.0f, ~valid);
+  valid.convertTo(w, CV_32F, 1.0 / 255.0);
+  const int k = 2 * static_cast<int>(std::ceil(3.0 * sigma)) + 1;
+  cv::GaussianBlur(hz, hz, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(w, w, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::Mat out;
+  cv::divide(hz, cv::max(w, 1e-6), out);
+  out.setTo(std::numeric_limits<float>::quiet_NaN(), ~valid);
+  return out;
+}
+
 }  // namespace
+
+cv::Mat depth_jumps(const cv::Mat& depth, double jump_mm) {
+  // First differences to the 8 neighbours: the step between two objects resting on one another
+  // is often one pixel pair with dropouts around it (a second difference would need both
+  // neighbours). A steep smooth face can split too; segment() merges a region back into the one
+  // that encloses it (merge_enclosed).
+  const cv::Mat valid = (depth == depth);
+  constexpr float kBig = 1e9f;
+  cv::Mat lo = depth.clone(), hi = depth.clone();
+  lo.setTo(kBig, ~valid);
+  hi.setTo(-kBig, ~valid);
+  cv::Mat zmin, zmax;
+  const cv::Mat k3 = cv::Mat::ones(3, 3, CV_8U);
+  cv::erode(lo, zmin, k3, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  cv::dilate(hi, zmax, k3, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  cv::Mat jump = ((zmax - depth) > jump_mm) | ((depth - zmin) > jump_mm);  // NaN compares false
+  return jump & valid;
+}
+
+void follow_local_soil(cv::Mat& h, int window_px) {
+  if (window_px <= 0 || h.empty()) return;
+  const int ds = std::clamp(window_px / 8, 1, 4);
+  const cv::Mat valid = (h == h);
+  cv::Mat hz = h.clone(), w;
+  hz.setTo(0.0f, ~valid);
+  valid.convertTo(w, CV_32F, 1.0 / 255.0);
+  const cv::Size small((h.cols + ds - 1) / ds, (h.rows + ds - 1) / ds);
+  cv::Mat hs, ws;
+  cv::resize(hz, hs, small, 0, 0, cv::INTER_AREA);
+  cv::resize(w, ws, small, 0, 0, cv::INTER_AREA);
+  constexpr float kBig = 1e9f;
+  for (int y = 0; y < hs.rows; ++y) {
+    float* a = hs.ptr<float>(y);
+    const float* b = ws.ptr<float>(y);
+    for (int x = 0; x < hs.cols; ++x) a[x] = b[x] > 0.2f ? a[x] / b[x] : kBig;
+  }
+  const int r = std::max(1, static_cast<int>(std::lround(0.5 * window_px / ds)));
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1));
+  // Padded by the disc's radius (replicated): a pit wall rising at the image border is a band
+  // narrower than the disc inside the image, but continues beyond the border; discs centred
+  // outside the image keep it.
+  cv::Mat padded, er, op;
+  cv::copyMakeBorder(hs, padded, r, r, r, r, cv::BORDER_REPLICATE);
+  cv::erode(padded, er, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  er.setTo(-kBig, er >= 0.5f * kBig);
+  cv::dilate(er, op, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  op = op(cv::Rect(r, r, hs.cols, hs.rows)).clone();
+  if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) return;  // no valid soil at all
+  cv::Mat soil;
+  cv::resize(op, soil, h.size(), 0, 0, cv::INTER_LINEAR);
+  constexpr float kBand = 5.0f;  // mm: pixels this near the soil estimate are soil
+  // A small window (0.15 of the disc; measured against 0.25 and 0.4 on the simulator, see
+  // bench/bench_segment_sim.py) follows the steep foot of a pit wall and the soil's own slow
+  // relief; inside an object there is no soil pixel near and the opening stays.
+  const int win = (static_cast<int>(0.15 * window_px) / 2) * 2 + 1;
+  cv::Mat num, den, mask;
+  for (int it = 0; it < 2; ++it) {
+    cv::Mat diff = cv::abs(h - soil);
+    mask = (diff < kBand) & valid;
+    cv::Mat mf;
+    mask.convertTo(mf, CV_32F, 1.0 / 255.0);
+    cv::Mat hm = hz.mul(mf);
+    cv::boxFilter(hm, num, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+    cv::boxFilter(mf, den, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+    for (int y = 0; y < h.rows; ++y) {
+      float* s = soil.ptr<float>(y);
+      const float* n = num.ptr<float>(y);
+      const float* d = den.ptr<float>(y);
+      for (int x = 0; x < h.cols; ++x)
+        if (d[x] > 5.0f) s[x] = n[x] / d[x];
+    }
+  }
+  h -= soil;  // NaN stays NaN
+}
 
 bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm, SeedResult& r) {
   const int rows = depth.rows, cols = depth.cols;
@@ -210,7 +299,21 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     const double median_mm = dmin + std::min(mid, bins - 1) * step;
     r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
     no_contrast = !fit_soil_plane(depth, median_mm, step, r);
-    if (!no_contrast) cv::compare(r.height_mm, cfg.min_seed_height_mm, r.binary, cv::CMP_GT);  // NaN -> 0
+    if (!no_contrast) {
+      follow_local_soil(r.height_mm, cfg.soil_window_px);
+      r.height_smooth_mm = smooth_valid(r.height_mm, 3.0);
+      r.height_fine_mm = smooth_valid(r.height_mm, 1.5);
+      cv::compare(r.height_smooth_mm, cfg.min_seed_height_mm, r.binary, cv::CMP_GT);  // NaN -> 0
+      if (cfg.jump_mm > 0) {
+        const cv::Mat jumps = depth_jumps(depth, cfg.jump_mm);
+        r.binary.setTo(0, jumps);
+        // The smoothing must not carry an object's height over its silhouette onto the soil:
+        // within 2 px of a depth step the relief is the height itself.
+        cv::Mat near;
+        cv::dilate(jumps, near, cv::Mat::ones(5, 5, CV_8U));
+        r.height_mm.copyTo(r.height_fine_mm, near);
+      }
+    }
     r.kept_fraction = static_cast<double>(cv::countNonZero(r.binary)) / static_cast<double>(n_valid);
   } else if (last == bins - 1) {
     r.binary.setTo(255, depth == depth);  // every valid pixel

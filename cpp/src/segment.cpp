@@ -2,9 +2,14 @@
 #include "excavision/segment.hpp"
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <map>
+#include <utility>
+#include <vector>
 
 #include "excavision/dynamic_watershed.hpp"
 #include "excavision/errors.hpp"
@@ -35,10 +40,10 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
   while (near_half > 0 && 2 * h[near_half - 1] >= h[mode]) --near_half;
   double bg_mm = std::max(seeds.histogram_origin_mm + near_half * seeds.bin_width_mm, seeds.threshold_mm);
   if (!seeds.height_mm.empty()) {
-    // seed_rule "soil_height" (depth = the relief, soil at zref): the background is the soil
-    // within half the seed height of the plane.
+    // seed_rule "soil_height" (depth = the relief zref - smoothed height): the background is the
+    // soil, lower than background_height_mm above the local soil.
     const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
-    bg_mm = zref - 0.5 * cfg.min_seed_height_mm;
+    bg_mm = zref - cfg.background_height_mm;
   }
   const int32_t background = k_objects + 1;
   for (int y = 0; y < depth.rows; ++y) {
@@ -56,14 +61,14 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
   return smooth_and_filter_regions(flooded, valid, cfg);
 }
 
-// seed_rule "soil_height": the depth with the soil plane removed (zref - height, zref = the plane's
+// seed_rule "soil_height": the depth with the local soil removed (zref - height, zref = the plane's
 // depth at the image centre), so that the water level is a height above the soil; positive for
 // validate_depth.
-cv::Mat soil_relief(const SeedResult& seeds) {
+cv::Mat soil_relief(const SeedResult& seeds, const cv::Mat& height) {
   const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
-  cv::Mat relief(seeds.height_mm.size(), CV_32F);
+  cv::Mat relief(height.size(), CV_32F);
   for (int y = 0; y < relief.rows; ++y) {
-    const float* h = seeds.height_mm.ptr<float>(y);
+    const float* h = height.ptr<float>(y);
     float* o = relief.ptr<float>(y);
     for (int x = 0; x < relief.cols; ++x)
       o[x] = std::isfinite(h[x]) ? static_cast<float>(std::max(zref - h[x], 1e-3)) : h[x];
@@ -71,29 +76,125 @@ cv::Mat soil_relief(const SeedResult& seeds) {
   return relief;
 }
 
-// seed_rule "soil_height": drop the labels that nowhere reach min_seed_height_mm above the soil
-// (soil pieces split off a region by the smoothing), renumbering the rest in order.
-cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height_mm) {
+// seed_rule "soil_height": drop the labels that nowhere reach min_height_mm above the soil (soil
+// pieces split off a region by the smoothing, clods) and those wholly within border_px of the
+// image border (a pit wall's foot), renumbering the rest in order.
+cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height_mm, int border_px) {
   double kmax = 0;
   cv::minMaxLoc(labels, nullptr, &kmax);
   const int k = static_cast<int>(kmax);
   if (k == 0) return labels;
-  std::vector<uint8_t> high(k + 1, 0);
+  std::vector<uint8_t> high(k + 1, 0), inner(k + 1, border_px <= 0 ? 1 : 0);
   for (int y = 0; y < labels.rows; ++y) {
     const int32_t* l = labels.ptr<int32_t>(y);
     const float* h = height.ptr<float>(y);
-    for (int x = 0; x < labels.cols; ++x)
-      if (l[x] > 0 && h[x] > min_height_mm) high[l[x]] = 1;
+    const bool row_inner = y >= border_px && y < labels.rows - border_px;
+    for (int x = 0; x < labels.cols; ++x) {
+      if (l[x] <= 0) continue;
+      if (h[x] > min_height_mm) high[l[x]] = 1;
+      if (row_inner && x >= border_px && x < labels.cols - border_px) inner[l[x]] = 1;
+    }
   }
   std::vector<int32_t> to(k + 1, 0);
   int32_t next = 0;
-  for (int i = 1; i <= k; ++i) to[i] = high[i] ? ++next : 0;
+  for (int i = 1; i <= k; ++i) to[i] = high[i] && inner[i] ? ++next : 0;
   if (next == k) return labels;
   for (int y = 0; y < labels.rows; ++y) {
     int32_t* l = labels.ptr<int32_t>(y);
     for (int x = 0; x < labels.cols; ++x) l[x] = to[l[x]];
   }
   return labels;
+}
+
+// seed_rule "soil_height": a label that shares at least a quarter of its boundary with another
+// label is merged into it (the inside of a cup behind its rim, the far side of a steep face:
+// split from their object by the depth-step rule of the seeds). Two objects resting on one
+// another share a small part of their boundaries and stay apart (measured: <= 5 % for the
+// simulated stacks, 28-41 % for the mOSD bowl and cup split at their rims). 4-neighbour pairs;
+// the boundary with background or invalid pixels counts too. Labels renumbered 1..K in order.
+void merge_enclosed(cv::Mat& labels) {
+  double kmax = 0;
+  cv::minMaxLoc(labels, nullptr, &kmax);
+  const int k = static_cast<int>(kmax);
+  if (k < 2) return;
+  std::map<std::pair<int32_t, int32_t>, int64_t> shared;
+  std::vector<int64_t> boundary(k + 1, 0);
+  auto pair_up = [&](int32_t a, int32_t b) {
+    if (a == b) return;
+    if (a > 0) ++boundary[a];
+    if (b > 0) ++boundary[b];
+    if (a > 0 && b > 0) ++shared[{std::min(a, b), std::max(a, b)}];
+  };
+  for (int y = 0; y < labels.rows; ++y) {
+    const int32_t* l = labels.ptr<int32_t>(y);
+    const int32_t* d = y + 1 < labels.rows ? labels.ptr<int32_t>(y + 1) : nullptr;
+    for (int x = 0; x < labels.cols; ++x) {
+      if (x + 1 < labels.cols) pair_up(l[x], l[x + 1]);
+      if (d) pair_up(l[x], d[x]);
+    }
+  }
+  std::vector<int32_t> parent(k + 1);
+  for (int i = 0; i <= k; ++i) parent[i] = i;
+  auto root = [&](int32_t i) {
+    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    return i;
+  };
+  bool any = false;
+  for (const auto& [ab, n] : shared) {
+    const auto [a, b] = ab;
+    if (4 * n >= boundary[a] || 4 * n >= boundary[b]) {
+      const int32_t ra = root(a), rb = root(b);
+      if (ra != rb) parent[std::max(ra, rb)] = std::min(ra, rb);
+      any = true;
+    }
+  }
+  if (!any) return;
+  std::vector<int32_t> to(k + 1, 0);
+  int32_t next = 0;
+  for (int i = 1; i <= k; ++i)
+    if (root(i) == i) to[i] = ++next;
+  for (int i = 1; i <= k; ++i) to[i] = to[root(i)];
+  for (int y = 0; y < labels.rows; ++y) {
+    int32_t* l = labels.ptr<int32_t>(y);
+    for (int x = 0; x < labels.cols; ++x) l[x] = to[l[x]];
+  }
+}
+
+// seed_rule "soil_height": an invalid pixel within max_px of a labelled pixel takes the label of
+// its nearest valid pixel (the silhouette dropouts of a range sensor lie half on the object, half
+// on the soil; the nearest valid pixel tells which half).
+void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
+  if (max_px <= 0 || cv::countNonZero(labels) == 0) return;
+  cv::Mat invalid = valid == 0;
+  if (cv::countNonZero(invalid) == 0) return;
+  // Only the neighbourhood of the labels matters: the bounding box of the labels, padded.
+  cv::Rect box = cv::boundingRect(labels > 0);
+  const int pad = max_px + 1;
+  box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
+        cv::Rect(0, 0, labels.cols, labels.rows);
+  cv::Mat dist, nearest;
+  cv::distanceTransform(invalid(box), dist, nearest, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+  // nearest: index of the nearest zero (valid) pixel, numbered in raster order of the zero pixels.
+  std::vector<int32_t> label_of(1, 0);
+  label_of.reserve(static_cast<size_t>(box.area()) + 1);
+  for (int y = 0; y < box.height; ++y) {
+    const uint8_t* in = invalid.ptr<uint8_t>(box.y + y) + box.x;
+    const int32_t* l = labels.ptr<int32_t>(box.y + y) + box.x;
+    const int32_t* nr = nearest.ptr<int32_t>(y);
+    for (int x = 0; x < box.width; ++x)
+      if (!in[x]) {
+        if (static_cast<size_t>(nr[x]) >= label_of.size()) label_of.resize(nr[x] + 1, 0);
+        label_of[nr[x]] = l[x];
+      }
+  }
+  for (int y = 0; y < box.height; ++y) {
+    const uint8_t* in = invalid.ptr<uint8_t>(box.y + y) + box.x;
+    int32_t* l = labels.ptr<int32_t>(box.y + y) + box.x;
+    const float* d = dist.ptr<float>(y);
+    const int32_t* nr = nearest.ptr<int32_t>(y);
+    for (int x = 0; x < box.width; ++x)
+      if (in[x] && d[x] <= max_px && static_cast<size_t>(nr[x]) < label_of.size()) l[x] = label_of[nr[x]];
+  }
 }
 
 }  // namespace
@@ -110,7 +211,10 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   const SeedResult seeds = find_seeds(depth, cfg);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
-  const cv::Mat relief = soil ? soil_relief(seeds) : depth;
+  // The markers flood the smoothed height (its background marker is a height threshold); the
+  // dynamic watershed the height itself (its stop rule counts pixels per level).
+  const cv::Mat relief =
+      !soil ? depth : soil_relief(seeds, cfg.method == "markers" ? seeds.height_fine_mm : seeds.height_mm);
   if (cfg.method == "markers") {
     cv::Mat valid(depth.size(), CV_8U);
     for (int y = 0; y < depth.rows; ++y) {
@@ -119,10 +223,23 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
       for (int x = 0; x < depth.cols; ++x) v[x] = std::isfinite(z[x]) ? 1 : 0;
     }
     cv::Mat out = segment_markers(relief, seeds, valid, cfg);
-    return soil ? drop_low_labels(out, seeds.height_mm, cfg.min_seed_height_mm) : out;
+    if (!soil) return out;
+    out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.border_band_px);
+    fill_invalid(out, valid, cfg.fill_invalid_px);
+    if (cfg.jump_mm > 0) merge_enclosed(out);
+    return out;
   }
-  cv::Mat out = dynamic_watershed(relief, seeds.seeds, cfg).labels;
-  return soil ? drop_low_labels(out, seeds.height_mm, cfg.min_seed_height_mm) : out;
+  if (!soil) return dynamic_watershed(relief, seeds.seeds, cfg).labels;
+  // seed_rule "soil_height": the regions grow on the pixels above the background height only
+  // (the soil is no part of any region; the paper's rule stops a region there anyway).
+  cv::Mat grown_on = relief.clone();
+  grown_on.setTo(std::numeric_limits<float>::quiet_NaN(), seeds.height_fine_mm < cfg.background_height_mm);
+  for (const cv::Point& p : seeds.seeds) grown_on.at<float>(p) = relief.at<float>(p);
+  cv::Mat out = dynamic_watershed(grown_on, seeds.seeds, cfg).labels;
+  out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.border_band_px);
+  fill_invalid(out, depth == depth, cfg.fill_invalid_px);
+  if (cfg.jump_mm > 0) merge_enclosed(out);
+  return out;
 }
 
 }  // namespace excavision

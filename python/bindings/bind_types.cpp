@@ -174,7 +174,13 @@ void bind_types(py::module_& m) {
       .def_readwrite("smoothing_radius_px", &SegmentConfig::smoothing_radius_px)
       .def_readwrite("min_region_area_px", &SegmentConfig::min_region_area_px)
       .def_readwrite("seed_rule", &SegmentConfig::seed_rule)
-      .def_readwrite("min_seed_height_mm", &SegmentConfig::min_seed_height_mm);
+      .def_readwrite("min_seed_height_mm", &SegmentConfig::min_seed_height_mm)
+      .def_readwrite("soil_window_px", &SegmentConfig::soil_window_px)
+      .def_readwrite("background_height_mm", &SegmentConfig::background_height_mm)
+      .def_readwrite("min_object_height_mm", &SegmentConfig::min_object_height_mm)
+      .def_readwrite("jump_mm", &SegmentConfig::jump_mm)
+      .def_readwrite("fill_invalid_px", &SegmentConfig::fill_invalid_px)
+      .def_readwrite("border_band_px", &SegmentConfig::border_band_px);
   py::class_<AxisConfig>(m, "AxisConfig")
       .def(py::init<>())
       .def_readwrite("method", &AxisConfig::method)

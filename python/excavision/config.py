@@ -39,7 +39,17 @@ class SegmentConfig(_Section):
     # "nearest_fraction": paper 4.3 (1); "soil_height" (default): seeds stand min_seed_height_mm
     # above a soil plane fitted in the depth image (see config.hpp).
     seed_rule: Literal["soil_height", "nearest_fraction"] = "soil_height"
-    min_seed_height_mm: float = Field(10.0, gt=0.0)
+    min_seed_height_mm: float = Field(6.0, gt=0.0)
+    # "soil_height" only (see config.hpp): local soil window (0 = plane only), background marker
+    # height, height a kept label must reach, depth step that splits seeds (0 = off), distance
+    # within which NaN pixels take the nearest label (0 = never).
+    soil_window_px: int = Field(100, ge=0)
+    background_height_mm: float = Field(3.5, allow_inf_nan=False)
+    min_object_height_mm: float = Field(16.0, allow_inf_nan=False)
+    jump_mm: float = Field(8.0, ge=0.0)
+    fill_invalid_px: int = Field(3, ge=0)
+    # labels wholly within this many px of the image border are dropped (a pit wall's foot; 0 = keep)
+    border_band_px: int = Field(16, ge=0)
 
 
 class AxisConfig(_Section):

@@ -271,7 +271,11 @@ def test_kinect_every_object_found_by_a_method(kinect):
         cfg.segment.method = method
         labels = ev.segment(depth, cfg)
         assert labels.dtype == np.int32
-        assert (labels[~np.isfinite(depth)] == 0).all()
+        # NaN pixels are labelled only within fill_invalid_px of a valid pixel of the same label
+        invalid = ~np.isfinite(depth)
+        near = ndi.distance_transform_edt(invalid) <= cfg.segment.fill_invalid_px
+        assert (labels[invalid & ~near] == 0).all()
+        assert (ev.segment(depth, cfg.segment.model_copy(update={"fill_invalid_px": 0}))[invalid] == 0).all()
         for j in np.unique(objects[objects > 0]):
             m = objects == j
             if m.sum() > 500:

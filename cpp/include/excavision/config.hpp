@@ -30,7 +30,29 @@ struct SegmentConfig {
   /// than `min_seed_height_mm` in front of it, the growing runs on the depth with that plane
   /// removed, and a final label is kept only if it reaches `min_seed_height_mm` above the soil.
   std::string seed_rule = "soil_height";
-  double min_seed_height_mm = 10.0;  ///< "soil_height": seeds stand this far above the soil plane
+  /// "soil_height": seed pixels stand this far above the soil (height smoothed, Gaussian sigma 3 px).
+  double min_seed_height_mm = 6.0;
+  // The fields below act with seed_rule "soil_height" only (the paper's rule is left as it is).
+  /// Local soil: the plane's residual relief (mounds, a pit wall) is followed by an opening with a
+  /// disc of this diameter (wider than any object, narrower than a mound or a wall), refined by
+  /// the mean of the soil pixels around; 0 = the plane alone.
+  int soil_window_px = 100;
+  /// Background (soil) marker: pixels whose height (smoothed, sigma 1.5 px) is below this.
+  double background_height_mm = 3.5;
+  /// A label is kept only if it reaches this height somewhere (smoothed, sigma 3 px): soil clods
+  /// (measured on the simulator: at most 14.4 mm) are dropped, the shells (at least 20.1 mm,
+  /// the 70 %-exposed and 20 %-exposed upright ones) kept (bench/bench_segment_sim.py).
+  double min_object_height_mm = 16.0;
+  /// Seed pixels next to a depth step larger than this are not seeds, so that objects resting on
+  /// one another (stacks) get a seed each; 0 = off.
+  double jump_mm = 8.0;
+  /// Invalid (NaN) pixels within this distance of a labelled pixel take the label of their nearest
+  /// valid pixel (silhouette dropouts belong to the object's visible mask); 0 = never label NaN.
+  int fill_invalid_px = 3;
+  /// A label that lies wholly within this many pixels of the image border is dropped: what rises
+  /// there alone is a container or pit wall that the local soil could not follow (its foot), not
+  /// an object (an object in view reaches further in); 0 = keep.
+  int border_band_px = 16;
 };
 
 struct AxisConfig {

@@ -27,6 +27,9 @@ struct SeedResult {
   /// (plane depth - depth, mm, NaN invalid), the plane 1/z = a (u - W/2) + b (v - H/2) + c and
   /// the robust (MAD) spread of the soil inliers about it.
   cv::Mat height_mm;
+  /// seed_rule "soil_height": height_mm smoothed over the valid pixels (normalised Gaussian,
+  /// sigma 3 px: seeds and the kept-label rule; sigma 1.5 px: the relief and the background marker).
+  cv::Mat height_smooth_mm, height_fine_mm;
   double soil_plane[3] = {0, 0, 0};
   double soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
 };
@@ -39,7 +42,19 @@ struct SeedResult {
 /// degenerate layout leave the plane undetermined. `median_mm` starts the trimming.
 bool fit_soil_plane(const cv::Mat& depth_mm, double median_mm, double level_step_mm, SeedResult& r);
 
-/// With cfg.seed_rule "soil_height" the binary image is instead height_mm > min_seed_height_mm
+/// The local soil of seed_rule "soil_height": `height_mm` (height above the plane, NaN invalid)
+/// minus the plane's residual relief, found by a grey opening with a disc of `window_px` diameter
+/// (on a 4x block-mean image; it removes the objects, narrower than the disc, and keeps mounds and
+/// pit walls, wider than it) and refined twice by the mean height of the pixels within 5 mm of it
+/// in a window of 0.15 window_px. In place.
+void follow_local_soil(cv::Mat& height_mm, int window_px);
+
+/// CV_8U 255 where a valid pixel differs by more than `jump_mm` from a valid 8-neighbour.
+cv::Mat depth_jumps(const cv::Mat& depth_mm, double jump_mm);
+
+/// With cfg.seed_rule "soil_height" the binary image is instead height_smooth_mm > min_seed_height_mm
+/// without the pixels at a depth step > cfg.jump_mm, the height being above the local soil (see
+/// follow_local_soil, cfg.soil_window_px)
 /// (threshold_mm = NaN, kept_fraction = the share of valid pixels it keeps); the histogram is
 /// still computed. Without a determined soil plane there are no seeds.
 /// Paper 4.3 (1) on `depth_mm` (CV_32FC1, NaN = invalid). Uses cfg.nearest_fraction,

@@ -9,18 +9,23 @@ namespace excavision {
 
 /// One label per object: CV_32S, 0 = background / invalid, 1..K objects.
 ///
-/// Seeds by cfg.seed_rule (see SegmentConfig): "nearest_fraction" is the paper's histogram rule;
-/// "soil_height" (default) thresholds the height above a fitted soil plane, and then both methods
-/// below run on the depth with that plane removed (zref - height), the markers' background is
-/// the soil within min_seed_height_mm / 2 of the plane, and labels that nowhere reach
-/// min_seed_height_mm above it are dropped.
+/// Seeds by cfg.seed_rule (see SegmentConfig): "nearest_fraction" is the paper's histogram rule,
+/// and the pipeline below is the paper's. "soil_height" (default) measures the height above the
+/// local soil (a fitted plane, then its residual relief: follow_local_soil), seeds where the
+/// smoothed height exceeds min_seed_height_mm away from depth steps (jump_mm: objects resting on
+/// one another get a seed each), and both methods run on the relief zref - height; the markers'
+/// background is the soil below background_height_mm (smoothed height, the height itself within
+/// 2 px of a depth step), the dynamic watershed grows only above it; then labels that nowhere
+/// reach min_object_height_mm or lie wholly within border_band_px of the border are dropped,
+/// invalid pixels within fill_invalid_px take their nearest valid pixel's label, and a label
+/// sharing a quarter of its boundary with another is merged into it.
 ///
 /// cfg.method "paper": ROI, seeds (4.3 (1)), dynamic-threshold watershed (4.3 (2)), smoothing,
 /// labelling, area filter. "markers": the same seeds, but every seed's component is a marker of a
 /// Vincent-Soille flood of the depth itself (altitude = distance, as in "paper"), with one more
 /// marker for the background: the valid pixels at or beyond the near half-maximum of the
 /// histogram's mode (the soil) and beyond the seed threshold; the background label is dropped and the same smoothing, labelling
-/// and area filter follow. NaN pixels are never labelled.
+/// and area filter follow. NaN pixels are never labelled, except by fill_invalid_px ("soil_height").
 /// Throws InvalidInput on invalid depth (see validate_depth), config or ROI. All-NaN or constant
 /// depth gives a defined result (no object when there is nothing nearer than the rest).
 cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfig(), const Roi& roi = Roi());
