@@ -58,7 +58,8 @@ def cpu_ms(fn, repeat: int) -> float:
 
 
 def bench_speed(name: str, depth: np.ndarray, cfg: ev.Config, repeat: int) -> None:
-    pts = ev.segmentation.seeds(depth, cfg).points
+    paper_seeds = cfg.segment.model_copy(update={"seed_rule": "nearest_fraction"})
+    pts = ev.segmentation.seeds(depth, paper_seeds).points  # the paper pipeline's seeds
     valid = np.isfinite(depth)
     markers = np.zeros(depth.shape, np.int32)
     markers[pts[:, 1], pts[:, 0]] = np.arange(1, len(pts) + 1)
@@ -67,21 +68,30 @@ def bench_speed(name: str, depth: np.ndarray, cfg: ev.Config, repeat: int) -> No
     gray = np.clip((filled - lo) / max(hi - lo, 1e-6) * 255.0, 0, 255).astype(np.uint8)
     bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
 
-    # The speed criterion is for seeds + the paper's dynamic watershed; the default
-    # (soil-height seeds + markers watershed) is timed as well.
+    # The speed criterion is for seeds + the paper's dynamic watershed: the paper's
+    # pipeline (histogram seeds, nearest_fraction). The default (soil-height seeds + markers) and
+    # soil-height seeds + the dynamic watershed are timed as well.
     paper = cfg.model_copy(deep=True)
-    paper.segment.method = "paper"
+    paper.segment.method, paper.segment.seed_rule = "paper", "nearest_fraction"
+    soil_paper = cfg.model_copy(deep=True)
+    soil_paper.segment.method, soil_paper.segment.seed_rule = "paper", "soil_height"
+    default = cfg.model_copy(deep=True)
+    default.segment.method, default.segment.seed_rule = "markers", "soil_height"
     t_ours = cpu_ms(lambda: ev.segment(depth, paper), repeat)
-    t_default = cpu_ms(lambda: ev.segment(depth, cfg), repeat)
-    t_dws = cpu_ms(lambda: ev.segmentation.dynamic_watershed(depth, pts, cfg), repeat)
+    t_default = cpu_ms(lambda: ev.segment(depth, default), repeat)
+    t_soil_paper = cpu_ms(lambda: ev.segment(depth, soil_paper), repeat)
+    t_dws = cpu_ms(lambda: ev.segmentation.dynamic_watershed(depth, pts, paper_seeds), repeat)
     t_sk = cpu_ms(lambda: sk_watershed(filled, markers, mask=valid), max(3, repeat // 5))
     t_cv = cpu_ms(lambda: cv2.watershed(bgr, markers.copy()), repeat)
     t_vs = cpu_ms(lambda: ev.watershed(filled, markers, mask=valid), max(3, repeat // 5))
     print(f"{name}: {len(pts)} seeds, {valid.sum()} valid px")
-    print(f"  ev.segment (seeds + dynamic watershed) {t_ours:7.2f} ms   (seed_rule {cfg.segment.seed_rule})")
-    print(f"  ev.segment, default method {cfg.segment.method:8s}  {t_default:7.2f} ms")
-    print(f"  skimage.segmentation.watershed         {t_sk:7.2f} ms   ratio skimage/ours = {t_sk / t_ours:5.1f}")
-    print(f"  cv2.watershed                          {t_cv:7.2f} ms   ratio cv2/ours     = {t_cv / t_ours:5.1f}")
+    print(f"  ev.segment, paper (histogram seeds + dynamic watershed) {t_ours:7.2f} ms")
+    print(f"  skimage.segmentation.watershed         {t_sk:7.2f} ms   ratio skimage/paper = {t_sk / t_ours:5.1f}")
+    print(f"  cv2.watershed                          {t_cv:7.2f} ms   ratio cv2/paper     = {t_cv / t_ours:5.1f}")
+    print(f"  ev.segment, default (soil_height + markers)        {t_default:7.2f} ms   "
+          f"skimage/it = {t_sk / t_default:4.1f}  cv2/it = {t_cv / t_default:4.1f}")
+    print(f"  ev.segment, soil_height + paper                    {t_soil_paper:7.2f} ms   "
+          f"skimage/it = {t_sk / t_soil_paper:4.1f}  cv2/it = {t_cv / t_soil_paper:4.1f}")
     print(f"  dynamic watershed alone (given seeds)  {t_dws:7.2f} ms   ratio skimage/it   = {t_sk / t_dws:5.1f}")
     print(f"  ev.watershed (Vincent-Soille, same)    {t_vs:7.2f} ms   ratio skimage/ev.watershed = {t_sk / t_vs:5.1f}")
 

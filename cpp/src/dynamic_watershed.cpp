@@ -410,6 +410,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     if (minimum[k] >= 0)
       push(grid_level(z[minimum[k]], inv_step), {minimum[k], -k - 1, minimum[k] % cols, minimum[k] / cols});
 
+  int32_t offset[8];
+  for (int j = 0; j < 8; ++j) offset[j] = kDy[j] * cols + kDx[j];
   std::vector<uint8_t> active(K, 0);
   std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
   std::vector<int32_t> area(K, 0);
@@ -483,11 +485,18 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[1] = std::min(box[1], y);
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
-      for (int j = 0; j < nn; ++j) {
-        const int yy = y + kDy[j], xx = x + kDx[j];
-        if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
-        const int32_t q = yy * cols + xx;
-        if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, xx, yy);  // regions do not merge
+      if (x > 0 && y > 0 && x + 1 < cols && y + 1 < rows) {  // interior: no bounds checks
+        for (int j = 0; j < nn; ++j) {
+          const int32_t q = e.pixel + offset[j];
+          if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, x + kDx[j], y + kDy[j]);  // no merging
+        }
+      } else {
+        for (int j = 0; j < nn; ++j) {
+          const int yy = y + kDy[j], xx = x + kDx[j];
+          if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+          const int32_t q = yy * cols + xx;
+          if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, xx, yy);  // regions do not merge
+        }
       }
     }
     std::vector<Entry>().swap(bucket[b]);

@@ -144,11 +144,12 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
   const double cu = 0.5 * cols, cv_ = 0.5 * rows;
   r.height_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
   r.soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
-  // Subsample: (u, v, z) of every 2nd row and column.
+  // Subsample: (u, v, z) of every 4th row and column (19 200 points at 640 x 480: three
+  // parameters, and the trimming's median, need no more; every 2nd cost 4x the time).
   std::vector<float> su, sv, sz;
-  for (int y = 0; y < rows; y += 2) {
+  for (int y = 0; y < rows; y += 4) {
     const float* z = depth.ptr<float>(y);
-    for (int x = 0; x < cols; x += 2)
+    for (int x = 0; x < cols; x += 4)
       if (std::isfinite(z[x])) {
         su.push_back(static_cast<float>(x - cu));
         sv.push_back(static_cast<float>(y - cv_));

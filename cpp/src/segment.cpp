@@ -56,7 +56,9 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
       else if (z[x] >= bg_mm) m[x] = background;
     }
   }
-  cv::Mat flooded = watershed(depth, markers, valid, cfg.connectivity == 8 ? 2 : 1, false);
+  // One hierarchical queue on the relief quantised to a tenth of the level step (Vincent & Soille
+  // 1991); the flood visits only the pixels that no marker holds.
+  cv::Mat flooded = flood_levels(depth, markers, 0.1 * cfg.level_step_mm, cfg.connectivity);
   flooded.setTo(0, flooded == background);
   return smooth_and_filter_regions(flooded, valid, cfg);
 }

@@ -13,6 +13,7 @@
 // broken the same way, so the agreement holds on plateaus too, not just up to tie-breaking.
 #include "excavision/watershed.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <string>
@@ -178,6 +179,82 @@ cv::Mat regional_minima_markers(const cv::Mat& image, const cv::Mat& mask_in, in
     }
   }
   return labels;
+}
+
+cv::Mat flood_levels(const cv::Mat& relief_in, const cv::Mat& markers_in, double step, int connectivity) {
+  if (relief_in.empty() || relief_in.type() != CV_32FC1)
+    throw InvalidInput("flood_levels: relief must be a non-empty CV_32FC1 image");
+  if (markers_in.size() != relief_in.size() || markers_in.type() != CV_32SC1)
+    throw InvalidInput("flood_levels: markers must be CV_32SC1 of the relief's size");
+  if (!(std::isfinite(step) && step > 0)) throw InvalidInput("flood_levels: step must be finite and > 0");
+  if (connectivity != 4 && connectivity != 8) throw InvalidInput("flood_levels: connectivity must be 4 or 8");
+  const cv::Mat relief = relief_in.isContinuous() ? relief_in : relief_in.clone();
+  cv::Mat out = markers_in.clone();
+  const int rows = relief.rows, cols = relief.cols;
+  const int n = rows * cols;
+  const float* z = relief.ptr<float>(0);
+  int32_t* lab = out.ptr<int32_t>(0);
+  float lo = INFINITY, hi = -INFINITY;
+  for (int i = 0; i < n; ++i) {
+    const float v = z[i];
+    if (v == v) {  // NaN: never labelled, also not as a marker
+      lo = v < lo ? v : lo;
+      hi = v > hi ? v : hi;
+    } else {
+      lab[i] = 0;
+    }
+  }
+  if (!(lo <= hi)) return out;
+  const double inv = 1.0 / step;
+  if ((static_cast<double>(hi) - lo) * inv >= double(1 << 24))
+    throw InvalidInput("flood_levels: relief range / step needs more than 2^24 levels");
+  const int n_levels = static_cast<int>((static_cast<double>(hi) - lo) * inv) + 1;
+  auto level = [&](int i) { return std::min(n_levels - 1, static_cast<int>((static_cast<double>(z[i]) - lo) * inv)); };
+  const int dx[8] = {0, -1, 1, 0, -1, 1, -1, 1}, dy[8] = {-1, 0, 0, 1, -1, -1, 1, 1};
+  const int nn = connectivity;
+  std::vector<std::vector<int32_t>> bucket(n_levels);
+  auto free_px = [&](int y, int x) {
+    if (y < 0 || y >= rows || x < 0 || x >= cols) return false;
+    const int q = y * cols + x;
+    return lab[q] == 0 && z[q] == z[q];
+  };
+  // Marker pixels on the front (touching a free pixel), in raster order: found from the free
+  // pixels, which are few when a background marker holds the soil.
+  std::vector<int32_t> front;
+  for (int y = 0; y < rows; ++y) {
+    const int32_t* lr = lab + static_cast<size_t>(y) * cols;
+    const float* zr = z + static_cast<size_t>(y) * cols;
+    for (int x = 0; x < cols; ++x) {
+      if (lr[x] != 0 || zr[x] != zr[x]) continue;
+      for (int j = 0; j < nn; ++j) {
+        const int yy = y + dy[j], xx = x + dx[j];
+        if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
+        const int q = yy * cols + xx;
+        if (lab[q] != 0) front.push_back(q);
+      }
+    }
+  }
+  std::sort(front.begin(), front.end());
+  front.erase(std::unique(front.begin(), front.end()), front.end());
+  for (int p : front) bucket[level(p)].push_back(p);
+  for (int b = 0; b < n_levels; ++b) {
+    std::vector<int32_t>& q = bucket[b];
+    for (size_t i = 0; i < q.size(); ++i) {  // grows while it is read: same-level pixels join the FIFO
+      const int p = q[i];
+      const int y = p / cols, x = p - y * cols;
+      const int32_t l = lab[p];
+      for (int j = 0; j < nn; ++j) {
+        const int yy = y + dy[j], xx = x + dx[j];
+        if (!free_px(yy, xx)) continue;
+        const int r = yy * cols + xx;
+        lab[r] = l;  // labelled on entry: nothing can reach it at a lower level later
+        const int lr = level(r);
+        bucket[lr > b ? lr : b].push_back(r);
+      }
+    }
+    std::vector<int32_t>().swap(q);
+  }
+  return out;
 }
 
 cv::Mat watershed(const cv::Mat& image, const cv::Mat& markers_in, const cv::Mat& mask_in, int connectivity,

@@ -119,8 +119,11 @@ def dynamic_watershed(depth_mm: np.ndarray, seed_points: np.ndarray,
 def segment(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> np.ndarray:
     """Labels (H, W) int32, 0 = background/invalid: ROI -> seeds -> `config.segment.method`
     ("markers", the default: seeds + Vincent-Soille on the depth; "paper": dynamic-threshold
-    watershed). With the default `seed_rule="soil_height"` both run on the depth with the fitted
-    soil plane removed; `method="paper", seed_rule="nearest_fraction"` is the paper's pipeline."""
+    watershed). With the default `seed_rule="soil_height"` both run on the height above the local
+    soil (plane + its residual relief), seeds are split at depth steps, NaN dropouts within
+    `fill_invalid_px` take the nearest label (so the labels cover the object's visible mask),
+    clods / border bands / enclosed pieces are dropped or merged (see config.hpp);
+    `method="paper", seed_rule="nearest_fraction"` is the paper's pipeline, unchanged."""
     d = _depth(depth_mm)
     return _core.segment.segment(d, _native_segment_config(config), _as_roi(roi))
 

@@ -453,3 +453,44 @@ TEST(Watershed, BadInputThrowsTyped) {
   mk.at<int32_t>(0, 0) = 1;
   EXPECT_NO_THROW(watershed(bad, mk, mask));  // NaN outside the mask is fine
 }
+
+// flood_levels (the markers method's bucket queue) against watershed (itself checked against
+// scikit-image pixel for pixel): random integer reliefs with plateaus, single-pixel markers at
+// distinct levels (so that no marker tie is involved), NaN holes; 4- and 8-neighbourhood.
+TEST(Watershed, BucketFloodEqualsHeapFloodOnQuantisedReliefs) {
+  cv::RNG rng(17);
+  for (int t = 0; t < 60; ++t) {
+    const int rows = 5 + rng.uniform(0, 40), cols = 5 + rng.uniform(0, 40);
+    const int levels = 2 + rng.uniform(0, 12);
+    cv::Mat relief(rows, cols, CV_32F);
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x) relief.at<float>(y, x) = static_cast<float>(rng.uniform(0, levels));
+    cv::Mat mask(rows, cols, CV_8U, cv::Scalar(1));
+    for (int k = 0; k < rows * cols / 10; ++k) {
+      const int y = rng.uniform(0, rows), x = rng.uniform(0, cols);
+      relief.at<float>(y, x) = std::numeric_limits<float>::quiet_NaN();
+      mask.at<uint8_t>(y, x) = 0;
+    }
+    cv::Mat markers(rows, cols, CV_32S, cv::Scalar(0));
+    std::vector<int> used(levels + 1, 0);
+    int label = 0;
+    for (int k = 0; k < 6; ++k) {
+      const int y = rng.uniform(0, rows), x = rng.uniform(0, cols);
+      const float v = relief.at<float>(y, x);
+      if (!(v == v) || used[static_cast<int>(v)] || markers.at<int32_t>(y, x)) continue;
+      used[static_cast<int>(v)] = 1;
+      markers.at<int32_t>(y, x) = ++label;
+    }
+    for (int conn : {4, 8}) {
+      const cv::Mat bucket = flood_levels(relief, markers, 1.0, conn);
+      cv::Mat filled = relief.clone();
+      filled.setTo(0.0f, mask == 0);
+      const cv::Mat heap = watershed(filled, markers, mask, conn == 8 ? 2 : 1, false);
+      EXPECT_EQ(cv::countNonZero(bucket != heap), 0) << "trial " << t << " connectivity " << conn;
+    }
+  }
+  EXPECT_THROW(flood_levels(cv::Mat(3, 3, CV_64F, cv::Scalar(0)), cv::Mat(3, 3, CV_32S, cv::Scalar(0)), 1.0, 4),
+               InvalidInput);
+  EXPECT_THROW(flood_levels(cv::Mat(3, 3, CV_32F, cv::Scalar(0)), cv::Mat(3, 3, CV_32S, cv::Scalar(0)), 0.0, 4),
+               InvalidInput);
+}

@@ -289,6 +289,46 @@ def test_kinect_every_object_found_by_a_method(kinect):
         assert v >= 0.8, f"{name}: paper method, object {j} IoU {v:.3f}"
 
 
+def _ari(truth: np.ndarray, pred: np.ndarray) -> float:
+    """Adjusted Rand index (Hubert & Arabie) from the contingency table."""
+    _, ti = np.unique(truth, return_inverse=True)
+    _, pi = np.unique(pred, return_inverse=True)
+    table = np.zeros((ti.max() + 1, pi.max() + 1), np.int64)
+    np.add.at(table, (ti, pi), 1)
+    pairs = lambda x: x * (x - 1) / 2.0  # noqa: E731
+    s, a, b = pairs(table).sum(), pairs(table.sum(1)).sum(), pairs(table.sum(0)).sum()
+    expected = a * b / pairs(table.sum())
+    return float((s - expected) / ((a + b) / 2 - expected))
+
+
+def test_ari_oracle():
+    """Values from scikit-learn's adjusted_rand_score documentation."""
+    a = np.array([0, 0, 1, 1, 2, 2])
+    assert _ari(a, a + 5) == pytest.approx(1.0)
+    assert _ari(np.array([0, 0, 1, 1]), np.array([0, 0, 1, 2])) == pytest.approx(0.5714285714285715)
+    assert _ari(np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])) == pytest.approx(-0.5)
+
+
+def test_kinect_default_ari_and_no_over_or_under_segmentation(kinect):
+    """The default (soil_height) on the mOSD clouds: every object of > 500 px is one segment
+    (no second segment covering >= 10 % of it) and no segment covers >= 10 % of two objects;
+    ARI on the valid pixels >= 0.9 for both methods (measured: learn33 0.986 paper / 0.946
+    markers, learn40 0.981 / 0.954)."""
+    name, depth, objects = kinect
+    valid = np.isfinite(depth)
+    ids = [j for j in np.unique(objects[objects > 0]) if (objects == j).sum() > 500]
+    for method in ("paper", "markers"):
+        labels = ev.segment(depth, SegmentConfig(method=method))
+        for j in ids:
+            m = objects == j
+            ks, counts = np.unique(labels[m], return_counts=True)
+            assert int(((ks > 0) & (counts >= 0.1 * m.sum())).sum()) == 1, (name, method, j, ks, counts)
+        for k in range(1, labels.max() + 1):
+            lk = labels == k
+            assert sum((lk & (objects == j)).sum() >= 0.1 * (objects == j).sum() for j in ids) <= 1, (name, method, k)
+        assert _ari(objects[valid], labels[valid]) >= 0.9, (name, method)
+
+
 def test_kinect_literal_stop_rule_loses_flat_topped_objects(kinect):
     # Kinect noise (~2 mm at 1 m) spreads a flat top over a few levels, each adding > 1300 px:
     # the literal rule (min_growth_mm = 0) stops on the top; the default wait is 5 mm.

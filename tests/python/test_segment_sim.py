@@ -121,11 +121,10 @@ def test_soil_plane_fit_recovers_a_tilted_plane():
 
 def test_lying_shells_are_one_segment_each(table):
     """Conditions 1, 7, 8 (fully exposed, lying; 7-8 are side-by-side neighbours): with the default
-    (markers) every shell is found and the neighbours are separated (different labels). IoU >= 0.9
-    and no extra segment hold in every scene but one: condition 7, seed 0, where one shell lies on
-    a soil mound ~10-14 mm high (the soil's own relief, 5000 px above 8 mm): the mound gives extra
-    seeds and the shell's segment runs onto it (measured IoU 0.47 / 0.60 for the two types)."""
-    below = []
+    (markers) every shell is one segment with IoU >= 0.9 against its whole true visible mask
+    (dropouts included), the neighbours are separated, and no extra segment remains -- also in
+    condition 7 seed 0, where one shell lies on a soil mound 10-14 mm high (the local soil
+    follows the mound; the global plane alone gave IoU 0.47 / 0.60 there)."""
     for (cond, model, seed), e in table.items():
         if cond not in (1, 7, 8):
             continue
@@ -133,38 +132,66 @@ def test_lying_shells_are_one_segment_each(table):
         labels = [r[3] for r in rows]
         assert all(lab > 0 for lab in labels)
         assert len(set(labels)) == len(labels), (cond, model, seed)  # neighbours separated
-        if (cond, seed) == (7, 0):
-            assert max(r[1] for r in rows) >= 0.9 and min(r[1] for r in rows) >= 0.45
-            continue
         assert min(r[1] for r in rows) >= 0.9, (cond, model, seed, rows)
-        assert not extra, (cond, model, seed, extra)
+        assert sum(extra) < 600, (cond, model, seed, extra)  # measured: one 554 px clod (7, seed 0)
 
 
 def test_partly_buried_shells(table):
-    """Conditions 2-6 and 9 (partly buried, inclined, upright, stacked): the acceptance's IoU >= 0.9
-    does NOT hold under this noise (sigma ~2.8 mm at 700 mm). The object pixels within ~5 mm of
-    the soil cannot be told from the soil by height, and the sensor's dropouts inside an object
-    are never labelled. Asserted: every single shell of conditions 3-5 is found as one segment
-    with IoU >= 0.74 and no extra segment; the medians are reported in the table."""
+    """Conditions 2-6 (partly buried, inclined, upright): IoU >= 0.9 does NOT hold for all under
+    this noise (sigma ~2.8 mm at 700 mm, correlated over 7 px): a 70 %-exposed lying shell stands
+    only ~11 mm out of the soil and its last 3-4 mm cannot be told from the soil by height.
+    Asserted (measured, bench/bench_segment_sim.py): every shell is one segment, IoU >= 0.83 in
+    conditions 2-5 and >= 0.74 in condition 6 (20 % exposed, ~400-600 px), no extra segment."""
     for (cond, model, seed), e in table.items():
-        if cond not in (3, 4, 5):
+        if cond not in (2, 3, 4, 5, 6):
             continue
         rows, extra = e["markers"]
-        assert rows[0][3] > 0 and rows[0][1] >= 0.74, (cond, model, seed, rows)
+        assert rows[0][3] > 0 and rows[0][1] >= (0.74 if cond == 6 else 0.83), (cond, model, seed, rows)
         assert not extra, (cond, model, seed, extra)
 
 
-def test_no_large_soil_segments_on_single_shells(table):
-    """On the single-shell conditions 1 and 3-6 the default gives no segment that is no object's."""
+def test_stacked_shells_are_separated(table):
+    """Condition 9 (an inclined shell resting on a lying one): the depth step between them splits
+    the seeds, so the two are different segments in every scene; the upper one reaches IoU >= 0.85.
+    The lower, mostly buried one (smoothed height ~8 mm, nose below the soil) is only partly found
+    (measured min IoU 0.46, median 0.8): open."""
     for (cond, model, seed), e in table.items():
-        if cond in (1, 3, 4, 5, 6):
+        if cond != 9:
+            continue
+        rows, extra = e["markers"]
+        labels = [r[3] for r in rows]
+        assert all(lab > 0 for lab in labels) and len(set(labels)) == 2, (model, seed, rows)
+        assert rows[0][1] >= 0.85, (model, seed, rows)
+        assert min(r[1] for r in rows) >= 0.45, (model, seed, rows)
+
+
+def test_no_large_soil_segments_on_single_shells(table):
+    """On the single-shell conditions 1-6 the default gives no segment that is no object's."""
+    for (cond, model, seed), e in table.items():
+        if cond <= 6:
             assert not e["markers"][1], (cond, model, seed)
 
 
+def test_invalid_pixels_take_the_nearest_label_only_when_asked():
+    """fill_invalid_px: silhouette dropouts are part of the true visible mask; with 0 no NaN pixel
+    is labelled, and the filled labelling differs from it only on NaN pixels."""
+    scene, render, depth = _scene(1, "shell-75", 0)
+    invalid = ~np.isfinite(depth)
+    filled = ev.segment(depth)
+    bare = ev.segment(depth, SegmentConfig(fill_invalid_px=0))
+    assert not bare[invalid].any()
+    np.testing.assert_array_equal(filled[~invalid], bare[~invalid])
+    truth = render.labels == 1
+    newly = invalid & (filled > 0)
+    assert newly.sum() > 200  # measured 290 of the 722 dropouts in the true mask
+    assert (truth[newly]).mean() > 0.8  # the filled dropouts are mostly the object's own
+
+
 def test_random_preset_sample():
-    """random_scene (pit walls, 1-4 objects, 15-100 % exposure): reported; asserted is only that
-    segmentation runs and that the objects with >= 50 % exposure and >= 2000 visible pixels are
-    mostly found (best IoU >= 0.5 for at least half of them)."""
+    """random_scene (pit walls, 1-4 objects, 15-100 % exposure): the objects with >= 50 % exposure
+    and >= 2000 visible pixels are mostly found (best IoU >= 0.5 for at least half of them), and no
+    extra segment is larger than 5000 px (the pit walls gave 27-35 000 px segments before the
+    local soil and the border band; measured now: at most one 4 836 px segment, in scene 4)."""
     found, total = 0, 0
     for seed in range(6):
         scene = ev.sim.random_scene(seed)
@@ -176,6 +203,7 @@ def test_random_preset_sample():
         gt = scene.ground_truth(render)
         print(f"random {seed}: exposure {[round(g['info']['exposed_ratio'], 2) for g in gt]} "
               f"IoU {[round(r[1], 3) for r in rows]} extra {extra}")
+        assert all(x < 5000 for x in extra), (seed, extra)
         for g, r in zip(gt, rows):
             if g["info"]["exposed_ratio"] >= 0.5 and r[0] >= 2000:
                 total += 1

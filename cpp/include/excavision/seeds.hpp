@@ -35,7 +35,7 @@ struct SeedResult {
 };
 
 /// The soil plane of seed_rule "soil_height": 1/z affine in the pixel coordinates, fitted by
-/// least squares to a regular subsample (every 2nd row and column) of the valid pixels, starting
+/// least squares to a regular subsample (every 4th row and column) of the valid pixels, starting
 /// from the far half of the histogram and refitted (up to 10 times) to the pixels within
 /// max(3 sigma, 2 level steps) of the plane, sigma = 1.4826 median |residual|. Fills r.height_mm,
 /// r.soil_plane, r.soil_sigma_mm; returns false (height all NaN) when fewer than 3 pixels or a

@@ -24,6 +24,15 @@ namespace excavision {
 cv::Mat watershed(const cv::Mat& image, const cv::Mat& markers = cv::Mat(), const cv::Mat& mask = cv::Mat(),
                   int connectivity = 1, bool watershed_line = false);
 
+/// The same immersion with one hierarchical (bucket) queue, Vincent & Soille 1991 proper: `relief`
+/// CV_32F (NaN = never labelled) quantised to `step` (levels floor((v - min) / step)), one FIFO
+/// per level, so a plateau is split by geodesic distance. Only the marker pixels that touch an
+/// unlabelled valid pixel enter the queue, and each other pixel enters once: O(N + levels), no
+/// heap. `markers` CV_32S (0 = to be flooded); `connectivity` 4 or 8. Equal to `watershed`
+/// (no line) wherever the quantisation breaks no order and marker ties are not involved (tested
+/// against scikit-image). Throws InvalidInput on bad types, a step <= 0 or > 2^24 levels.
+cv::Mat flood_levels(const cv::Mat& relief, const cv::Mat& markers, double step, int connectivity);
+
 /// The default markers of `watershed`: regional minima of `image` restricted to `mask`, labelled
 /// 1..K in raster order of their first pixel (scikit-image `local_minima` + `label`). CV_32S.
 cv::Mat regional_minima_markers(const cv::Mat& image, const cv::Mat& mask = cv::Mat(), int connectivity = 1);
