@@ -404,6 +404,18 @@ TEST(Segment, BadInputThrowsTyped) {
   cfg.seed_rule = "soil_height";
   cfg.min_seed_height_mm = 0.0;
   EXPECT_THROW(segment(depth, cfg), InvalidInput);
+  // The soil-height fields: each bad value alone is a typed error.
+  const auto bad = [&](auto set) {
+    SegmentConfig c;
+    set(c);
+    EXPECT_THROW(segment(depth, c), InvalidInput);
+  };
+  bad([](SegmentConfig& c) { c.soil_window_px = -1; });
+  bad([](SegmentConfig& c) { c.background_height_mm = std::numeric_limits<double>::quiet_NaN(); });
+  bad([](SegmentConfig& c) { c.min_object_height_mm = std::numeric_limits<double>::infinity(); });
+  bad([](SegmentConfig& c) { c.jump_mm = -1.0; });
+  bad([](SegmentConfig& c) { c.fill_invalid_px = -1; });
+  bad([](SegmentConfig& c) { c.border_band_px = -1; });
   depth.at<float>(2, 2) = std::numeric_limits<float>::infinity();
   EXPECT_THROW(segment(depth, SegmentConfig()), InvalidInput);
   EXPECT_THROW(segment(cv::Mat(), SegmentConfig()), InvalidInput);
@@ -493,4 +505,30 @@ TEST(Watershed, BucketFloodEqualsHeapFloodOnQuantisedReliefs) {
                InvalidInput);
   EXPECT_THROW(flood_levels(cv::Mat(3, 3, CV_32F, cv::Scalar(0)), cv::Mat(3, 3, CV_32S, cv::Scalar(0)), 0.0, 4),
                InvalidInput);
+}
+
+// follow_local_soil against the construction: a broad mound (Gaussian, sigma 90 px, 12 mm) is
+// soil and goes, a 40 x 60 px block (30 mm) on it is an object and stays.
+TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
+  const int rows = 240, cols = 320;
+  cv::Mat h(rows, cols, CV_32F), truth(rows, cols, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < rows; ++y)
+    for (int x = 0; x < cols; ++x) {
+      const double r2 = (x - 160.0) * (x - 160.0) + (y - 120.0) * (y - 120.0);
+      h.at<float>(y, x) = static_cast<float>(12.0 * std::exp(-r2 / (2 * 90.0 * 90.0)));
+    }
+  cv::Mat block = h(cv::Rect(140, 100, 60, 40));
+  block += 30.0;
+  truth(cv::Rect(140, 100, 60, 40)).setTo(255);
+  h.at<float>(5, 5) = std::numeric_limits<float>::quiet_NaN();
+  cv::Mat local = h.clone();
+  follow_local_soil(local, 100);
+  EXPECT_TRUE(std::isnan(local.at<float>(5, 5)));
+  local.at<float>(5, 5) = 0.0f;
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth == 0);
+  EXPECT_LT(std::max(std::abs(lo), std::abs(hi)), 2.0);  // the mound is soil (it was up to 12 mm)
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth);
+  EXPECT_GT(lo, 25.0);  // the block stands out of the local soil
+  EXPECT_LT(hi, 35.0);
 }
