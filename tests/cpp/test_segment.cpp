@@ -404,6 +404,18 @@ TEST(Segment, BadInputThrowsTyped) {
   cfg.seed_rule = "soil_height";
   cfg.min_seed_height_mm = 0.0;
   EXPECT_THROW(segment(depth, cfg), InvalidInput);
+  // The soil-height fields: each bad value alone is a typed error.
+  const auto bad = [&](auto set) {
+    SegmentConfig c;
+    set(c);
+    EXPECT_THROW(segment(depth, c), InvalidInput);
+  };
+  bad([](SegmentConfig& c) { c.soil_window_px = -1; });
+  bad([](SegmentConfig& c) { c.background_height_mm = std::numeric_limits<double>::quiet_NaN(); });
+  bad([](SegmentConfig& c) { c.min_object_height_mm = std::numeric_limits<double>::infinity(); });
+  bad([](SegmentConfig& c) { c.jump_mm = -1.0; });
+  bad([](SegmentConfig& c) { c.fill_invalid_px = -1; });
+  bad([](SegmentConfig& c) { c.border_band_px = -1; });
   depth.at<float>(2, 2) = std::numeric_limits<float>::infinity();
   EXPECT_THROW(segment(depth, SegmentConfig()), InvalidInput);
   EXPECT_THROW(segment(cv::Mat(), SegmentConfig()), InvalidInput);
@@ -452,4 +464,71 @@ TEST(Watershed, BadInputThrowsTyped) {
   cv::Mat mk(4, 4, CV_32S, cv::Scalar(0));
   mk.at<int32_t>(0, 0) = 1;
   EXPECT_NO_THROW(watershed(bad, mk, mask));  // NaN outside the mask is fine
+}
+
+// flood_levels (the markers method's bucket queue) against watershed (itself checked against
+// scikit-image pixel for pixel): random integer reliefs with plateaus, single-pixel markers at
+// distinct levels (so that no marker tie is involved), NaN holes; 4- and 8-neighbourhood.
+TEST(Watershed, BucketFloodEqualsHeapFloodOnQuantisedReliefs) {
+  cv::RNG rng(17);
+  for (int t = 0; t < 60; ++t) {
+    const int rows = 5 + rng.uniform(0, 40), cols = 5 + rng.uniform(0, 40);
+    const int levels = 2 + rng.uniform(0, 12);
+    cv::Mat relief(rows, cols, CV_32F);
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x) relief.at<float>(y, x) = static_cast<float>(rng.uniform(0, levels));
+    cv::Mat mask(rows, cols, CV_8U, cv::Scalar(1));
+    for (int k = 0; k < rows * cols / 10; ++k) {
+      const int y = rng.uniform(0, rows), x = rng.uniform(0, cols);
+      relief.at<float>(y, x) = std::numeric_limits<float>::quiet_NaN();
+      mask.at<uint8_t>(y, x) = 0;
+    }
+    cv::Mat markers(rows, cols, CV_32S, cv::Scalar(0));
+    std::vector<int> used(levels + 1, 0);
+    int label = 0;
+    for (int k = 0; k < 6; ++k) {
+      const int y = rng.uniform(0, rows), x = rng.uniform(0, cols);
+      const float v = relief.at<float>(y, x);
+      if (!(v == v) || used[static_cast<int>(v)] || markers.at<int32_t>(y, x)) continue;
+      used[static_cast<int>(v)] = 1;
+      markers.at<int32_t>(y, x) = ++label;
+    }
+    for (int conn : {4, 8}) {
+      const cv::Mat bucket = flood_levels(relief, markers, 1.0, conn);
+      cv::Mat filled = relief.clone();
+      filled.setTo(0.0f, mask == 0);
+      const cv::Mat heap = watershed(filled, markers, mask, conn == 8 ? 2 : 1, false);
+      EXPECT_EQ(cv::countNonZero(bucket != heap), 0) << "trial " << t << " connectivity " << conn;
+    }
+  }
+  EXPECT_THROW(flood_levels(cv::Mat(3, 3, CV_64F, cv::Scalar(0)), cv::Mat(3, 3, CV_32S, cv::Scalar(0)), 1.0, 4),
+               InvalidInput);
+  EXPECT_THROW(flood_levels(cv::Mat(3, 3, CV_32F, cv::Scalar(0)), cv::Mat(3, 3, CV_32S, cv::Scalar(0)), 0.0, 4),
+               InvalidInput);
+}
+
+// follow_local_soil against the construction: a broad mound (Gaussian, sigma 90 px, 12 mm) is
+// soil and goes, a 40 x 60 px block (30 mm) on it is an object and stays.
+TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
+  const int rows = 240, cols = 320;
+  cv::Mat h(rows, cols, CV_32F), truth(rows, cols, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < rows; ++y)
+    for (int x = 0; x < cols; ++x) {
+      const double r2 = (x - 160.0) * (x - 160.0) + (y - 120.0) * (y - 120.0);
+      h.at<float>(y, x) = static_cast<float>(12.0 * std::exp(-r2 / (2 * 90.0 * 90.0)));
+    }
+  cv::Mat block = h(cv::Rect(140, 100, 60, 40));
+  block += 30.0;
+  truth(cv::Rect(140, 100, 60, 40)).setTo(255);
+  h.at<float>(5, 5) = std::numeric_limits<float>::quiet_NaN();
+  cv::Mat local = h.clone();
+  follow_local_soil(local, 100);
+  EXPECT_TRUE(std::isnan(local.at<float>(5, 5)));
+  local.at<float>(5, 5) = 0.0f;
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth == 0);
+  EXPECT_LT(std::max(std::abs(lo), std::abs(hi)), 2.0);  // the mound is soil (it was up to 12 mm)
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth);
+  EXPECT_GT(lo, 25.0);  // the block stands out of the local soil
+  EXPECT_LT(hi, 35.0);
 }
