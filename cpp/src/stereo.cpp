@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <sstream>
 
@@ -46,29 +47,48 @@ void check_options(const MatchOptions& o) {
   if (o.threads < 0) throw InvalidInput("threads must be >= 0");
 }
 
-/// Derivative along the pair's baseline, clipped and offset (StereoBM's XSOBEL prefilter, and its
-/// transpose for the vertical pair): removes the brightness offset between cameras and keeps the
-/// texture that can be matched along that epipolar direction.
-cv::Mat derivative(const cv::Mat& img, bool vertical, int cap) {
-  cv::Mat d;
-  cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
-  cv::Mat clipped = cv::max(cv::min(d, cap), -cap);
-  return clipped;
-}
-
+/// Derivative along the pair's baseline, clipped and offset to [0, 2 cap] (StereoBM's XSOBEL
+/// prefilter, and its transpose for the vertical pair): removes the brightness offset between
+/// cameras and keeps the texture that can be matched along that epipolar direction. Sobel to 16S,
+/// then saturate(d + cap) clips the low end and a min the high end, in two 8-bit passes.
 cv::Mat prefiltered(const cv::Mat& img, bool vertical, const MatchOptions& o) {
   if (o.prefilter == "none") return img;
-  cv::Mat out;
-  derivative(img, vertical, o.prefilter_cap).convertTo(out, CV_8U, 1.0, o.prefilter_cap);
+  cv::Mat d, out;
+  cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+  d.convertTo(out, CV_8U, 1.0, o.prefilter_cap);
+  cv::min(out, cv::Scalar(2 * o.prefilter_cap), out);
   return out;
 }
 
-cv::Mat texture_map(const cv::Mat& img, bool vertical, const MatchOptions& o) {
-  cv::Mat a = cv::abs(derivative(img, vertical, o.prefilter_cap)), f;
-  a.convertTo(f, CV_32F);
+/// Window sum of |clipped derivative| (StereoBM's texture measure) from the prefiltered image, in
+/// uint16 (exact up to 45 x 45 windows at cap 31; larger sums saturate, still above any threshold).
+cv::Mat texture_map(const cv::Mat& img, const cv::Mat& pref, bool vertical, const MatchOptions& o) {
+  cv::Mat a;
+  if (o.prefilter == "none") {
+    cv::Mat d;
+    cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+    d = cv::abs(d);
+    cv::min(d, cv::Scalar(o.prefilter_cap), d);
+    d.convertTo(a, CV_8U);
+  } else {
+    cv::absdiff(pref, cv::Scalar(o.prefilter_cap), a);
+  }
   cv::Mat t;
-  cv::boxFilter(f, t, CV_32F, cv::Size(o.block_size, o.block_size), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+  cv::boxFilter(a, t, CV_16U, cv::Size(o.block_size, o.block_size), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
   return t;
+}
+
+/// The target linearised so that disparities are contiguous (see KernelPair::tgt), with 32 spare
+/// bytes at the end of each row for the AVX2 kernel's whole-vector reads.
+cv::Mat linearised_target(const cv::Mat& t, bool vertical, uchar fill) {
+  const int rows = vertical ? t.cols : t.rows, cols = vertical ? t.rows : t.cols;
+  cv::Mat padded(rows, cols + 32, CV_8UC1);
+  padded.colRange(cols, cols + 32).setTo(cv::Scalar(fill));
+  cv::Mat roi = padded.colRange(0, cols);
+  if (vertical) cv::rotate(t, roi, cv::ROTATE_90_CLOCKWISE);  // transpose, then mirror each row
+  else cv::flip(t, roi, 1);
+  CV_Assert(roi.data == padded.data);
+  return padded;
 }
 
 struct PairPrep {
@@ -115,7 +135,19 @@ std::size_t kernel_workspace_bytes(const KernelBand& b) {
   add(4 * static_cast<std::size_t>(b.W));
   add(4 * static_cast<std::size_t>(b.W));
   add(cs * (2 * static_cast<std::size_t>(b.Dc) + 32));
-  return bytes;
+  // The AVX2 fast path: column sums and the ring of 2r+1 rows of differences, disparities padded
+  // to a multiple of 16.
+  const std::size_t dv = (static_cast<std::size_t>(b.Dc) + 15) / 16 * 16;
+  std::size_t fast = 0;
+  auto addf = [&fast](std::size_t x) { fast += (x + 63) & ~std::size_t(63); };
+  addf(2 * ncols * dv);
+  addf((2 * static_cast<std::size_t>(b.r) + 1) * ncols * dv);
+  addf(4 * n);
+  addf(4 * n);
+  addf(4 * static_cast<std::size_t>(b.W));
+  addf(4 * static_cast<std::size_t>(b.W));
+  addf(2 * (2 * dv + 32));
+  return std::max(bytes, fast);
 }
 }  // namespace stereo_detail
 
@@ -186,15 +218,9 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   for (int p = 0; p < npairs; ++p) {
     PairPrep& q = prep[p];
     q.ref = prefiltered(reference, q.vertical, o);
-    const cv::Mat t = prefiltered(pairs[p].target, q.vertical, o);
-    if (q.vertical) {
-      cv::Mat tt;
-      cv::transpose(t, tt);
-      cv::flip(tt, q.tgt, 1);
-    } else {
-      cv::flip(t, q.tgt, 1);
-    }
-    q.texture = texture_map(reference, q.vertical, o);
+    q.tgt = linearised_target(prefiltered(pairs[p].target, q.vertical, o), q.vertical,
+                              static_cast<uchar>(o.prefilter == "none" ? 0 : o.prefilter_cap));
+    q.texture = texture_map(reference, q.ref, q.vertical, o);
   }
   const int max_ad = o.prefilter == "sobel" ? 2 * o.prefilter_cap : 255;
   const bool wide =
@@ -229,6 +255,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       b.Dc = Dc;
       b.fused = 1;
       b.wide = wide;
+      b.max_ad = max_ad;
       b.subpixel = o.subpixel == "equiangular" ? 1 : o.subpixel == "parabola" ? 2 : 0;
       b.uniqueness = o.uniqueness_ratio;
       b.texture_threshold = static_cast<float>(o.texture_threshold);
@@ -248,7 +275,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         kp.D = q.D;
         kp.idx = q.identity ? nullptr : q.idx.data();
         kp.w = q.identity ? nullptr : q.w.data();
-        kp.texture = q.texture.ptr<float>(0);
+        kp.texture = q.texture.ptr<uint16_t>(0);
         kp.texture_step = static_cast<std::ptrdiff_t>(q.texture.step1());
         kp.scale = q.scale;
         if (!q.vertical) b.lr_pair = b.np;
@@ -277,23 +304,34 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
   for (int i = 0; i < ntasks; ++i) {
     KernelBand t = tasks[i];
-    std::vector<char> ws(stereo_detail::kernel_workspace_bytes(t));
-    t.workspace = ws.data();
+    // One workspace per thread, kept between calls (no page faults on every image); 64-byte aligned.
+    thread_local std::vector<char> ws;
+    const std::size_t need = stereo_detail::kernel_workspace_bytes(t) + 64;
+    if (ws.size() < need) ws.assign(need, 0);
+    char* base = ws.data();
+    t.workspace = base + ((64 - reinterpret_cast<std::uintptr_t>(base) % 64) % 64);
     if (avx2) stereo_detail::run_band_avx2(t);
     else stereo_detail::run_band_baseline(t);
   }
 
   if (o.speckle_window_px > 0) {
     // cv::filterSpeckles on 1/16-px fixed point, as StereoBM's output; removed pixels -> NaN.
-    cv::Mat fixed, finite;
-    out.convertTo(fixed, CV_16S, 16.0);
-    cv::compare(out, out, finite, cv::CMP_EQ);  // false exactly at NaN
+    // One pass to fixed point (NaN -> the "bad" value) and one back, without temporaries.
     const short bad = std::numeric_limits<short>::min();
-    fixed.setTo(bad, ~finite);
+    cv::Mat fixed(H, W, CV_16SC1);
+    for (int y = 0; y < H; ++y) {
+      const float* d = out.ptr<float>(y);
+      short* f = fixed.ptr<short>(y);
+      for (int x = 0; x < W; ++x)
+        f[x] = d[x] == d[x] ? static_cast<short>(std::clamp(std::lround(16.0f * d[x]), -32767L, 32767L)) : bad;
+    }
     cv::filterSpeckles(fixed, bad, o.speckle_window_px, o.speckle_range_px * 16.0);
-    cv::Mat removed;
-    cv::compare(fixed, bad, removed, cv::CMP_EQ);
-    out.setTo(std::numeric_limits<float>::quiet_NaN(), removed);
+    for (int y = 0; y < H; ++y) {
+      float* d = out.ptr<float>(y);
+      const short* f = fixed.ptr<short>(y);
+      for (int x = 0; x < W; ++x)
+        if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
+    }
   }
   return out;
 }

@@ -12,14 +12,16 @@ struct KernelPair {
   std::ptrdiff_t ref_step = 0;
   /// Linearised target: horizontal = rows reversed (T(y, x - j) at tgt[y*step + W-1-x+j]),
   /// vertical = transposed and flipped (T(y - j, x) at tgt[x*step + H-1-y+j]); contiguous in j.
+  /// Each row has at least 32 readable bytes past its end (the AVX2 kernel reads whole vectors of
+  /// disparities, up to 15 past the range; their costs are masked out).
   const uint8_t* tgt = nullptr;
   std::ptrdiff_t tgt_step = 0;
   int vertical = 0;
   int jmin = 0, D = 0;            ///< this pair's own integer disparity axis [jmin, jmin + D)
   const int* idx = nullptr;       ///< common k -> own index idx[k] (and idx[k]+1) ...
   const float* w = nullptr;       ///< ... with weight w[k] on idx[k]+1; nullptr = identity axis
-  const float* texture = nullptr; ///< window sum of |derivative| along this pair's baseline
-  std::ptrdiff_t texture_step = 0;  ///< in floats
+  const uint16_t* texture = nullptr; ///< window sum of |derivative| along this pair's baseline
+  std::ptrdiff_t texture_step = 0;     ///< in uint16 elements
   double scale = 1.0;
 };
 
@@ -32,6 +34,7 @@ struct KernelBand {
   KernelPair pairs[2];
   int fused = 0;                       ///< all pairs on the identity axis: sum ADs before aggregating
   int wide = 0;                        ///< 32-bit costs (uint16 would overflow)
+  int max_ad = 255;                    ///< largest absolute difference of one pair (2 x prefilter cap)
   int subpixel = 1;                    ///< 0 none, 1 equiangular, 2 parabola
   int uniqueness = 15;
   float texture_threshold = 0.f;

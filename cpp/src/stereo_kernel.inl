@@ -192,7 +192,7 @@ float finish(const T* c, int D, int best, const KernelBand& b, float& minc, cons
 inline bool textured(const KernelBand& b, int x, int y) {
   float t = 0.f;
   for (int p = 0; p < b.np; ++p) {
-    const float v = b.pairs[p].texture[y * b.pairs[p].texture_step + x];
+    const float v = static_cast<float>(b.pairs[p].texture[y * b.pairs[p].texture_step + x]);
     t = v > t ? v : t;
   }
   return t >= b.texture_threshold;
@@ -295,9 +295,209 @@ void run_band_t(const KernelBand& b) {
   }
 }
 
+
+#ifdef KERNEL_AVX2
+// ---------------------------------------------------------------------------------------------
+// AVX2 fast path (the default case: every pair on the identity axis, prefiltered images, window
+// costs below 2^15). The scheme of StereoBM, with both pairs fused:
+//  - the per-row absolute differences of all pairs (summed, <= 127) go into a ring of the 2r+1
+//    window rows, so leaving a row costs one load instead of recomputing its differences, and
+//    new - old fits an int8 lane: the column sums take one sign-extended add per 16 disparities;
+//  - the horizontal running sum, the winner-take-all (first minimum), the uniqueness test and the
+//    sub-pixel fit work on the window costs of one pixel held in NV registers, never stored as a
+//    cost volume. Disparities are padded to a multiple of 16; the padded lanes are masked to the
+//    largest cost before every minimum.
+inline __m256i absdiff_u8(__m256i a, __m256i b) {
+  return _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
+}
+inline __m128i absdiff_u8(__m128i a, __m128i b) { return _mm_or_si128(_mm_subs_epu8(a, b), _mm_subs_epu8(b, a)); }
+
+inline int hmin_epi16_nonneg(__m256i v) {
+  const __m128i m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+  return _mm_extract_epi16(_mm_minpos_epu16(m), 0);
+}
+
+/// AD of row y (all NP pairs summed) into `row` (ring slot, ncols x DV bytes); the column sums get
+/// + AD (init) or + (AD - old) where old is the slot's previous content (row y - 2r - 1).
+template <int NP, int NV, bool INIT>
+void fast_row(uint16_t* __restrict hs, uint8_t* __restrict row, int ncols, int c0, const KernelPair* pp, int W,
+              int H, int y) {
+  constexpr int DV = 16 * NV;
+  const uint8_t* ref0 = pp[0].ref + y * pp[0].ref_step;
+  const uint8_t* ref1 = NP > 1 ? pp[1].ref + y * pp[1].ref_step : nullptr;
+  for (int i = 0; i < ncols; ++i) {
+    const int c = c0 + i;
+    const uint8_t* __restrict t0 = target_at(pp[0], c, y, W, H);
+    const uint8_t* __restrict t1 = NP > 1 ? target_at(pp[1], c, y, W, H) : nullptr;
+    const __m256i a0 = _mm256_set1_epi8(static_cast<char>(ref0[c]));
+    const __m256i a1 = NP > 1 ? _mm256_set1_epi8(static_cast<char>(ref1[c])) : _mm256_setzero_si256();
+    uint8_t* __restrict rw = row + static_cast<std::ptrdiff_t>(i) * DV;
+    uint16_t* __restrict h = hs + static_cast<std::ptrdiff_t>(i) * DV;
+    int k = 0;
+    for (; k + 32 <= DV; k += 32) {
+      __m256i ad = absdiff_u8(a0, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(t0 + k)));
+      if constexpr (NP > 1)
+        ad = _mm256_add_epi8(ad, absdiff_u8(a1, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(t1 + k))));
+      __m256i delta;
+      if constexpr (INIT) {
+        delta = ad;  // <= 127: the sign extension below is exact
+      } else {
+        delta = _mm256_sub_epi8(ad, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rw + k)));
+      }
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(rw + k), ad);
+      __m256i* hv = reinterpret_cast<__m256i*>(h + k);
+      hv[0] = _mm256_add_epi16(hv[0], _mm256_cvtepi8_epi16(_mm256_castsi256_si128(delta)));
+      hv[1] = _mm256_add_epi16(hv[1], _mm256_cvtepi8_epi16(_mm256_extracti128_si256(delta, 1)));
+    }
+    if (k < DV) {  // NV odd: one 16-disparity tail
+      __m128i ad = absdiff_u8(_mm256_castsi256_si128(a0), _mm_loadu_si128(reinterpret_cast<const __m128i*>(t0 + k)));
+      if constexpr (NP > 1)
+        ad = _mm_add_epi8(ad, absdiff_u8(_mm256_castsi256_si128(a1),
+                                         _mm_loadu_si128(reinterpret_cast<const __m128i*>(t1 + k))));
+      __m128i delta;
+      if constexpr (INIT) delta = ad;
+      else delta = _mm_sub_epi8(ad, _mm_loadu_si128(reinterpret_cast<const __m128i*>(rw + k)));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(rw + k), ad);
+      __m256i* hv = reinterpret_cast<__m256i*>(h + k);
+      hv[0] = _mm256_add_epi16(hv[0], _mm256_cvtepi8_epi16(delta));
+    }
+  }
+}
+
+template <int NP, int NV>
+void run_band_fast(const KernelBand& b) {
+  constexpr int DV = 16 * NV;
+  const int r = b.r, win = 2 * r + 1, c0 = b.x0 - r, ncols = b.x1 - b.x0 + 2 * r, n = b.x1 - b.x0, D = b.Dc;
+  char* ws = static_cast<char*>(b.workspace);
+  auto carve = [&ws](std::size_t bytes) {
+    char* p = ws;
+    ws += (bytes + 63) & ~std::size_t(63);
+    return p;
+  };
+  uint16_t* hs = reinterpret_cast<uint16_t*>(carve(sizeof(uint16_t) * static_cast<std::size_t>(ncols) * DV));
+  uint8_t* ring = reinterpret_cast<uint8_t*>(carve(static_cast<std::size_t>(win) * ncols * DV));
+  int* best_d = reinterpret_cast<int*>(carve(sizeof(int) * n));
+  float* best_c = reinterpret_cast<float*>(carve(sizeof(float) * n));
+  float* lr_cost = reinterpret_cast<float*>(carve(sizeof(float) * b.W));
+  int* lr_d = reinterpret_cast<int*>(carve(sizeof(int) * b.W));
+  // umask + (DV - best): 0x7fff on best-1..best+1 (excluded from the second best), INT16_MIN elsewhere.
+  int16_t* umask = reinterpret_cast<int16_t*>(carve(sizeof(int16_t) * (2 * DV + 32)));
+  for (int k = 0; k < 2 * DV + 32; ++k) umask[k] = (k >= DV - 1 && k <= DV + 1) ? int16_t(0x7fff) : int16_t(-32768);
+  alignas(32) int16_t padm[16];
+  for (int l = 0; l < 16; ++l) padm[l] = (16 * (NV - 1) + l >= D) ? int16_t(0x7fff) : int16_t(-32768);
+  const __m256i pad = _mm256_load_si256(reinterpret_cast<const __m256i*>(padm));
+  const __m256i iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m256i sixteen = _mm256_set1_epi16(16), ones = _mm256_set1_epi16(-1);
+  auto slot = [&](int yy) { return ring + static_cast<std::ptrdiff_t>(((yy % win) + win) % win) * ncols * DV; };
+
+  for (std::ptrdiff_t k = 0; k < static_cast<std::ptrdiff_t>(ncols) * DV; ++k) hs[k] = 0;
+  for (int yy = b.y0 - r; yy <= b.y0 + r; ++yy) fast_row<NP, NV, true>(hs, slot(yy), ncols, c0, b.pairs, b.W, b.H, yy);
+
+  alignas(32) int16_t sbuf[DV];
+  for (int y = b.y0; y < b.y1; ++y) {
+    if (y > b.y0) fast_row<NP, NV, false>(hs, slot(y + r), ncols, c0, b.pairs, b.W, b.H, y + r);
+    float* out = b.out + y * b.out_step;
+    __m256i s[NV];
+    for (int v = 0; v < NV; ++v) s[v] = _mm256_setzero_si256();
+    for (int j = 0; j < win; ++j)
+      for (int v = 0; v < NV; ++v)
+        s[v] = _mm256_add_epi16(s[v], _mm256_load_si256(reinterpret_cast<const __m256i*>(hs + j * DV + 16 * v)));
+    for (int i = 0; i < n; ++i) {
+      const int x = b.x0 + i;
+      if (i > 0) {
+        const uint16_t* add = hs + static_cast<std::ptrdiff_t>(i + 2 * r) * DV;
+        const uint16_t* sub = hs + static_cast<std::ptrdiff_t>(i - 1) * DV;
+        for (int v = 0; v < NV; ++v)
+          s[v] = _mm256_sub_epi16(_mm256_add_epi16(s[v], _mm256_load_si256(reinterpret_cast<const __m256i*>(add + 16 * v))),
+                                  _mm256_load_si256(reinterpret_cast<const __m256i*>(sub + 16 * v)));
+      }
+      best_d[i] = 0;
+      best_c[i] = 0.f;
+      if (!textured(b, x, y)) {
+        out[x] = __builtin_nanf("");
+        continue;
+      }
+      // First minimum: per lane (strict <, so the earliest disparity of a lane wins), then the
+      // smallest index among the lanes holding the global minimum.
+      __m256i e[NV];
+      for (int v = 0; v < NV; ++v) e[v] = s[v];
+      e[NV - 1] = _mm256_max_epi16(e[NV - 1], pad);
+      __m256i mn = e[0], bid = iota, idx = iota;
+      for (int v = 1; v < NV; ++v) {
+        idx = _mm256_add_epi16(idx, sixteen);
+        const __m256i lt = _mm256_cmpgt_epi16(mn, e[v]);
+        mn = _mm256_min_epi16(mn, e[v]);
+        bid = _mm256_blendv_epi8(bid, idx, lt);
+      }
+      const int m = hmin_epi16_nonneg(mn);
+      const __m256i cand = _mm256_or_si256(bid, _mm256_andnot_si256(_mm256_cmpeq_epi16(mn, _mm256_set1_epi16(static_cast<short>(m))), ones));
+      const int best = hmin_epi16_nonneg(_mm256_and_si256(cand, _mm256_set1_epi16(0x7fff)));
+      best_c[i] = static_cast<float>(m);
+      best_d[i] = b.dmin + best;
+      if (best == 0 || best == D - 1) {
+        out[x] = __builtin_nanf("");
+        continue;
+      }
+      if (b.uniqueness > 0) {
+        const int16_t* um = umask + (DV - best);
+        __m256i sec = _mm256_max_epi16(e[0], _mm256_loadu_si256(reinterpret_cast<const __m256i*>(um)));
+        for (int v = 1; v < NV; ++v)
+          sec = _mm256_min_epi16(sec, _mm256_max_epi16(e[v], _mm256_loadu_si256(reinterpret_cast<const __m256i*>(um + 16 * v))));
+        const int second = hmin_epi16_nonneg(sec);
+        if (static_cast<float>(second) * 100.f <= static_cast<float>(m) * static_cast<float>(100 + b.uniqueness)) {
+          out[x] = __builtin_nanf("");
+          continue;
+        }
+      }
+      float delta = 0.f;
+      if (b.subpixel != 0) {
+        for (int v = 0; v < NV; ++v) _mm256_store_si256(reinterpret_cast<__m256i*>(sbuf + 16 * v), s[v]);
+        const float cm = static_cast<float>(static_cast<uint16_t>(sbuf[best - 1])), c0f = static_cast<float>(m),
+                    cp = static_cast<float>(static_cast<uint16_t>(sbuf[best + 1]));
+        if (b.subpixel == 1) {
+          const float den = 2.f * ((cm > cp ? cm : cp) - c0f);
+          if (den > 0.f) delta = (cm - cp) / den;
+        } else {
+          const float den = 2.f * (cm - 2.f * c0f + cp);
+          if (den > 0.f) delta = (cm - cp) / den;
+        }
+      }
+      out[x] = static_cast<float>(b.dmin + best) + delta;
+    }
+    if (b.lr_pair >= 0 && b.lr_max_diff >= 0) lr_check(b, y, best_d, best_c, lr_cost, lr_d);
+  }
+}
+
+template <int NP>
+bool run_fast_nv(const KernelBand& b) {
+  switch ((b.Dc + 15) / 16) {
+    case 1: run_band_fast<NP, 1>(b); return true;
+    case 2: run_band_fast<NP, 2>(b); return true;
+    case 3: run_band_fast<NP, 3>(b); return true;
+    case 4: run_band_fast<NP, 4>(b); return true;
+    case 5: run_band_fast<NP, 5>(b); return true;
+    case 6: run_band_fast<NP, 6>(b); return true;
+    case 7: run_band_fast<NP, 7>(b); return true;
+    case 8: run_band_fast<NP, 8>(b); return true;
+    default: return false;
+  }
+}
+
+/// The fast path when it applies (see above); false = use the generic kernel.
+bool run_fast(const KernelBand& b) {
+  const long long win = 2LL * b.r + 1;
+  if (!b.fused || b.np < 1 || b.np > 2 || b.Dc < 3) return false;
+  if (static_cast<long long>(b.np) * b.max_ad > 127) return false;
+  if (win * win * b.np * b.max_ad > 32767) return false;
+  return b.np == 1 ? run_fast_nv<1>(b) : run_fast_nv<2>(b);
+}
+#endif
 }  // namespace
 
 void KERNEL_ENTRY(const KernelBand& band) {
+#ifdef KERNEL_AVX2
+  if (!band.wide && run_fast(band)) return;
+#endif
   if (band.wide) run_band_t<uint32_t>(band);
   else run_band_t<uint16_t>(band);
 }
