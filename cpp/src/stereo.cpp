@@ -91,6 +91,31 @@ cv::Mat linearised_target(const cv::Mat& t, bool vertical, uchar fill) {
   return padded;
 }
 
+/// See MatchOptions::window_correction. Windows of the matcher's size; the outside of the image and
+/// NaN count as invalid.
+void correct_window_bias(cv::Mat& disp, int block) {
+  const cv::Size ks(block, block);
+  const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, ks);
+  cv::Mat valid, v1, v2, d0, b1, b2;
+  cv::compare(disp, disp, valid, cv::CMP_EQ);  // 255 where finite
+  disp.copyTo(d0);
+  d0.setTo(0.f, ~valid);
+  cv::erode(valid, v1, kernel, cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::boxFilter(d0, b1, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  b1.setTo(0.f, ~v1);
+  cv::erode(v1, v2, kernel, cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::boxFilter(b1, b2, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  for (int y = 0; y < disp.rows; ++y) {
+    float* d = disp.ptr<float>(y);
+    const float *p1 = b1.ptr<float>(y), *p2 = b2.ptr<float>(y);
+    const uchar* ok = v2.ptr<uchar>(y);
+    for (int x = 0; x < disp.cols; ++x) {
+      const float c = p1[x] - p2[x];
+      if (ok[x] && c < 0.5f && c > -0.5f) d[x] += c;
+    }
+  }
+}
+
 struct PairPrep {
   cv::Mat ref, tgt, texture;
   bool vertical = false;
@@ -115,6 +140,7 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.lr_max_diff = c.lr_max_diff;
   o.speckle_window_px = c.speckle_window_px;
   o.speckle_range_px = c.speckle_range_px;
+  o.window_correction = c.window_correction;
   return o;
 }
 
@@ -333,6 +359,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
   }
+  if (o.window_correction) correct_window_bias(out, o.block_size);
   return out;
 }
 

@@ -26,7 +26,7 @@ PairDirection direction_from(const std::string& s) {
 cv::Mat image_view(const py::array& a, py::array& keep, const std::string& what) {
   if (a.ndim() != 2)
     throw InvalidInput(what + " must be a 2-D grey image (H, W), got " + std::to_string(a.ndim()) + "-D");
-  if (!py::dtype::of<uint8_t>().is(a.dtype()))
+  if (!py::dtype::of<uint8_t>().equal(a.dtype()))  // equal, not is: unpickled arrays carry equal, non-identical dtypes
     throw InvalidInput(what + " must be uint8, got dtype " + std::string(py::str(a.dtype())));
   if (a.shape(0) == 0 || a.shape(1) == 0) throw InvalidInput(what + " is empty");
   return py_conv::gray_view(a, keep, what.c_str());
@@ -46,6 +46,7 @@ void bind_stereo(py::module_& m) {
       .def_readwrite("lr_max_diff", &MatchOptions::lr_max_diff)
       .def_readwrite("speckle_window_px", &MatchOptions::speckle_window_px)
       .def_readwrite("speckle_range_px", &MatchOptions::speckle_range_px)
+      .def_readwrite("window_correction", &MatchOptions::window_correction)
       .def_readwrite("threads", &MatchOptions::threads)
       .def_static("from_config", &match_options_from, py::arg("stereo_config"))
       .def("__repr__", [](const MatchOptions& o) {

@@ -27,7 +27,7 @@ inline cv::Mat depth_view(const py::array& a, py::array& keep_alive, const char*
 /// uint8 2-D array -> cv::Mat header (copy only when not C-contiguous).
 inline cv::Mat gray_view(const py::array& a, py::array& keep_alive, const char* what = "image") {
   if (a.ndim() != 2) throw py::value_error(std::string(what) + " must be a 2-D array (H, W)");
-  if (!py::dtype::of<uint8_t>().is(a.dtype()))
+  if (!py::dtype::of<uint8_t>().equal(a.dtype()))
     throw py::type_error(std::string(what) + " must be uint8, got dtype " + std::string(py::str(a.dtype())));
   keep_alive = py::array_t<uint8_t, py::array::c_style>::ensure(a);
   if (keep_alive.shape(0) == 0 || keep_alive.shape(1) == 0) throw py::value_error(std::string(what) + " is empty");

@@ -270,6 +270,7 @@ class AxisConfig:
 class StereoConfig:
     prefilter: str
     subpixel: str
+    window_correction: bool
     def __init__(self) -> None:
         ...
     @property
@@ -444,6 +445,7 @@ class MatchOptions:
     """
     prefilter: str
     subpixel: str
+    window_correction: bool
     @staticmethod
     def from_config(stereo_config: StereoConfig) -> MatchOptions:
         ...

@@ -67,6 +67,7 @@ class StereoConfig(_Section):
     lr_max_diff: int = Field(1, ge=-1)
     speckle_window_px: int = Field(100, ge=0)
     speckle_range_px: float = Field(2.0, ge=0.0)
+    window_correction: bool = True  # remove the window-average (curvature) bias of the SAD window
 
 
 class MatchConfig(_Section):

@@ -109,6 +109,26 @@ def test_trinocular_depth_on_textured_shell(textured_scene):
     assert cover > 0.9 and med <= 0.5 and bad1 <= 0.02, (cover, med, bad1)
 
 
+def test_window_correction_removes_the_convex_bias(textured_scene):
+    # A SAD window returns about the window average of the disparity: on the convex shell that is
+    # too far (~ +0.3 mm here). The correction (d += B d - B B d) must take that bias out against
+    # the exact render and lower the median error; on the planar soil it only adds a little noise
+    # (measured +0.03 mm of median error on this render, +0.01 mm on the simulator's soils).
+    cams, images, depth, label = textured_scene
+    shell = label == 1
+    off, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"window_correction": False}))
+    on, _ = ev.stereo.range_from_trinocular(images, cams)
+    assert ev.Config().stereo.window_correction
+    np.testing.assert_array_equal(np.isfinite(on), np.isfinite(off))  # a correction, not a filter
+    bias_off = np.nanmedian((off - depth)[shell])
+    bias_on = np.nanmedian((on - depth)[shell])
+    assert bias_off > 0.2 and abs(bias_on) < 0.15, (bias_off, bias_on)
+    _, med_off, _, soil_off = _shell_stats(off, depth, label)
+    _, med_on, bad1_on, soil_on = _shell_stats(on, depth, label)
+    assert med_on < med_off - 0.03 and bad1_on < 0.04, (med_off, med_on, bad1_on)
+    assert soil_on < soil_off + 0.05, (soil_off, soil_on)
+
+
 def test_trinocular_helps_at_silhouettes_parallel_to_horizontal_baseline(textured_scene):
     cams, images, depth, label = textured_scene
     f = cams[0].K[0, 0]
@@ -252,6 +272,16 @@ def test_opencv_yaml_rig_reads_and_rectifies_a_real_calibration(shared_data, tmp
 
 
 # ------------------------------------------------------------------ bad input
+def test_unpickled_images_are_accepted():
+    # pickle gives arrays whose uint8 dtype is equal to, but not the same object as, numpy's.
+    import pickle
+    rng = np.random.default_rng(1)
+    a = rng.integers(0, 256, (60, 90), dtype=np.uint8)
+    b = np.roll(a, -3, axis=1)
+    a2, b2 = pickle.loads(pickle.dumps((a, b)))
+    np.testing.assert_array_equal(ev.stereo.match_pair(a2, b2, 0, 16), ev.stereo.match_pair(a, b, 0, 16))
+
+
 def test_bad_input_raises_typed_errors():
     rng = np.random.default_rng(0)
     a = rng.integers(0, 256, (120, 160), dtype=np.uint8)

@@ -52,6 +52,7 @@ struct StereoConfig {
   int lr_max_diff = 1;               ///< reference-back consistency along the horizontal pair, px; -1 off
   int speckle_window_px = 100;       ///< speckle filter region size (cv::filterSpeckles); 0 off
   double speckle_range_px = 2.0;     ///< max disparity step inside one region
+  bool window_correction = true;     ///< remove the window-average (curvature) bias: d += B d - B B d
 };
 
 struct MatchConfig {

@@ -34,6 +34,13 @@ struct MatchOptions {
   int lr_max_diff = 1;                   ///< reference-back consistency (px); < 0 disables
   int speckle_window_px = 100;           ///< cv::filterSpeckles region size; 0 disables
   double speckle_range_px = 2.0;         ///< max disparity step inside a speckle region
+  /// A SAD window returns (to first order) the window average B d of the true disparity d, which
+  /// is biased by (w^2 - 1)/24 times its Laplacian on curved surfaces (shells: convex, so too far).
+  /// The correction is one Van Cittert deconvolution step, d += B d - B B d, computed from the
+  /// doubly smoothed result so that it adds little noise; only where both windows are all valid
+  /// (never across a silhouette or a hole) and the step is below half a pixel. Off by default in
+  /// the matcher (comparable to StereoBM); on in the range image (StereoConfig).
+  bool window_correction = false;
   int threads = 0;                       ///< OpenMP threads; 0 = runtime default
 };
 
