@@ -91,6 +91,98 @@ cv::Mat linearised_target(const cv::Mat& t, bool vertical, uchar fill) {
   return padded;
 }
 
+/// cv::filterSpeckles on a CV_16S image (4-connected regions of neighbours within max_diff, regions
+/// of at most max_size pixels set to `bad`), with the same result, but on runs and parallel over
+/// row bands: a run is a horizontal stretch of connected pixels, named by the index of its first
+/// pixel; runs of a band are joined by union-find on the vertical links (parents always have the
+/// smaller index), then the seams between bands, then region sizes from the run lengths.
+/// cv::filterSpeckles is one serial per-pixel flood fill, a fifth of the matcher's time.
+void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int threads) {
+  CV_Assert(fixed.type() == CV_16SC1 && fixed.isContinuous());
+  const int W = fixed.cols, H = fixed.rows, N = W * H;
+  thread_local std::vector<int> rid_v, par_v, len_v;  // kept between calls: no page faults per image
+  if (rid_v.size() < static_cast<std::size_t>(N)) {
+    rid_v.resize(N);
+    par_v.resize(N);
+    len_v.resize(N);
+  }
+  short* d = fixed.ptr<short>(0);
+  int *rid = rid_v.data(), *par = par_v.data(), *len = len_v.data();
+  auto find = [par](int p) {
+    while (par[p] != p) {
+      par[p] = par[par[p]];
+      p = par[p];
+    }
+    return p;
+  };
+  auto unite = [&find, par](int a, int b) {
+    a = find(a);
+    b = find(b);
+    if (a < b) par[b] = a;
+    else if (b < a) par[a] = b;
+  };
+  auto close = [d, max_diff](int p, int q) { return std::abs(static_cast<int>(d[p]) - static_cast<int>(d[q])) <= max_diff; };
+  const int nb = std::max(1, std::min(threads, H / 16));
+  std::vector<int> y0(nb + 1);
+  for (int k = 0; k <= nb; ++k) y0[k] = static_cast<int>(static_cast<long long>(H) * k / nb);
+  std::vector<std::vector<int>> starts(nb);
+#pragma omp parallel for num_threads(nb) schedule(static)
+  for (int k = 0; k < nb; ++k) {  // links stay inside the band: no two threads touch one tree
+    std::vector<int>& st = starts[k];
+    for (int y = y0[k]; y < y0[k + 1]; ++y) {
+      const int row = y * W;
+      int run = -1;
+      for (int x = 0; x < W; ++x) {
+        const int p = row + x;
+        if (d[p] == bad) {
+          rid[p] = run = -1;
+          continue;
+        }
+        if (run < 0 || !close(p, p - 1)) {
+          run = p;
+          par[p] = p;
+          len[p] = 0;
+          st.push_back(p);
+        }
+        rid[p] = run;
+        ++len[run];
+      }
+      if (y == y0[k]) continue;
+      int la = -1, lb = -1;  // the last pair of runs joined: a run pair shares many columns
+      for (int x = 0; x < W; ++x) {
+        const int p = row + x, a = rid[p], b = rid[p - W];
+        if (a < 0 || b < 0 || (a == la && b == lb) || !close(p, p - W)) continue;
+        unite(a, b);
+        la = a;
+        lb = b;
+      }
+    }
+    for (int s : st) par[s] = par[par[s]];  // in index order: every run now points at its band root
+  }
+  for (int k = 1; k < nb; ++k)
+    for (int x = 0; x < W; ++x) {
+      const int p = y0[k] * W + x;
+      if (rid[p] >= 0 && rid[p - W] >= 0 && close(p, p - W)) unite(rid[p], rid[p - W]);
+    }
+  // Region sizes on the roots (len of a root becomes its region's size; runs are few).
+  thread_local std::vector<int> size_v;
+  if (size_v.size() < static_cast<std::size_t>(N)) size_v.resize(N);
+  int* sz = size_v.data();
+  for (int k = 0; k < nb; ++k)
+    for (int s : starts[k]) sz[s] = 0;
+  for (int k = 0; k < nb; ++k)
+    for (int s : starts[k]) {
+      int q = s;
+      while (par[q] != q) q = par[q];
+      par[s] = q;
+      sz[q] += len[s];
+    }
+#pragma omp parallel for num_threads(nb) schedule(static)
+  for (int k = 0; k < nb; ++k)
+    for (int p = y0[k] * W; p < y0[k + 1] * W; ++p)
+      if (rid[p] >= 0 && sz[par[rid[p]]] <= max_size) d[p] = bad;
+}
+
 /// See MatchOptions::window_correction. Windows of the matcher's size; the outside of the image and
 /// NaN count as invalid.
 void correct_window_bias(cv::Mat& disp, int block) {
@@ -349,9 +441,9 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       const float* d = out.ptr<float>(y);
       short* f = fixed.ptr<short>(y);
       for (int x = 0; x < W; ++x)
-        f[x] = d[x] == d[x] ? static_cast<short>(std::clamp(std::lround(16.0f * d[x]), -32767L, 32767L)) : bad;
+        f[x] = d[x] == d[x] ? static_cast<short>(std::clamp(cvRound(16.0f * d[x]), -32767, 32767)) : bad;
     }
-    cv::filterSpeckles(fixed, bad, o.speckle_window_px, o.speckle_range_px * 16.0);
+    filter_speckles(fixed, bad, o.speckle_window_px, static_cast<int>(std::lround(o.speckle_range_px * 16.0)), threads);
     for (int y = 0; y < H; ++y) {
       float* d = out.ptr<float>(y);
       const short* f = fixed.ptr<short>(y);

@@ -272,6 +272,22 @@ def test_opencv_yaml_rig_reads_and_rectifies_a_real_calibration(shared_data, tmp
 
 
 # ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_speckle_filter_equals_opencv_filterspeckles(cones, threads):
+    # The matcher's own (parallel) speckle filter against cv2.filterSpeckles on the same 1/16-px
+    # disparities: a 5 x 5 window on cones leaves many small regions to remove.
+    left, right, _, _ = cones
+    raw = ev.stereo.match_pair(left, right, 0, 64, block_size=5, speckle_window_px=0, threads=threads)
+    ours = ev.stereo.match_pair(left, right, 0, 64, block_size=5, speckle_window_px=100, speckle_range_px=2.0,
+                                threads=threads)
+    fixed = np.where(np.isfinite(raw), np.rint(raw * 16), -32768).astype(np.int16)
+    cv2.filterSpeckles(fixed, -32768, 100, 32)
+    expected = fixed != -32768
+    removed = int((np.isfinite(raw) & ~expected).sum())
+    assert removed > 1000, removed
+    np.testing.assert_array_equal(np.isfinite(ours), expected)
+
+
 def test_unpickled_images_are_accepted():
     # pickle gives arrays whose uint8 dtype is equal to, but not the same object as, numpy's.
     import pickle
