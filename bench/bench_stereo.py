@@ -64,14 +64,24 @@ def main() -> None:
                                                  0, nd, opts(threads))
 
     t_tri1 = best_of(tri(1), args.repeats)
+    # The whole range image as identify --source stereo runs it (rig check, matcher, window-bias
+    # correction, depth): the paper rig seen from 650 mm, the same images.
+    cam = ev.Camera.paper_rig()
+    rig = ev.stereo.Rig.from_cameras([cam] + [ev.Camera(cam.K, cam.width, cam.height, cam.R_w2c, cam.t_w2c - o)
+                                              for o in (np.array([100.0, 0, 0]), np.array([0, 100.0, 0]))])
+    cfg = ev.config.StereoConfig(min_depth_mm=51350.0 / 63.0, max_depth_mm=51350.0 / 2.0)
+    t_range1 = best_of(lambda: ev.stereo.range_from_trinocular([ref, horiz, vert], rig, cfg, threads=1),
+                       args.repeats)
     t_bin1 = best_of(lambda: ev.stereo.match_pair(ref, horiz, 0, nd, block_size=block, threads=1), args.repeats)
-    wall1 = best_of(tri(1), args.repeats, time.perf_counter)
-    wall2 = best_of(tri(2), args.repeats, time.perf_counter)
+    wall1 = best_of(tri(1), 3 * args.repeats, time.perf_counter)
+    wall2 = best_of(tri(2), 3 * args.repeats, time.perf_counter)
     print(f"640x480, {nd} disparities, {block}x{block}, best of {args.repeats}")
     print(f"cv2.StereoBM one pair, 1 thread      : {t_bm * 1e3:7.2f} ms")
     print(f"ours binocular, 1 thread             : {t_bin1 * 1e3:7.2f} ms   ratio to StereoBM {t_bin1 / t_bm:5.2f}")
     print(f"ours trinocular (both pairs), 1 thr. : {t_tri1 * 1e3:7.2f} ms   ratio to StereoBM {t_tri1 / t_bm:5.2f}"
           "   (goal <= 1.0)")
+    print(f"ours range image (+ correction), 1 : {t_range1 * 1e3:7.2f} ms   ratio to StereoBM {t_range1 / t_bm:5.2f}"
+          "   (identify --source stereo)")
     print(f"ours trinocular wall, 1 / 2 threads  : {wall1 * 1e3:7.2f} / {wall2 * 1e3:.2f} ms   scaling "
           f"{wall1 / wall2:5.2f}x   (goal >= 1.7; needs two idle cores)")
 
