@@ -187,15 +187,22 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
 /// NaN count as invalid.
 void correct_window_bias(cv::Mat& disp, int block) {
   const cv::Size ks(block, block);
-  const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, ks);
-  cv::Mat valid, v1, v2, d0, b1, b2;
-  cv::compare(disp, disp, valid, cv::CMP_EQ);  // 255 where finite
-  disp.copyTo(d0);
-  d0.setTo(0.f, ~valid);
-  cv::erode(valid, v1, kernel, cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::Mat valid(disp.size(), CV_8UC1), d0(disp.size(), CV_32FC1), v2, b1, b2;
+  for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
+    const float* d = disp.ptr<float>(y);
+    float* z = d0.ptr<float>(y);
+    uchar* v = valid.ptr<uchar>(y);
+    for (int x = 0; x < disp.cols; ++x) {
+      const bool ok = d[x] == d[x];
+      z[x] = ok ? d[x] : 0.f;
+      v[x] = ok ? 255 : 0;
+    }
+  }
+  // B B d at a pixel reads B d over one window, each of which reads d over another: both windows
+  // all valid = the validity eroded by a (2 block - 1) square.
+  cv::erode(valid, v2, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * block - 1, 2 * block - 1)),
+            cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
   cv::boxFilter(d0, b1, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
-  b1.setTo(0.f, ~v1);
-  cv::erode(v1, v2, kernel, cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
   cv::boxFilter(b1, b2, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
   for (int y = 0; y < disp.rows; ++y) {
     float* d = disp.ptr<float>(y);
