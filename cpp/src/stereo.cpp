@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <sstream>
 
@@ -46,29 +47,172 @@ void check_options(const MatchOptions& o) {
   if (o.threads < 0) throw InvalidInput("threads must be >= 0");
 }
 
-/// Derivative along the pair's baseline, clipped and offset (StereoBM's XSOBEL prefilter, and its
-/// transpose for the vertical pair): removes the brightness offset between cameras and keeps the
-/// texture that can be matched along that epipolar direction.
-cv::Mat derivative(const cv::Mat& img, bool vertical, int cap) {
-  cv::Mat d;
-  cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
-  cv::Mat clipped = cv::max(cv::min(d, cap), -cap);
-  return clipped;
-}
-
+/// Derivative along the pair's baseline, clipped and offset to [0, 2 cap] (StereoBM's XSOBEL
+/// prefilter, and its transpose for the vertical pair): removes the brightness offset between
+/// cameras and keeps the texture that can be matched along that epipolar direction. Sobel to 16S,
+/// then saturate(d + cap) clips the low end and a min the high end, in two 8-bit passes.
 cv::Mat prefiltered(const cv::Mat& img, bool vertical, const MatchOptions& o) {
   if (o.prefilter == "none") return img;
-  cv::Mat out;
-  derivative(img, vertical, o.prefilter_cap).convertTo(out, CV_8U, 1.0, o.prefilter_cap);
+  cv::Mat d, out;
+  cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+  d.convertTo(out, CV_8U, 1.0, o.prefilter_cap);
+  cv::min(out, cv::Scalar(2 * o.prefilter_cap), out);
   return out;
 }
 
-cv::Mat texture_map(const cv::Mat& img, bool vertical, const MatchOptions& o) {
-  cv::Mat a = cv::abs(derivative(img, vertical, o.prefilter_cap)), f;
-  a.convertTo(f, CV_32F);
+/// Window sum of |clipped derivative| (StereoBM's texture measure) from the prefiltered image, in
+/// uint16 (exact up to 45 x 45 windows at cap 31; larger sums saturate, still above any threshold).
+cv::Mat texture_map(const cv::Mat& img, const cv::Mat& pref, bool vertical, const MatchOptions& o) {
+  cv::Mat a;
+  if (o.prefilter == "none") {
+    cv::Mat d;
+    cv::Sobel(img, d, CV_16S, vertical ? 0 : 1, vertical ? 1 : 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+    d = cv::abs(d);
+    cv::min(d, cv::Scalar(o.prefilter_cap), d);
+    d.convertTo(a, CV_8U);
+  } else {
+    cv::absdiff(pref, cv::Scalar(o.prefilter_cap), a);
+  }
   cv::Mat t;
-  cv::boxFilter(f, t, CV_32F, cv::Size(o.block_size, o.block_size), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+  cv::boxFilter(a, t, CV_16U, cv::Size(o.block_size, o.block_size), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
   return t;
+}
+
+/// The target linearised so that disparities are contiguous (see KernelPair::tgt), with 32 spare
+/// bytes at the end of each row for the AVX2 kernel's whole-vector reads.
+cv::Mat linearised_target(const cv::Mat& t, bool vertical, uchar fill) {
+  const int rows = vertical ? t.cols : t.rows, cols = vertical ? t.rows : t.cols;
+  cv::Mat padded(rows, cols + 32, CV_8UC1);
+  padded.colRange(cols, cols + 32).setTo(cv::Scalar(fill));
+  cv::Mat roi = padded.colRange(0, cols);
+  if (vertical) cv::rotate(t, roi, cv::ROTATE_90_CLOCKWISE);  // transpose, then mirror each row
+  else cv::flip(t, roi, 1);
+  CV_Assert(roi.data == padded.data);
+  return padded;
+}
+
+/// cv::filterSpeckles on a CV_16S image (4-connected regions of neighbours within max_diff, regions
+/// of at most max_size pixels set to `bad`), with the same result, but on runs and parallel over
+/// row bands: a run is a horizontal stretch of connected pixels, named by the index of its first
+/// pixel; runs of a band are joined by union-find on the vertical links (parents always have the
+/// smaller index), then the seams between bands, then region sizes from the run lengths.
+/// cv::filterSpeckles is one serial per-pixel flood fill, a fifth of the matcher's time.
+void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int threads) {
+  CV_Assert(fixed.type() == CV_16SC1 && fixed.isContinuous());
+  const int W = fixed.cols, H = fixed.rows, N = W * H;
+  thread_local std::vector<int> rid_v, par_v, len_v;  // kept between calls: no page faults per image
+  if (rid_v.size() < static_cast<std::size_t>(N)) {
+    rid_v.resize(N);
+    par_v.resize(N);
+    len_v.resize(N);
+  }
+  short* d = fixed.ptr<short>(0);
+  int *rid = rid_v.data(), *par = par_v.data(), *len = len_v.data();
+  auto find = [par](int p) {
+    while (par[p] != p) {
+      par[p] = par[par[p]];
+      p = par[p];
+    }
+    return p;
+  };
+  auto unite = [&find, par](int a, int b) {
+    a = find(a);
+    b = find(b);
+    if (a < b) par[b] = a;
+    else if (b < a) par[a] = b;
+  };
+  auto close = [d, max_diff](int p, int q) { return std::abs(static_cast<int>(d[p]) - static_cast<int>(d[q])) <= max_diff; };
+  const int nb = std::max(1, std::min(threads, H / 16));
+  std::vector<int> y0(nb + 1);
+  for (int k = 0; k <= nb; ++k) y0[k] = static_cast<int>(static_cast<long long>(H) * k / nb);
+  std::vector<std::vector<int>> starts(nb);
+#pragma omp parallel for num_threads(nb) schedule(static)
+  for (int k = 0; k < nb; ++k) {  // links stay inside the band: no two threads touch one tree
+    std::vector<int>& st = starts[k];
+    for (int y = y0[k]; y < y0[k + 1]; ++y) {
+      const int row = y * W;
+      int run = -1;
+      for (int x = 0; x < W; ++x) {
+        const int p = row + x;
+        if (d[p] == bad) {
+          rid[p] = run = -1;
+          continue;
+        }
+        if (run < 0 || !close(p, p - 1)) {
+          run = p;
+          par[p] = p;
+          len[p] = 0;
+          st.push_back(p);
+        }
+        rid[p] = run;
+        ++len[run];
+      }
+      if (y == y0[k]) continue;
+      int la = -1, lb = -1;  // the last pair of runs joined: a run pair shares many columns
+      for (int x = 0; x < W; ++x) {
+        const int p = row + x, a = rid[p], b = rid[p - W];
+        if (a < 0 || b < 0 || (a == la && b == lb) || !close(p, p - W)) continue;
+        unite(a, b);
+        la = a;
+        lb = b;
+      }
+    }
+    for (int s : st) par[s] = par[par[s]];  // in index order: every run now points at its band root
+  }
+  for (int k = 1; k < nb; ++k)
+    for (int x = 0; x < W; ++x) {
+      const int p = y0[k] * W + x;
+      if (rid[p] >= 0 && rid[p - W] >= 0 && close(p, p - W)) unite(rid[p], rid[p - W]);
+    }
+  // Region sizes on the roots (len of a root becomes its region's size; runs are few).
+  thread_local std::vector<int> size_v;
+  if (size_v.size() < static_cast<std::size_t>(N)) size_v.resize(N);
+  int* sz = size_v.data();
+  for (int k = 0; k < nb; ++k)
+    for (int s : starts[k]) sz[s] = 0;
+  for (int k = 0; k < nb; ++k)
+    for (int s : starts[k]) {
+      int q = s;
+      while (par[q] != q) q = par[q];
+      par[s] = q;
+      sz[q] += len[s];
+    }
+#pragma omp parallel for num_threads(nb) schedule(static)
+  for (int k = 0; k < nb; ++k)
+    for (int p = y0[k] * W; p < y0[k + 1] * W; ++p)
+      if (rid[p] >= 0 && sz[par[rid[p]]] <= max_size) d[p] = bad;
+}
+
+/// See MatchOptions::window_correction. Windows of the matcher's size; the outside of the image and
+/// NaN count as invalid.
+void correct_window_bias(cv::Mat& disp, int block) {
+  const cv::Size ks(block, block);
+  cv::Mat valid(disp.size(), CV_8UC1), d0(disp.size(), CV_32FC1), v2, b1, b2;
+  for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
+    const float* d = disp.ptr<float>(y);
+    float* z = d0.ptr<float>(y);
+    uchar* v = valid.ptr<uchar>(y);
+    for (int x = 0; x < disp.cols; ++x) {
+      const bool ok = d[x] == d[x];
+      z[x] = ok ? d[x] : 0.f;
+      v[x] = ok ? 255 : 0;
+    }
+  }
+  // B B d at a pixel reads B d over one window, each of which reads d over another: both windows
+  // all valid = the validity eroded by a (2 block - 1) square.
+  cv::erode(valid, v2, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * block - 1, 2 * block - 1)),
+            cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::boxFilter(d0, b1, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  cv::boxFilter(b1, b2, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  for (int y = 0; y < disp.rows; ++y) {
+    float* d = disp.ptr<float>(y);
+    const float *p1 = b1.ptr<float>(y), *p2 = b2.ptr<float>(y);
+    const uchar* ok = v2.ptr<uchar>(y);
+    for (int x = 0; x < disp.cols; ++x) {
+      const float c = p1[x] - p2[x];
+      if (ok[x] && c < 0.5f && c > -0.5f) d[x] += c;
+    }
+  }
 }
 
 struct PairPrep {
@@ -95,6 +239,7 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.lr_max_diff = c.lr_max_diff;
   o.speckle_window_px = c.speckle_window_px;
   o.speckle_range_px = c.speckle_range_px;
+  o.window_correction = c.window_correction;
   return o;
 }
 
@@ -115,7 +260,19 @@ std::size_t kernel_workspace_bytes(const KernelBand& b) {
   add(4 * static_cast<std::size_t>(b.W));
   add(4 * static_cast<std::size_t>(b.W));
   add(cs * (2 * static_cast<std::size_t>(b.Dc) + 32));
-  return bytes;
+  // The AVX2 fast path: column sums and the ring of 2r+1 rows of differences, disparities padded
+  // to a multiple of 16.
+  const std::size_t dv = (static_cast<std::size_t>(b.Dc) + 15) / 16 * 16;
+  std::size_t fast = 0;
+  auto addf = [&fast](std::size_t x) { fast += (x + 63) & ~std::size_t(63); };
+  addf(2 * ncols * dv);
+  addf((2 * static_cast<std::size_t>(b.r) + 1) * ncols * dv);
+  addf(4 * n);
+  addf(4 * n);
+  addf(4 * static_cast<std::size_t>(b.W));
+  addf(4 * static_cast<std::size_t>(b.W));
+  addf(2 * (2 * dv + 32));
+  return std::max(bytes, fast);
 }
 }  // namespace stereo_detail
 
@@ -186,15 +343,9 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   for (int p = 0; p < npairs; ++p) {
     PairPrep& q = prep[p];
     q.ref = prefiltered(reference, q.vertical, o);
-    const cv::Mat t = prefiltered(pairs[p].target, q.vertical, o);
-    if (q.vertical) {
-      cv::Mat tt;
-      cv::transpose(t, tt);
-      cv::flip(tt, q.tgt, 1);
-    } else {
-      cv::flip(t, q.tgt, 1);
-    }
-    q.texture = texture_map(reference, q.vertical, o);
+    q.tgt = linearised_target(prefiltered(pairs[p].target, q.vertical, o), q.vertical,
+                              static_cast<uchar>(o.prefilter == "none" ? 0 : o.prefilter_cap));
+    q.texture = texture_map(reference, q.ref, q.vertical, o);
   }
   const int max_ad = o.prefilter == "sobel" ? 2 * o.prefilter_cap : 255;
   const bool wide =
@@ -229,6 +380,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       b.Dc = Dc;
       b.fused = 1;
       b.wide = wide;
+      b.max_ad = max_ad;
       b.subpixel = o.subpixel == "equiangular" ? 1 : o.subpixel == "parabola" ? 2 : 0;
       b.uniqueness = o.uniqueness_ratio;
       b.texture_threshold = static_cast<float>(o.texture_threshold);
@@ -248,7 +400,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         kp.D = q.D;
         kp.idx = q.identity ? nullptr : q.idx.data();
         kp.w = q.identity ? nullptr : q.w.data();
-        kp.texture = q.texture.ptr<float>(0);
+        kp.texture = q.texture.ptr<uint16_t>(0);
         kp.texture_step = static_cast<std::ptrdiff_t>(q.texture.step1());
         kp.scale = q.scale;
         if (!q.vertical) b.lr_pair = b.np;
@@ -277,24 +429,36 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
   for (int i = 0; i < ntasks; ++i) {
     KernelBand t = tasks[i];
-    std::vector<char> ws(stereo_detail::kernel_workspace_bytes(t));
-    t.workspace = ws.data();
+    // One workspace per thread, kept between calls (no page faults on every image); 64-byte aligned.
+    thread_local std::vector<char> ws;
+    const std::size_t need = stereo_detail::kernel_workspace_bytes(t) + 64;
+    if (ws.size() < need) ws.assign(need, 0);
+    char* base = ws.data();
+    t.workspace = base + ((64 - reinterpret_cast<std::uintptr_t>(base) % 64) % 64);
     if (avx2) stereo_detail::run_band_avx2(t);
     else stereo_detail::run_band_baseline(t);
   }
 
   if (o.speckle_window_px > 0) {
     // cv::filterSpeckles on 1/16-px fixed point, as StereoBM's output; removed pixels -> NaN.
-    cv::Mat fixed, finite;
-    out.convertTo(fixed, CV_16S, 16.0);
-    cv::compare(out, out, finite, cv::CMP_EQ);  // false exactly at NaN
+    // One pass to fixed point (NaN -> the "bad" value) and one back, without temporaries.
     const short bad = std::numeric_limits<short>::min();
-    fixed.setTo(bad, ~finite);
-    cv::filterSpeckles(fixed, bad, o.speckle_window_px, o.speckle_range_px * 16.0);
-    cv::Mat removed;
-    cv::compare(fixed, bad, removed, cv::CMP_EQ);
-    out.setTo(std::numeric_limits<float>::quiet_NaN(), removed);
+    cv::Mat fixed(H, W, CV_16SC1);
+    for (int y = 0; y < H; ++y) {
+      const float* d = out.ptr<float>(y);
+      short* f = fixed.ptr<short>(y);
+      for (int x = 0; x < W; ++x)
+        f[x] = d[x] == d[x] ? static_cast<short>(std::clamp(cvRound(16.0f * d[x]), -32767, 32767)) : bad;
+    }
+    filter_speckles(fixed, bad, o.speckle_window_px, static_cast<int>(std::lround(o.speckle_range_px * 16.0)), threads);
+    for (int y = 0; y < H; ++y) {
+      float* d = out.ptr<float>(y);
+      const short* f = fixed.ptr<short>(y);
+      for (int x = 0; x < W; ++x)
+        if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
+    }
   }
+  if (o.window_correction) correct_window_bias(out, o.block_size);
   return out;
 }
 

@@ -310,6 +310,7 @@ class AxisConfig:
 class StereoConfig:
     prefilter: str
     subpixel: str
+    window_correction: bool
     def __init__(self) -> None:
         ...
     @property
@@ -484,6 +485,7 @@ class MatchOptions:
     """
     prefilter: str
     subpixel: str
+    window_correction: bool
     @staticmethod
     def from_config(stereo_config: StereoConfig) -> MatchOptions:
         ...
