@@ -19,7 +19,7 @@ __all__ = ["identify_dataset", "evaluate"]
 
 
 def _identify_one(args) -> tuple[list[io.ResultRow], dict]:
-    root, split, scene_id, im_id, source, config_dict = args
+    root, split, scene_id, im_id, source, config_dict, threads = args
     from .identify import identify
     from .stereo import range_from_trinocular
 
@@ -33,7 +33,7 @@ def _identify_one(args) -> tuple[list[io.ResultRow], dict]:
         if ds_rec.stereo_images is None:
             raise FileFormatError(f"{root}: image {scene_id}/{im_id} has no stereo/ images (scene_stereo.json)")
         ts = time.perf_counter()
-        depth, _ = range_from_trinocular(ds_rec.stereo_images, ds_rec.stereo_cameras, config)
+        depth, _ = range_from_trinocular(ds_rec.stereo_images, ds_rec.stereo_cameras, config, threads=threads)
         stage["stereo"] = 1e3 * (time.perf_counter() - ts)
     else:
         depth = ds_rec.depth_mm
@@ -63,7 +63,10 @@ def identify_dataset(root: str | Path, split: str = "test", source: str = "depth
         raise InvalidInputError("jobs must be >= 1")
     config = config or Config()
     ds = io.read_dataset(root, split, load_images=False)
-    tasks = [(str(root), split, r.scene_id, r.im_id, source, config.model_dump()) for r in ds.images]
+    # One matcher thread per worker process when the processes already fill the cores (measured:
+    # two OpenMP threads per process under --jobs 2 are slower than one).
+    threads = 1 if jobs > 1 else 0
+    tasks = [(str(root), split, r.scene_id, r.im_id, source, config.model_dump(), threads) for r in ds.images]
     rows: list[io.ResultRow] = []
     images: list[dict] = []
     if jobs == 1:
