@@ -17,12 +17,12 @@ namespace {
 
 template <typename T>
 cv::Mat typed_view(const py::array& a, py::array& keep, int cv_type, const char* what) {
-  if (a.ndim() != 2) throw py::value_error(std::string(what) + " must be a 2-D array (H, W)");
-  if (!py::dtype::of<T>().is(a.dtype()))
-    throw py::type_error(std::string(what) + " has dtype " + std::string(py::str(a.dtype())) + ", expected " +
-                         std::string(py::str(py::dtype::of<T>())));
+  if (a.ndim() != 2) throw InvalidInput(std::string(what) + " must be a 2-D array (H, W)");
+  if (!py::dtype::of<T>().equal(a.dtype()))  // equal, not is: unpickled arrays carry their own dtype object
+    throw InvalidInput(std::string(what) + " has dtype " + std::string(py::str(a.dtype())) + ", expected " +
+                       std::string(py::str(py::dtype::of<T>())));
   keep = py::array_t<T, py::array::c_style>::ensure(a);
-  if (keep.shape(0) == 0 || keep.shape(1) == 0) throw py::value_error(std::string(what) + " is empty");
+  if (keep.shape(0) == 0 || keep.shape(1) == 0) throw InvalidInput(std::string(what) + " is empty");
   return cv::Mat(static_cast<int>(keep.shape(0)), static_cast<int>(keep.shape(1)), cv_type,
                  const_cast<void*>(keep.data()));
 }
@@ -40,7 +40,7 @@ py::array_t<int32_t> points_to_numpy(const std::vector<cv::Point>& pts) {
 std::vector<cv::Point> numpy_to_points(const py::array_t<int32_t, py::array::c_style | py::array::forcecast>& a,
                                        const char* what) {
   if (a.size() == 0) return {};
-  if (a.ndim() != 2 || a.shape(1) != 2) throw py::value_error(std::string(what) + " must be an (N, 2) array of (x, y)");
+  if (a.ndim() != 2 || a.shape(1) != 2) throw InvalidInput(std::string(what) + " must be an (N, 2) array of (x, y)");
   auto r = a.unchecked<2>();
   std::vector<cv::Point> pts(a.shape(0));
   for (py::ssize_t i = 0; i < a.shape(0); ++i) pts[i] = cv::Point(r(i, 0), r(i, 1));

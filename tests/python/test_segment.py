@@ -356,3 +356,19 @@ def test_edge_shapes_negative_labels_and_empty_markers_match_skimage():
             np.testing.assert_array_equal(
                 ev.watershed(img, markers, connectivity=c, mask=mask, watershed_line=line),
                 sk_watershed(img, markers, connectivity=c, mask=mask, watershed_line=line))
+
+
+def test_unpickled_arrays_are_accepted():
+    # an unpickled array carries its own dtype object: the bindings compare dtypes by equality
+    import pickle
+
+    rng = np.random.default_rng(5)
+    img = rng.random((40, 50))
+    markers = np.zeros((40, 50), np.int32)
+    markers[5, 5], markers[30, 40] = 1, 2
+    a = ev.watershed(img, markers)
+    b = ev.watershed(pickle.loads(pickle.dumps(img)), pickle.loads(pickle.dumps(markers)))
+    np.testing.assert_array_equal(a, b)
+    depth = np.full((120, 160), 700.0, np.float32)
+    depth[40:80, 40:120] = 650.0
+    np.testing.assert_array_equal(ev.segment(depth), ev.segment(pickle.loads(pickle.dumps(depth))))
