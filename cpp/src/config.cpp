@@ -59,6 +59,8 @@ void Config::validate() const {
   require(std::isfinite(match.model_floor_mm) && match.model_floor_mm >= 0.0, "match.model_floor_mm", "must be >= 0");
   require(std::isfinite(match.model_floor_deg) && match.model_floor_deg >= 0.0, "match.model_floor_deg",
           "must be >= 0");
+  require(match.normal_half_window_px >= 1 && match.normal_half_window_px <= 50, "match.normal_half_window_px",
+          "must be in [1, 50]");
   require(stereo.prefilter == "sobel" || stereo.prefilter == "none", "stereo.prefilter", "must be 'sobel' or 'none'");
   require(stereo.prefilter_cap >= 1 && stereo.prefilter_cap <= 127, "stereo.prefilter_cap", "must be in [1, 127]");
   require(stereo.texture_threshold >= 0, "stereo.texture_threshold", "must be >= 0");

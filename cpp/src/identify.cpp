@@ -24,14 +24,39 @@ namespace excavision {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+constexpr int kRefinedStarts = 2;  // starts refined on the full profile after the slide screening
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 // Points of one segment, and the other valid points of the window around it.
 struct SegmentData {
   int label = 0;
   std::vector<Eigen::Vector3d> seg, around;
+  std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
   bool touches_border = false;
+  // Regular subsamples for the slide scans: `fine` (<= kFinePoints each) scores the minimum and
+  // the interval, `coarse` (<= kCoarsePoints) finds the basin; scale = full count / used count,
+  // so that costs stay on the scale of the whole segment.
+  struct Sub {
+    std::vector<Eigen::Vector3d> seg, around;
+    double seg_scale = 1.0, around_scale = 1.0;
+  } fine, coarse;
 };
+
+constexpr size_t kFinePoints = 1200, kCoarsePoints = 300;
+
+void subsample(const std::vector<Eigen::Vector3d>& X, size_t n, std::vector<Eigen::Vector3d>& out, double& scale) {
+  const size_t stride = std::max<size_t>(1, (X.size() + n - 1) / n);
+  out.clear();
+  for (size_t i = 0; i < X.size(); i += stride) out.push_back(X[i]);
+  scale = out.empty() ? 1.0 : double(X.size()) / double(out.size());
+}
+
+void make_subsamples(SegmentData& sd) {
+  subsample(sd.seg, kFinePoints, sd.fine.seg, sd.fine.seg_scale);
+  subsample(sd.around, kFinePoints, sd.fine.around, sd.fine.around_scale);
+  subsample(sd.seg, kCoarsePoints, sd.coarse.seg, sd.coarse.seg_scale);
+  subsample(sd.around, kCoarsePoints, sd.coarse.around, sd.coarse.around_scale);
+}
 
 // The profile sampled every 0.25 mm: the slide search evaluates r(z) millions of times.
 struct Profile {
@@ -78,24 +103,25 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 //    saw it, so nothing solid is in front of or around it): free-space violation.
 //    Observed soil above a buried model part is outside its volume and costs nothing.
 double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double delta, int sign, double noise,
-                  double cap, int stride) {
-  const double L = m.L;
-  double c = 0.0;
-  for (size_t i = 0; i < seg.s.size(); i += stride) {
+                  double cap, double seg_scale, double around_scale) {
+  const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
+  double cs = 0.0, ca = 0.0;
+  const size_t ns = seg.s.size(), na = around.s.size();
+  for (size_t i = 0; i < ns; ++i) {
     const double z = sign * (seg.s[i] - delta);
     if (z < 0.0 || z > L) {
-      c += cap;
+      cs += cap;
       continue;
     }
-    const double e = (seg.rho[i] - m.at(z)) / noise;
-    c += std::min(e * e, cap);
+    const double e = (seg.rho[i] - m.at(z)) * inv;
+    cs += std::min(e * e, cap);
   }
-  for (size_t j = 0; j < around.s.size(); j += stride) {
+  for (size_t j = 0; j < na; ++j) {
     const double z = sign * (around.s[j] - delta);
     if (z <= 0.0 || z >= L) continue;
-    if (around.rho[j] < m.at(z) - 3.0 * noise) c += cap;
+    if (around.rho[j] < m.at(z) - thr) ca += cap;
   }
-  return c * stride;
+  return cs * seg_scale + ca * around_scale;
 }
 
 // Full-profile refinement (issue 6: "cylinder part first, then the full profile"): the axis
@@ -171,7 +197,8 @@ Eigen::Matrix4d fit_covariance(const Cylinder& c, const std::vector<Eigen::Vecto
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval);
-void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
+void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
+                    int max_fev = 150);
 
 // The slide delta is measured from the axis point; moving the point along the axis by t moves
 // delta by -t.
@@ -181,8 +208,10 @@ double sign_dot(const Eigen::Vector3d& a, const Eigen::Vector3d& from, const Eig
 
 // Several starts, each slid, refined on the full profile and slid again; the lowest cost (with
 // free space) wins. Starts: the known-radius cylinder fit (right for exposed bodies at any
-// inclination), the PCA major axis (long, shallow views) and the normal of the visible patch
-// (the cap of a near-vertical body, where no cylinder is visible).
+// inclination), the PCA major axis (long, shallow views), the normal of the visible patch
+// (the cap of a near-vertical body), the steep start (highest point to the lowest fifth) and
+// the normal-line complex (any inclination, also a nose seen end-on); the direction-only ones
+// also positioned one radius behind the surface.
 // The paper's method (Sections 4.4-4.5), kept selectable so that its failures are measured:
 // the axis from PCA + per-slice conics + PCA of the ellipse centres, then the 1-D slide of the
 // profile along that axis; no multi-start, no joint refinement.
@@ -222,6 +251,84 @@ TypeFit fit_type_paper(const BodyOfRevolution& model, const SegmentData& sd, con
   return f;
 }
 
+// Place an axis of known direction `a` behind the visible surface: the 2-D centre, in the plane
+// perpendicular to `a`, of a circle of the body's radius through the projected points
+// (Cauchy-weighted Gauss-Newton from `point`, on at most ~500 points). Direction-only starts
+// (PCA, the line complex) are otherwise off by more than the noise band and the slide sees
+// nothing to match.
+Eigen::Vector3d position_axis(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& a,
+                              const Eigen::Vector3d& point, double radius, double band) {
+  Eigen::Vector3d e1, e2;
+  axis_tangent_basis(a, e1, e2);
+  const size_t stride = std::max<size_t>(1, X.size() / 500);
+  Eigen::Vector2d c(point.dot(e1), point.dot(e2));
+  for (int it = 0; it < 15; ++it) {
+    Eigen::Matrix2d A = Eigen::Matrix2d::Zero();
+    Eigen::Vector2d b = Eigen::Vector2d::Zero();
+    for (size_t i = 0; i < X.size(); i += stride) {
+      const Eigen::Vector2d q(X[i].dot(e1) - c.x(), X[i].dot(e2) - c.y());
+      const double d = q.norm();
+      if (d < 1e-9) continue;
+      const double r = d - radius, w = 1.0 / (1.0 + (r / band) * (r / band));
+      const Eigen::Vector2d j = -q / d;  // d(d)/dc
+      A += w * j * j.transpose();
+      b -= w * j * r;
+    }
+    const Eigen::Vector2d step = (A + 1e-9 * Eigen::Matrix2d::Identity()).ldlt().solve(b);
+    if (!step.allFinite()) break;
+    // A step larger than the radius means the circle lost the points: stop there.
+    c += step.norm() > radius ? Eigen::Vector2d(step * (radius / step.norm())) : step;
+    if (step.norm() < 1e-3) break;
+  }
+  const double s = point.dot(a);
+  return s * a + c.x() * e1 + c.y() * e2;
+}
+
+// Axis of a surface of revolution from its normals (Pottmann & Randrup 1998, "Rotational and
+// helical surface approximation for reverse engineering"): every surface normal line meets the
+// axis, so the axis (c, cbar) in Pluecker coordinates minimises sum (c . (p x n) + cbar . n)^2
+// with |c| = 1, a 6x6 eigenproblem. It needs no direction hypothesis and no radius, so it works
+// at any inclination, including a nose seen end-on where no cylinder part is in view.
+bool line_complex_axis(const SegmentData& sd, Eigen::Vector3d& axis, Eigen::Vector3d& point) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  int n = 0;
+  for (size_t i = 0; i < sd.seg.size(); ++i)
+    if (sd.normal[i].squaredNorm() > 0.5) {
+      mean += sd.seg[i];
+      ++n;
+    }
+  if (n < 30) return false;
+  mean /= n;
+  Eigen::Matrix<double, 6, 6> M = Eigen::Matrix<double, 6, 6>::Zero();
+  for (size_t i = 0; i < sd.seg.size(); ++i) {
+    const Eigen::Vector3d& nv = sd.normal[i];
+    if (nv.squaredNorm() < 0.5) continue;
+    Eigen::Matrix<double, 6, 1> v;
+    v << (sd.seg[i] - mean).cross(nv), nv;
+    M += v * v.transpose();
+  }
+  // Eliminate cbar: for a given c the best cbar is -M22^-1 M21 c; then c is the smallest
+  // eigenvector of the Schur complement.
+  // M22 = sum n n^T is singular along the axis of a cylinder patch (its normals are all
+  // perpendicular to it): a pseudo-inverse, which leaves cbar's component along c at zero.
+  const Eigen::Matrix3d M11 = M.topLeftCorner<3, 3>(), M12 = M.topRightCorner<3, 3>();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> e22(M.bottomRightCorner<3, 3>());
+  Eigen::Vector3d inv = Eigen::Vector3d::Zero();
+  for (int j = 0; j < 3; ++j)
+    if (e22.eigenvalues()[j] > 1e-3 * e22.eigenvalues()[2]) inv[j] = 1.0 / e22.eigenvalues()[j];
+  const Eigen::Matrix3d G = e22.eigenvectors() * inv.asDiagonal() * e22.eigenvectors().transpose() * M12.transpose();
+  const Eigen::Matrix3d S = M11 - M12 * G;
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(0.5 * (S + S.transpose()));
+  const Eigen::Vector3d c = es.eigenvectors().col(0);
+  Eigen::Vector3d cbar = -G * c;
+  cbar -= cbar.dot(c) * c;  // a line: zero pitch
+  const Eigen::Vector3d foot = c.cross(cbar);
+  if (!(c.allFinite() && foot.allFinite())) return false;
+  axis = c.normalized();
+  point = mean + foot;
+  return true;
+}
+
 TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc, const Camera& cam) {
   const Profile m(model);
   const double radius = model.max_radius_mm();
@@ -232,6 +339,7 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
   o.radius_mm = radius;
   o.inlier_mm = std::max(1.0, 2.5 * mc.noise_mm);
   std::string why;
+  bool has_cyl = false;
   try {
     TypeFit f;
     f.cyl = fit_cylinder(P, o);
@@ -244,7 +352,10 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
       const Eigen::Vector3d foot = f.cyl.point + v.dot(f.cyl.axis) * f.cyl.axis;
       wrong += (foot - sd.seg[i]).dot(C - sd.seg[i]) > 0.0;
     }
-    if (2 * wrong <= static_cast<int>(f.cyl.inliers.size())) starts.push_back(f);
+    if (2 * wrong <= static_cast<int>(f.cyl.inliers.size())) {
+      starts.push_back(f);
+      has_cyl = true;
+    }
     else why = "cylinder fit is concave towards the camera";
   } catch (const std::exception& e) {
     why = e.what();
@@ -299,11 +410,42 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
       starts.push_back(f);
     }
   }
-  TypeFit best;
-  best.why = why;
+  {
+    Eigen::Vector3d a, q;
+    if (line_complex_axis(sd, a, q)) {
+      TypeFit f;
+      f.cyl.axis = a;
+      f.cyl.point = q;
+      starts.push_back(f);
+    }
+  }
+  // Direction-only starts, also positioned one radius behind the surface.
+  const double band = std::max(1.0, 2.5 * mc.noise_mm);
+  for (size_t k = 0, n0 = starts.size(); k < n0; ++k) {
+    if (k == 0 && has_cyl) continue;
+    TypeFit f = starts[k];
+    f.cyl.point = position_axis(sd.seg, f.cyl.axis, f.cyl.point, radius, band);
+    starts.push_back(f);
+  }
+  // Every start is slid, given a quick refinement on a small subsample and slid again; only the
+  // best few get the full refinement (the costly part).
   for (auto& f : starts) {
     if (f.cyl.rms_mm == 0.0) f.cyl.rms_mm = mc.noise_mm;
     slide_search(m, sd, mc, f, false);
+    // A quick refinement (the axis of a direction-only start can be tilted by 10-20 deg, which
+    // the slide alone does not see through), then the slide again.
+    refine_profile(m, sd, mc, f, 250, 60);
+    slide_search(m, sd, mc, f, false);
+  }
+  std::vector<int> order(starts.size());
+  for (size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);
+  std::sort(order.begin(), order.end(), [&](int i, int j) { return starts[i].cost < starts[j].cost; });
+  TypeFit best;
+  best.why = why;
+  const int refined = std::min<int>(kRefinedStarts, static_cast<int>(order.size()));
+  for (int r = 0; r < refined; ++r) {
+    TypeFit& f = starts[order[r]];
+    if (!std::isfinite(f.cost)) continue;
     refine_profile(m, sd, mc, f);
     slide_search(m, sd, mc, f, false);
     if (!(f.cost < best.cost)) continue;
@@ -316,10 +458,11 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
   return best;
 }
 
-void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
-  // The refinement runs on at most ~600 points (a regular subsample); inliers use all.
+void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
+                    int max_fev) {
+  // The refinement runs on at most ~n_points points (a regular subsample); inliers use all.
   std::vector<Eigen::Vector3d> sub;
-  const size_t stride = std::max<size_t>(1, sd.seg.size() / 600);
+  const size_t stride = std::max<size_t>(1, sd.seg.size() / n_points);
   for (size_t i = 0; i < sd.seg.size(); i += stride) sub.push_back(sd.seg[i]);
   ProfileFunctor pf;
   pf.m = &m;
@@ -342,7 +485,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
     }
     Eigen::NumericalDiff<ProfileFunctor> nd(pf);
     Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
-    lm.parameters.maxfev = 150;
+    lm.parameters.maxfev = max_fev;
     lm.minimize(x);
   }
   Eigen::Vector3d a, p;
@@ -369,46 +512,68 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval) {
-  const Cyl seg = cylindrical(sd.seg, f.cyl.point, f.cyl.axis);
-  const Cyl around = cylindrical(sd.around, f.cyl.point, f.cyl.axis);
-  const double L = m.L;
-  const double smin = *std::min_element(seg.s.begin(), seg.s.end());
-  const double smax = *std::max_element(seg.s.begin(), seg.s.end());
-  const double cap = 9.0;
-  const int stride = std::max<int>(1, static_cast<int>((seg.s.size() + around.s.size()) / 3000));
-  // The coarse scan only has to find the basin: a ~800-point subsample.
-  const int coarse_stride = std::max<int>(stride, static_cast<int>((seg.s.size() + around.s.size()) / 800));
-  // Coarse scan of both nose directions over every placement that overlaps the segment, then a
-  // fine scan around the best of each.
+  const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis);
+  const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis);
+  const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis);
+  const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis);
+  const double L = m.L, cap = 9.0;
+  auto cost = [&](double d, int sign) {
+    return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale);
+  };
+  auto coarse_cost = [&](double d, int sign) {
+    return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale);
+  };
+  // The placements worth scanning cover the segment's extent along the axis (robust 1 % / 99 %
+  // quantiles; a visible point outside the model costs the cap), with a margin; when the
+  // segment is longer than the model (merged neighbours), every overlapping placement.
+  std::vector<double> q = seg.s;
+  const size_t i1 = q.size() / 100, i99 = q.size() - 1 - q.size() / 100;
+  std::nth_element(q.begin(), q.begin() + i1, q.end());
+  const double smin = q[i1];
+  std::nth_element(q.begin(), q.begin() + i99, q.end());
+  const double smax = q[i99];
+  const double margin = 0.1 * L + 2.0 * mc.slide_step_mm;
+  // Coarse scan of both nose directions, then a fine scan around the best of each.
   struct Best {
     double delta = 0.0, cost = INFINITY;
   } best[2];
-  std::vector<std::pair<double, double>> curve[2];  // (delta, cost), fine, per sign
+  double lo_hi[2][2];
   for (int si = 0; si < 2; ++si) {
     const int sign = si == 0 ? 1 : -1;
     // sign +1: the model spans s in [delta, delta + L]; sign -1: [delta - L, delta].
-    const double d0 = sign > 0 ? smin - L : smin, d1 = sign > 0 ? smax : smax + L;
+    double d0, d1;
+    if (smax - smin < L) {
+      d0 = sign > 0 ? smax - L - margin : smax - margin;
+      d1 = sign > 0 ? smin + margin : smin + L + margin;
+    } else {
+      d0 = sign > 0 ? smin - L : smin;
+      d1 = sign > 0 ? smax : smax + L;
+    }
     for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, coarse_stride);
+      const double c = coarse_cost(d, sign);
       if (c < best[si].cost) best[si] = {d, c};
     }
-    best[si].cost = slide_cost(m, seg, around, best[si].delta, sign, mc.noise_mm, cap, stride);
-    const double fine = mc.slide_step_mm / 8.0;
-    for (double d = best[si].delta - 2 * mc.slide_step_mm; d <= best[si].delta + 2 * mc.slide_step_mm; d += fine) {
-      const double c = slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride);
-      if (c < best[si].cost) best[si] = {d, c};
+    best[si].cost = cost(best[si].delta, sign);
+    // Golden-section-free fine search: bisection of the step around the best (the cost is
+    // piecewise smooth at this scale).
+    for (double h = mc.slide_step_mm; h > mc.slide_step_mm / 16.0; h *= 0.5) {
+      const double cm = cost(best[si].delta - h, sign), cp = cost(best[si].delta + h, sign);
+      if (cm < best[si].cost && cm <= cp) best[si] = {best[si].delta - h, cm};
+      else if (cp < best[si].cost) best[si] = {best[si].delta + h, cp};
     }
     // The admissible interval: every delta whose cost is within the threshold, scanned at the
-    // coarse step over the whole range (the cost may be flat over a long body part).
+    // coarse step over the range (the cost may be flat over a long body part).
     const double thr = best[si].cost + 4.0 * mc.correlation_px;
     double lo = best[si].delta, hi = best[si].delta;
     for (double d = d0; interval && d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      if (slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, stride) <= thr) {
+      if (d > lo && d < hi) continue;
+      if (cost(d, sign) <= thr) {
         lo = std::min(lo, d);
         hi = std::max(hi, d);
       }
     }
-    curve[si] = {{lo, 0.0}, {hi, 0.0}};
+    lo_hi[si][0] = lo;
+    lo_hi[si][1] = hi;
   }
   const int bi = best[0].cost <= best[1].cost ? 0 : 1;
   f.sign = bi == 0 ? 1 : -1;
@@ -416,13 +581,14 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   f.cost = best[bi].cost;
   f.other_sign_cost = best[1 - bi].cost;
   f.other_sign_delta = best[1 - bi].delta;
-  f.lo = curve[bi][0].first;
-  f.hi = curve[bi][1].first;
+  f.lo = lo_hi[bi][0];
+  f.hi = lo_hi[bi][1];
+  if (!interval) return;
   // Axial variance: from the curvature of the cost at its minimum when the slide is observable,
   // uniform over the admissible interval otherwise.
   const double h = mc.slide_step_mm;
-  const double cm = slide_cost(m, seg, around, f.delta - h, f.sign, mc.noise_mm, cap, stride);
-  const double cp = slide_cost(m, seg, around, f.delta + h, f.sign, mc.noise_mm, cap, stride);
+  const double cm = cost(f.delta - h, f.sign);
+  const double cp = cost(f.delta + h, f.sign);
   const double curv = (cm + cp - 2 * f.cost) / (h * h);  // d2C/dd2; C ~ chi2 * correlation
   const double width = f.hi - f.lo;
   f.axial_var = width > mc.axial_observable_mm || !(curv > 0) ? width * width / 12.0 + h * h
@@ -515,13 +681,42 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
                          cv::Point(mc.window_margin_px, mc.window_margin_px);
     const cv::Rect wclip = win & cv::Rect(0, 0, depth.cols, depth.rows);
     sd.touches_border = box[l].x == 0 || box[l].y == 0 || box[l].br().x == depth.cols || box[l].br().y == depth.rows;
+    // The window's world points on its pixel grid (NaN = invalid), then the segment's surface
+    // normals from central differences over +-k px within the segment (for the line-complex start).
+    const int W = wclip.width, H = wclip.height;
+    std::vector<Eigen::Vector3d> grid(size_t(W) * H, Eigen::Vector3d::Constant(NAN));
     for (int v = wclip.y; v < wclip.br().y; ++v)
       for (int u = wclip.x; u < wclip.br().x; ++u) {
         const float z = depth.at<float>(v, u);
         if (std::isnan(z)) continue;
         const Eigen::Vector3d X = cam.camera_to_world(cam.backproject(u, v, z));
+        grid[size_t(v - wclip.y) * W + (u - wclip.x)] = X;
         (labels.at<int>(v, u) == l ? sd.seg : sd.around).push_back(X);
       }
+    const Eigen::Vector3d C = cam.center_world();
+    const int k = mc.normal_half_window_px;
+    auto at = [&](int u, int v) -> const Eigen::Vector3d* {
+      if (u < wclip.x || v < wclip.y || u >= wclip.br().x || v >= wclip.br().y || labels.at<int>(v, u) != l)
+        return nullptr;
+      const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
+      return std::isnan(X.x()) ? nullptr : &X;
+    };
+    sd.normal.reserve(sd.seg.size());
+    for (int v = wclip.y; v < wclip.br().y; ++v)
+      for (int u = wclip.x; u < wclip.br().x; ++u) {
+        if (labels.at<int>(v, u) != l || std::isnan(depth.at<float>(v, u))) continue;
+        const Eigen::Vector3d *xl = at(u - k, v), *xr = at(u + k, v), *xu = at(u, v - k), *xd = at(u, v + k);
+        Eigen::Vector3d n = Eigen::Vector3d::Zero();
+        if (xl && xr && xu && xd) {
+          n = (*xr - *xl).cross(*xd - *xu);
+          const double nn = n.norm();
+          n = nn > 0 ? Eigen::Vector3d(n / nn) : Eigen::Vector3d::Zero();
+          const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
+          if (n.dot(C - X) < 0) n = -n;
+        }
+        sd.normal.push_back(n);
+      }
+    make_subsamples(sd);
     out.stage_ms["backproject"] += ms_since(tb);
     // A shell stands out of its surroundings (soil bumps under range noise would be fitted by
     // a deeply buried shell otherwise); checked before any fit, it also saves their cost: 95th percentile height of the segment above the

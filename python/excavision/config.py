@@ -82,6 +82,7 @@ class MatchConfig(_Section):
     min_protrusion_mm: float = 15.0
     model_floor_mm: float = Field(1.5, ge=0.0)
     model_floor_deg: float = Field(1.0, ge=0.0)
+    normal_half_window_px: int = Field(4, ge=1, le=50)
 
 
 class Config(_Section):

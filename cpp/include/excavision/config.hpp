@@ -65,6 +65,7 @@ struct MatchConfig {
   double min_protrusion_mm = 15.0;   ///< a segment must stand this far out of its surroundings
   double model_floor_mm = 1.5;       ///< model-error floor added to each position std (mm)
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
+  int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px
 };
 
 struct Config {
