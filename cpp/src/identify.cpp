@@ -610,7 +610,16 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
   Eigen::Matrix<double, 5, 5> S = Eigen::Matrix<double, 5, 5>::Zero();
   S.block<4, 4>(0, 0) = f.cov4;
   S(4, 4) = f.axial_var;
-  Eigen::Matrix<double, 5, 5> out = J * S * J.transpose();
+  // The axis components are reported in the tangent basis of the reported (nose) axis, which
+  // for sign -1 differs from the fit axis's basis (e1 flips; e2 too when the axis is vertical).
+  Eigen::Vector3d n1, n2;
+  axis_tangent_basis(f.sign * f.cyl.axis, n1, n2);
+  Eigen::Matrix<double, 5, 5> T = Eigen::Matrix<double, 5, 5>::Identity();
+  T(3, 3) = n1.dot(e1);
+  T(3, 4) = n1.dot(e2);
+  T(4, 3) = n2.dot(e1);
+  T(4, 4) = n2.dot(e2);
+  Eigen::Matrix<double, 5, 5> out = T * J * S * J.transpose() * T.transpose();
   return 0.5 * (out + out.transpose());
 }
 
@@ -764,11 +773,16 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       out.notes.push_back(s.str());
       continue;
     }
-    // Type posterior: costs are chi-square-like sums over correlated pixels.
+    // Type posterior. Costs are sums of squared residuals in units of match.noise_mm over
+    // correlated pixels: one independent chi-square unit is correlation_px pixels, and the
+    // residuals' own scale (the best fit's RMS) replaces the nominal noise, or a noisier sensor
+    // than configured would make every type decision look certain.
+    const double sigma = std::clamp(f.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
+    const double chi2_per_cost = (mc.noise_mm * mc.noise_mm) / (sigma * sigma) / mc.correlation_px;
     std::vector<double> w(fits.size(), 0.0);
     double wsum = 0.0;
     for (size_t k = 0; k < fits.size(); ++k) {
-      w[k] = fits[k].ok ? std::exp(-(fits[k].cost - f.cost) / (2.0 * mc.correlation_px)) : 0.0;
+      w[k] = fits[k].ok ? std::exp(-0.5 * (fits[k].cost - f.cost) * chi2_per_cost) : 0.0;
       wsum += w[k];
     }
     Detection d;
@@ -793,18 +807,34 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     d.rms_mm = f.cyl.rms_mm;
     d.segment_label = l;
     d.pixels = count[l];
-    const double lever = (d.position_mm - f.cyl.point).dot(a);
-    d.covariance = world_covariance(f, lever);
-    add_model_floor(d.covariance, mc);
+    // Covariance: the mixture over the catalog types weighted by their posterior, about the
+    // reported (best) pose. A runner-up type places the centre elsewhere along the axis (the
+    // types differ in length), so an undecided type widens the ellipsoid along the axis
+    // instead of leaving a confident wrong position.
+    d.covariance.setZero();
+    Eigen::Vector3d n1, n2;
+    axis_tangent_basis(nose, n1, n2);
+    for (size_t k = 0; k < fits.size(); ++k) {
+      if (w[k] <= 0.0) continue;
+      const TypeFit& g = fits[k];
+      const Eigen::Vector3d gnose = g.sign * g.cyl.axis;
+      const Eigen::Vector3d gpos = g.cyl.point + g.delta * g.cyl.axis + 0.5 * catalog[k].length_mm() * gnose;
+      Eigen::Matrix<double, 5, 5> Ck = world_covariance(g, (gpos - g.cyl.point).dot(g.cyl.axis));
+      add_model_floor(Ck, mc);
+      Eigen::Matrix<double, 5, 1> dv;
+      const Eigen::Vector3d t = gnose.dot(nose) >= 0 ? gnose : Eigen::Vector3d(-gnose);
+      dv << gpos - d.position_mm, t.dot(n1), t.dot(n2);
+      d.covariance += (w[k] / wsum) * (Ck + dv * dv.transpose());
+    }
     // Observability of the slide and of the nose direction, and the candidates they imply.
     d.axial_min_mm = f.sign * (f.lo - f.delta);
     d.axial_max_mm = f.sign * (f.hi - f.delta);
     if (d.axial_min_mm > d.axial_max_mm) std::swap(d.axial_min_mm, d.axial_max_mm);
     d.observable.axial = (f.hi - f.lo) <= mc.axial_observable_mm;
     if (d.observable.axial) d.axial_min_mm = d.axial_max_mm = 0.0;
-    d.observable.nose_sign = f.other_sign_cost > f.cost + 4.0 * mc.correlation_px;
-    const double p_other =
-        d.observable.nose_sign ? 0.0 : 1.0 / (1.0 + std::exp(-(f.other_sign_cost - f.cost) / (2.0 * mc.correlation_px)));
+    const double nose_chi2 = (f.other_sign_cost - f.cost) * chi2_per_cost;
+    d.observable.nose_sign = nose_chi2 > 4.0;
+    const double p_other = d.observable.nose_sign ? 0.0 : 1.0 / (1.0 + std::exp(0.5 * nose_chi2));
     const double p_this = 1.0 - p_other;
     auto add = [&](double delta, int sign, double weight) {
       PoseCandidate c;

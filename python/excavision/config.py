@@ -74,7 +74,7 @@ class MatchConfig(_Section):
 
     noise_mm: float = Field(1.5, gt=0.0)
     slide_step_mm: float = Field(2.0, gt=0.0)
-    correlation_px: float = Field(10.0, ge=1.0)
+    correlation_px: float = Field(49.0, ge=1.0)  # area of the range error correlation (7 x 7 px)
     min_segment_px: int = Field(150, ge=6)
     window_margin_px: int = Field(40, ge=0)
     axial_observable_mm: float = Field(10.0, gt=0.0)

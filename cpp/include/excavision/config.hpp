@@ -57,7 +57,8 @@ struct StereoConfig {
 struct MatchConfig {
   double noise_mm = 1.5;             ///< range noise the residuals are scaled by
   double slide_step_mm = 2.0;        ///< coarse step of the slide along the axis (refined to 1/8)
-  double correlation_px = 10.0;      ///< pixels per independent residual (SAD window smoothing)
+  double correlation_px = 49.0;      ///< pixels per independent residual: the area of the range
+                                     ///< error's correlation (7 x 7 for the simulator's stereo-like noise)
   int min_segment_px = 150;          ///< smaller segments are reported, not fitted
   int window_margin_px = 40;         ///< free-space window around a segment
   double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
