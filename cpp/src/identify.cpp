@@ -33,6 +33,7 @@ struct SegmentData {
   std::vector<Eigen::Vector3d> seg, around;
   std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
   bool touches_border = false;
+  Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
   // Regular subsamples for the slide scans: `fine` (<= kFinePoints each) scores the minimum and
   // the interval, `coarse` (<= kCoarsePoints) finds the basin; scale = full count / used count,
   // so that costs stay on the scale of the whole segment.
@@ -61,11 +62,17 @@ void make_subsamples(SegmentData& sd) {
 // The profile sampled every 0.25 mm: the slide search evaluates r(z) millions of times.
 struct Profile {
   double L = 0.0, step = 0.25;
-  std::vector<double> r;
+  std::vector<double> r, slope, grad;  // r(z), dr/dz and sqrt(1 + slope^2) per bin
   explicit Profile(const BodyOfRevolution& m) : L(m.length_mm()) {
     const int n = static_cast<int>(std::ceil(L / step)) + 2;
     r.resize(n);
     for (int k = 0; k < n; ++k) r[k] = m.radius_at(std::min(L, k * step));
+    slope.assign(n, 0.0);
+    grad.assign(n, 1.0);
+    for (int k = 0; k + 1 < n; ++k) {
+      slope[k] = (r[k + 1] - r[k]) / step;
+      grad[k] = std::sqrt(1.0 + slope[k] * slope[k]);
+    }
   }
   double at(double z) const {
     if (z < 0.0 || z > L) return 0.0;
@@ -77,19 +84,29 @@ struct Profile {
 };
 
 // Axial coordinate s and distance to the axis rho of each point.
+// With `eye` (the camera centre), also the line of sight's components along the radial
+// direction (rr) and along the axis (ar), for residuals measured along the ray.
 struct Cyl {
-  std::vector<double> s, rho;
+  std::vector<double> s, rho, rr, ar;
 };
 
-Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a) {
+Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                const Eigen::Vector3d* eye = nullptr) {
   Cyl c;
   c.s.reserve(X.size());
   c.rho.reserve(X.size());
   for (const auto& x : X) {
     const Eigen::Vector3d v = x - p;
     const double s = v.dot(a);
+    const Eigen::Vector3d radial = v - s * a;
+    const double rho = radial.norm();
     c.s.push_back(s);
-    c.rho.push_back((v - s * a).norm());
+    c.rho.push_back(rho);
+    if (eye) {
+      const Eigen::Vector3d ray = (x - *eye).normalized();
+      c.rr.push_back(rho > 1e-9 ? radial.dot(ray) / rho : 0.0);
+      c.ar.push_back(a.dot(ray));
+    }
   }
   return c;
 }
@@ -107,13 +124,26 @@ double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double de
   const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
   double cs = 0.0, ca = 0.0;
   const size_t ns = seg.s.size(), na = around.s.size();
+  // A segment point's residual is its distance to the model surface along its line of sight,
+  // where the range noise acts: the radial residual F = rho - r(z) divided by the derivative of
+  // F along the ray, (u_rad - sign r'(z) a) . ray, floored at 0.3 |grad F| near grazing views.
+  // (The radial residual alone weights the noise by the profile's slope, so that on a nose seen
+  // end-on a thinner, blunter type fits noisy data better than the true one.)
+  const bool ray = !seg.rr.empty();
   for (size_t i = 0; i < ns; ++i) {
     const double z = sign * (seg.s[i] - delta);
     if (z < 0.0 || z > L) {
       cs += cap;
       continue;
     }
-    const double e = (seg.rho[i] - m.at(z)) * inv;
+    const double u = z / m.step;
+    const int k = static_cast<int>(u);
+    const double rz = m.r[k] + (u - k) * (m.r[k + 1] - m.r[k]);
+    double e = (seg.rho[i] - rz) * inv;
+    if (ray) {
+      const double g = std::abs(seg.rr[i] - sign * m.slope[k] * seg.ar[i]);
+      e /= std::max(g, 0.3 * m.grad[k]);
+    }
     cs += std::min(e * e, cap);
   }
   for (size_t j = 0; j < na; ++j) {
@@ -512,9 +542,9 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval) {
-  const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis);
+  const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
   const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis);
-  const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis);
+  const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye);
   const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis);
   const double L = m.L, cap = 9.0;
   auto cost = [&](double d, int sign) {
@@ -726,6 +756,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         sd.normal.push_back(n);
       }
     make_subsamples(sd);
+    sd.eye = C;
     out.stage_ms["backproject"] += ms_since(tb);
     // A shell stands out of its surroundings (soil bumps under range noise would be fitted by
     // a deeply buried shell otherwise); checked before any fit, it also saves their cost: 95th percentile height of the segment above the
