@@ -27,6 +27,12 @@ using Clock = std::chrono::steady_clock;
 constexpr int kRefinedStarts = 2;  // starts refined on the full profile after the slide screening
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
+// Time spent in the fit's parts, per call of identify_segments (reported in stage_ms).
+struct FitTimers {
+  double cylinder = 0.0, starts = 0.0, slide = 0.0, refine = 0.0;
+};
+thread_local FitTimers g_timers;
+
 // Points of one segment, and the other valid points of the window around it.
 struct SegmentData {
   int label = 0;
@@ -359,20 +365,46 @@ bool line_complex_axis(const SegmentData& sd, Eigen::Vector3d& axis, Eigen::Vect
   return true;
 }
 
-TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc, const Camera& cam) {
+// The known-radius cylinder fit of a segment, shared by the catalog types: the first type fits
+// it, the others re-position its axis for their own radius (the direction of a cylinder patch
+// hardly depends on the radius assumed; the profile refinement does the rest).
+struct SharedCylinder {
+  bool tried = false, ok = false;
+  Cylinder cyl;
+  double radius = 0.0;
+  std::string why;
+};
+
+TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc, const Camera& cam,
+                 SharedCylinder& shared) {
   const Profile m(model);
   const double radius = model.max_radius_mm();
   std::vector<TypeFit> starts;
-  PointsXYZ P(sd.seg.size(), 3);
-  for (size_t i = 0; i < sd.seg.size(); ++i) P.row(i) = sd.seg[i].transpose();
-  CylinderFitOptions o;
-  o.radius_mm = radius;
-  o.inlier_mm = std::max(1.0, 2.5 * mc.noise_mm);
   std::string why;
   bool has_cyl = false;
-  try {
+  if (!shared.tried) {
+    shared.tried = true;
+    PointsXYZ P(sd.seg.size(), 3);
+    for (size_t i = 0; i < sd.seg.size(); ++i) P.row(i) = sd.seg[i].transpose();
+    CylinderFitOptions o;
+    o.radius_mm = radius;
+    o.inlier_mm = std::max(1.0, 2.5 * mc.noise_mm);
+    try {
+      const auto tc = Clock::now();
+      shared.cyl = fit_cylinder(P, o);
+      g_timers.cylinder += ms_since(tc);
+      shared.radius = radius;
+      shared.ok = true;
+    } catch (const std::exception& e) {
+      shared.why = e.what();
+    }
+  }
+  why = shared.why;
+  if (shared.ok) {
     TypeFit f;
-    f.cyl = fit_cylinder(P, o);
+    f.cyl = shared.cyl;
+    if (shared.radius != radius)
+      f.cyl.point = position_axis(sd.seg, f.cyl.axis, f.cyl.point, radius, std::max(1.0, 2.5 * mc.noise_mm));
     // A known-radius fit can also lie on the wrong side of a one-sided surface (a concave
     // solution): the axis must be farther from the camera than the surface it explains.
     const Eigen::Vector3d C = cam.center_world();
@@ -385,10 +417,9 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
     if (2 * wrong <= static_cast<int>(f.cyl.inliers.size())) {
       starts.push_back(f);
       has_cyl = true;
+    } else {
+      why = "cylinder fit is concave towards the camera";
     }
-    else why = "cylinder fit is concave towards the camera";
-  } catch (const std::exception& e) {
-    why = e.what();
   }
   // PCA of the visible points.
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
@@ -457,6 +488,20 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
     f.cyl.point = position_axis(sd.seg, f.cyl.axis, f.cyl.point, radius, band);
     starts.push_back(f);
   }
+  // Near-duplicate starts (the PCA, steep and line-complex axes often agree) are slid once.
+  {
+    std::vector<TypeFit> kept;
+    for (const auto& f : starts) {
+      bool dup = false;
+      for (const auto& k : kept) {
+        const Eigen::Vector3d d = f.cyl.point - k.cyl.point;
+        dup = dup || (std::abs(f.cyl.axis.dot(k.cyl.axis)) > std::cos(2.0 * M_PI / 180.0) &&
+                      (d - d.dot(k.cyl.axis) * k.cyl.axis).norm() < 2.0);
+      }
+      if (!dup) kept.push_back(f);
+    }
+    starts.swap(kept);
+  }
   // Every start is slid, given a quick refinement on a small subsample and slid again; only the
   // best few get the full refinement (the costly part).
   for (auto& f : starts) {
@@ -490,6 +535,10 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
 
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
                     int max_fev) {
+  struct Tick {
+    Clock::time_point t0 = Clock::now();
+    ~Tick() { g_timers.refine += ms_since(t0); }
+  } tick;
   // The refinement runs on at most ~n_points points (a regular subsample); inliers use all.
   std::vector<Eigen::Vector3d> sub;
   const size_t stride = std::max<size_t>(1, sd.seg.size() / n_points);
@@ -542,6 +591,10 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval) {
+  struct Tick {
+    Clock::time_point t0 = Clock::now();
+    ~Tick() { g_timers.slide += ms_since(t0); }
+  } tick;
   const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
   const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis);
   const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye);
@@ -688,6 +741,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   if (labels.size() != depth.size() || labels.type() != CV_32SC1)
     throw InvalidInput("labels must be int32 and of the depth image's size");
   const MatchConfig& mc = config.match;
+  g_timers = FitTimers();
   IdentifyResult out;
   out.labels = labels;
   // Gather each segment's points and its window's other points (world frame).
@@ -779,9 +833,10 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     }
     const auto tf = Clock::now();
     std::vector<TypeFit> fits;
+    SharedCylinder shared;
     for (const auto& m : catalog)
       fits.push_back(config.axis.method == "paper" ? fit_type_paper(m, sd, mc, config.axis, cam)
-                                                   : fit_type(m, sd, mc, cam));
+                                                   : fit_type(m, sd, mc, cam, shared));
     t_fit += ms_since(tf);
     int best = -1;
     for (size_t k = 0; k < fits.size(); ++k)
@@ -891,6 +946,9 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     out.detections.push_back(std::move(d));
   }
   out.stage_ms["fit_and_match"] = t_fit;
+  out.stage_ms["fit_cylinder"] = g_timers.cylinder;  // parts of fit_and_match
+  out.stage_ms["slide"] = g_timers.slide;
+  out.stage_ms["refine"] = g_timers.refine;
   out.stage_ms["total"] = ms_since(t0);
   return out;
 }
