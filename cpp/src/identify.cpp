@@ -96,8 +96,10 @@ struct Cyl {
   std::vector<double> s, rho, rr, ar;
 };
 
+// Points farther than max_rho from the axis are left out (window points that far can never lie
+// inside the model).
 Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
-                const Eigen::Vector3d* eye = nullptr) {
+                const Eigen::Vector3d* eye = nullptr, double max_rho = INFINITY) {
   Cyl c;
   c.s.reserve(X.size());
   c.rho.reserve(X.size());
@@ -106,6 +108,7 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
     const double s = v.dot(a);
     const Eigen::Vector3d radial = v - s * a;
     const double rho = radial.norm();
+    if (rho > max_rho) continue;
     c.s.push_back(s);
     c.rho.push_back(rho);
     if (eye) {
@@ -232,7 +235,8 @@ Eigen::Matrix4d fit_covariance(const Cylinder& c, const std::vector<Eigen::Vecto
   return sigma2 * inflation * (JtJ + reg).inverse();
 }
 
-void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval);
+void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
+                  bool coarse_only = false);
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
                     int max_fev = 150);
 
@@ -506,7 +510,7 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
   // best few get the full refinement (the costly part).
   for (auto& f : starts) {
     if (f.cyl.rms_mm == 0.0) f.cyl.rms_mm = mc.noise_mm;
-    slide_search(m, sd, mc, f, false);
+    slide_search(m, sd, mc, f, false, true);
     // A quick refinement (the axis of a direction-only start can be tilted by 10-20 deg, which
     // the slide alone does not see through), then the slide again.
     refine_profile(m, sd, mc, f, 250, 60);
@@ -590,15 +594,17 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   }
 }
 
-void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval) {
+void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
+                  bool coarse_only) {
   struct Tick {
     Clock::time_point t0 = Clock::now();
     ~Tick() { g_timers.slide += ms_since(t0); }
   } tick;
+  const double rmax = *std::max_element(m.r.begin(), m.r.end());
   const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
-  const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis);
+  const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye);
-  const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis);
+  const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const double L = m.L, cap = 9.0;
   auto cost = [&](double d, int sign) {
     return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale);
@@ -635,6 +641,10 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) {
       const double c = coarse_cost(d, sign);
       if (c < best[si].cost) best[si] = {d, c};
+    }
+    if (coarse_only) {
+      lo_hi[si][0] = lo_hi[si][1] = best[si].delta;
+      continue;
     }
     best[si].cost = cost(best[si].delta, sign);
     // Golden-section-free fine search: bisection of the step around the best (the cost is
@@ -709,7 +719,9 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
 // Model error the fit's own statistics do not see (profile mismatch of corroded shells, soil
 // contact, correlated range noise): a floor on every position and axis variance. Measured on
 // the paper preset (issue 6 notes): errors of 0.1-1.5 mm and 0.1-0.7 deg where the fit itself
-// claims 0.05-0.4 mm.
+// claims 0.05-0.4 mm. With the type-mixture covariance (the gross misses now carry their own
+// width) 0.7 mm / 1 deg puts 97 % / 95 % of random scenes 0-39 inside the 95 % ellipsoid
+// (position / position + axis); 1.5 mm gave 98 % / 97 %, 0.7 mm / 0.5 deg 97 % / 90 %.
 void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
   const double p2 = mc.model_floor_mm * mc.model_floor_mm;
   const double a = mc.model_floor_deg * M_PI / 180.0;
