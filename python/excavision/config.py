@@ -85,14 +85,15 @@ class MatchConfig(_Section):
 
     noise_mm: float = Field(1.5, gt=0.0)
     slide_step_mm: float = Field(2.0, gt=0.0)
-    correlation_px: float = Field(10.0, ge=1.0)
+    correlation_px: float = Field(49.0, ge=1.0)  # area of the range error correlation (7 x 7 px)
     min_segment_px: int = Field(150, ge=6)
     window_margin_px: int = Field(40, ge=0)
     axial_observable_mm: float = Field(10.0, gt=0.0)
     min_explained: float = Field(0.6, ge=0.0, le=1.0)
     min_protrusion_mm: float = 15.0
-    model_floor_mm: float = Field(1.5, ge=0.0)
+    model_floor_mm: float = Field(0.7, ge=0.0)
     model_floor_deg: float = Field(1.0, ge=0.0)
+    normal_half_window_px: int = Field(4, ge=1, le=50)
 
 
 class Config(_Section):

@@ -80,14 +80,16 @@ struct StereoConfig {
 struct MatchConfig {
   double noise_mm = 1.5;             ///< range noise the residuals are scaled by
   double slide_step_mm = 2.0;        ///< coarse step of the slide along the axis (refined to 1/8)
-  double correlation_px = 10.0;      ///< pixels per independent residual (SAD window smoothing)
+  double correlation_px = 49.0;      ///< pixels per independent residual: the area of the range
+                                     ///< error's correlation (7 x 7 for the simulator's stereo-like noise)
   int min_segment_px = 150;          ///< smaller segments are reported, not fitted
   int window_margin_px = 40;         ///< free-space window around a segment
   double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
   double min_explained = 0.6;        ///< fraction of a segment's points the model must explain
   double min_protrusion_mm = 15.0;   ///< a segment must stand this far out of its surroundings
-  double model_floor_mm = 1.5;       ///< model-error floor added to each position std (mm)
+  double model_floor_mm = 0.7;       ///< model-error floor added to each position std (mm)
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
+  int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px
 };
 
 struct Config {
