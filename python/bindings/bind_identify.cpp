@@ -23,7 +23,7 @@ void bind_identify(py::module_& m) {
         if (labels.ndim() != 2 || labels.shape(0) != d.rows || labels.shape(1) != d.cols)
           throw InvalidInput("labels must be a 2-D array of the depth image's shape");
         auto lab = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(labels);
-        if (!lab || labels.dtype().kind() == 'f') throw py::type_error("labels must be an integer array");
+        if (!lab || labels.dtype().kind() == 'f') throw InvalidInput("labels must be an integer array");
         const cv::Mat l(d.rows, d.cols, CV_32SC1, const_cast<int32_t*>(lab.data()));
         py::gil_scoped_release release;
         return identify_segments(d, camera, catalog, config, l);
