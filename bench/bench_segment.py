@@ -96,15 +96,7 @@ def bench_speed(name: str, depth: np.ndarray, cfg: ev.Config, repeat: int) -> No
     print(f"  ev.watershed (Vincent-Soille, same)    {t_vs:7.2f} ms   ratio skimage/ev.watershed = {t_sk / t_vs:5.1f}")
 
 
-def ari(truth: np.ndarray, pred: np.ndarray) -> float:
-    _, ti = np.unique(truth, return_inverse=True)
-    _, pi = np.unique(pred, return_inverse=True)
-    table = np.zeros((ti.max() + 1, pi.max() + 1), np.int64)
-    np.add.at(table, (ti, pi), 1)
-    pairs = lambda x: x * (x - 1) / 2.0  # noqa: E731
-    s, a, b = pairs(table).sum(), pairs(table.sum(1)).sum(), pairs(table.sum(0)).sum()
-    expected = a * b / pairs(table.sum())
-    return float((s - expected) / ((a + b) / 2 - expected))
+ari = ev.segmentation.adjusted_rand_index
 
 
 def quality(name: str, depth: np.ndarray, objects: np.ndarray) -> None:

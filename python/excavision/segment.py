@@ -18,7 +18,8 @@ from . import _core
 from .config import Config, SegmentConfig
 from .errors import InvalidInputError
 
-__all__ = ["Seeds", "Roi", "roi_mask", "seeds", "dynamic_watershed", "segment", "watershed", "regional_minima"]
+__all__ = ["Seeds", "Roi", "roi_mask", "seeds", "dynamic_watershed", "segment", "watershed", "regional_minima",
+           "adjusted_rand_index"]
 
 Roi = _core.segment.Roi
 
@@ -175,3 +176,23 @@ def regional_minima(image: np.ndarray, mask: np.ndarray | None = None, connectiv
     """The default markers of `watershed`: regional minima labelled 1..K in raster order."""
     img = _image_2d(image)
     return _core.segment.regional_minima(img, _mask_2d(mask, img.shape), int(connectivity))
+
+
+def adjusted_rand_index(truth: np.ndarray, pred: np.ndarray) -> float:
+    """Adjusted Rand index (Hubert & Arabie 1985) of two labelings of the same pixels, from their
+    contingency table: 1 = identical up to renaming, about 0 = chance agreement."""
+    t, q = np.asarray(truth).ravel(), np.asarray(pred).ravel()
+    if t.shape != q.shape or t.size < 2:
+        raise InvalidInputError(f"truth and pred must label the same >= 2 pixels, got {t.size} and {q.size}")
+    _, ti = np.unique(t, return_inverse=True)
+    _, pi = np.unique(q, return_inverse=True)
+    table = np.zeros((ti.max() + 1, pi.max() + 1), np.int64)
+    np.add.at(table, (ti, pi), 1)
+
+    def pairs(x):
+        return x * (x - 1) / 2.0
+
+    s, a, b = pairs(table).sum(), pairs(table.sum(1)).sum(), pairs(table.sum(0)).sum()
+    expected = a * b / pairs(table.sum())
+    denom = (a + b) / 2 - expected
+    return 1.0 if denom == 0 else float((s - expected) / denom)

@@ -289,16 +289,7 @@ def test_kinect_every_object_found_by_a_method(kinect):
         assert v >= 0.8, f"{name}: paper method, object {j} IoU {v:.3f}"
 
 
-def _ari(truth: np.ndarray, pred: np.ndarray) -> float:
-    """Adjusted Rand index (Hubert & Arabie) from the contingency table."""
-    _, ti = np.unique(truth, return_inverse=True)
-    _, pi = np.unique(pred, return_inverse=True)
-    table = np.zeros((ti.max() + 1, pi.max() + 1), np.int64)
-    np.add.at(table, (ti, pi), 1)
-    pairs = lambda x: x * (x - 1) / 2.0  # noqa: E731
-    s, a, b = pairs(table).sum(), pairs(table.sum(1)).sum(), pairs(table.sum(0)).sum()
-    expected = a * b / pairs(table.sum())
-    return float((s - expected) / ((a + b) / 2 - expected))
+_ari = ev.segmentation.adjusted_rand_index
 
 
 def test_ari_oracle():
