@@ -122,19 +122,28 @@ def show_image(dataset: str | Path, scene_id: int, im_id: int, out: str | Path, 
     # 2. seeds: histogram + threshold, binary image, components and centres
     s = find_seeds(depth, config)
     fig, ax = plt.subplots(1, 3, figsize=(17, 4.8))
-    edges = s.histogram_origin_mm + s.bin_width_mm * np.arange(len(s.histogram) + 1)
-    ax[0].stairs(s.histogram, edges)
-    ax[0].axvline(s.threshold_mm, color="r", label=f"threshold {s.threshold_mm:.0f} mm ({s.kept_fraction:.0%})")
-    ax[0].set_xlabel("depth (mm)")
+    if np.isfinite(s.threshold_mm):  # paper 4.3 (1): histogram of depth, the nearest fraction kept
+        edges = s.histogram_origin_mm + s.bin_width_mm * np.arange(len(s.histogram) + 1)
+        ax[0].stairs(s.histogram, edges)
+        ax[0].axvline(s.threshold_mm, color="r", label=f"threshold {s.threshold_mm:.0f} mm ({s.kept_fraction:.0%})")
+        ax[0].set_xlabel("depth (mm)")
+    else:  # seed_rule "soil_height": heights above the fitted soil, seeds above min_seed_height_mm
+        h = s.height_mm[np.isfinite(s.height_mm)]
+        ax[0].hist(h, bins=np.arange(np.floor(h.min()), np.ceil(h.max()) + 1.0, 1.0) if h.size else 10,
+                   histtype="step")
+        ax[0].set_yscale("log")
+        ax[0].axvline(config.segment.min_seed_height_mm, color="r",
+                      label=f"seed height {config.segment.min_seed_height_mm:.0f} mm")
+        ax[0].set_xlabel(f"height above the soil (mm; soil σ {s.soil_sigma_mm:.1f} mm)")
     ax[0].set_ylabel("pixels")
     ax[0].legend(fontsize=8)
-    ax[0].set_title(f"histogram ({config.segment.seed_rule})")
+    ax[0].set_title(f"seed rule {config.segment.seed_rule}")
     ax[1].imshow(s.binary, cmap="gray")
     ax[1].set_title("binary image")
     ax[2].imshow(np.ma.masked_equal(s.components, 0), cmap="tab20", interpolation="nearest")
     if len(s.centroids):
         ax[2].plot(s.centroids[:, 0], s.centroids[:, 1], "k+", ms=12, mew=2, label="centre of gravity")
-        ax[2].plot(s.points[:, 0], s.points[:, 1], "wo", ms=4, label="seed pixel")
+        ax[2].plot(s.points[:, 0], s.points[:, 1], "o", mfc="w", mec="k", ms=5, label="seed pixel")
         ax[2].legend(fontsize=8)
     ax[2].set_title(f"components > {config.segment.min_seed_area_px} px: {len(s.points)} seeds")
     fig.suptitle(title)
