@@ -697,6 +697,16 @@ Conic fit_impl(const Eigen::Ref<const PointsXY>& pts, const ConicFitOptions& o, 
   const Data d = make_data(pts, w, nw, circle ? 3 : 5, circle ? "a circle" : "a conic");
   const bool known_sigma = !std::isnan(o.sigma);
   const double sigma_n_known = o.sigma / d.f.s;
+  // Geometry and covariance in input units, the residual noise level, the run's bookkeeping.
+  auto result = [&](const Vector6d& theta, const Matrix6d& cov, double sigma2_est, int iterations, bool converged) {
+    Conic out = finish(d.f, theta, cov);
+    out.sigma = std::sqrt(sigma2_est) * d.f.s;
+    out.iterations = iterations;
+    out.converged = converged;
+    out.method = o.method;
+    out.num_points = d.n;
+    return out;
+  };
 
   if (circle) {
     const bool fixed = !std::isnan(o.radius);
@@ -714,13 +724,7 @@ Conic fit_impl(const Eigen::Ref<const PointsXY>& pts, const ConicFitOptions& o, 
     const double tn = th.norm();
     const Vector6d u = th / tn;
     const Matrix6d Jn = (Matrix6d::Identity() - u * u.transpose()) / tn;
-    Conic out = finish(d.f, th, Jn * G * Vp * G.transpose() * Jn.transpose());
-    out.sigma = std::sqrt(s2_est) * d.f.s;
-    out.iterations = c.iterations;
-    out.converged = c.converged;
-    out.method = o.method;
-    out.num_points = d.n;
-    return out;
+    return result(th, Jn * G * Vp * G.transpose() * Jn.transpose(), s2_est, c.iterations, c.converged);
   }
 
   const Matrix6d M0 = weighted_moment(d, nullptr);
@@ -778,13 +782,7 @@ Conic fit_impl(const Eigen::Ref<const PointsXY>& pts, const ConicFitOptions& o, 
   if (!std::isfinite(sigma2_est) && d.n > 5) sigma2_est = std::max(0.0, core.theta.dot(M * core.theta)) / (1.0 - 5.0 / d.n);
   const double s2 = known_sigma ? sigma_n_known * sigma_n_known : sigma2_est;
   const Matrix6d V = std::isfinite(s2) ? Matrix6d(s2 / d.n * projected_pinv(M, core.theta)) : Matrix6d::Constant(kNaN);
-  Conic out = finish(d.f, core.theta, V);
-  out.sigma = std::sqrt(sigma2_est) * d.f.s;
-  out.iterations = core.iterations;
-  out.converged = core.converged;
-  out.method = o.method;
-  out.num_points = d.n;
-  return out;
+  return result(core.theta, V, sigma2_est, core.iterations, core.converged);
 }
 
 }  // namespace

@@ -17,6 +17,7 @@ import numpy as np
 from . import _core
 from .config import AxisConfig, Config
 from .errors import InvalidInputError
+from .fit import points_xyz_array
 
 PaperAxisResult = _core.PaperAxisResult
 PaperAxisSlice = _core.PaperAxisSlice
@@ -49,12 +50,7 @@ def paper_axis(points_xyz, camera_centre, radius_mm: float, config=None) -> Pape
     8 mm slices, +-2 mm slabs, Kanatani renormalization), a `Config`, its `axis` section or a
     native `_core.AxisConfig`.
     """
-    p = np.asarray(points_xyz)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise InvalidInputError(f"points_xyz must be an (N, 3) array of (x, y, z), got shape {p.shape}")
-    if p.dtype.kind not in "biuf":
-        raise InvalidInputError(f"points_xyz must be real numbers, got dtype {p.dtype}")
-    p = np.ascontiguousarray(p, dtype=np.float64)
+    p = points_xyz_array(points_xyz)
     c = np.asarray(camera_centre, dtype=np.float64).reshape(-1)
     if c.shape != (3,):
         raise InvalidInputError(f"camera_centre must hold 3 coordinates, got shape {np.shape(camera_centre)}")

@@ -588,28 +588,22 @@ def _read_text(path: Path) -> str:
         raise FileFormatError(f"{path}: not UTF-8 text (byte {exc.start})") from None
 
 
-def _check_vector(path: Path, where: str, value: Any, n: int) -> None:
-    if not (isinstance(value, list) and len(value) == n and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
-        raise FileFormatError(f"{path}: {where} must be a list of {n} finite numbers")
-
-
 def _check_detection(path: Path, where: str, det: dict) -> None:
     if not isinstance(det["obj_id"], int) or isinstance(det["obj_id"], bool):
         raise FileFormatError(f"{path}: {where}.obj_id must be an integer")
     if not isinstance(det["name"], str):
         raise FileFormatError(f"{path}: {where}.name must be a string")
-    _check_vector(path, f"{where}.score", [det["score"]], 1)
-    _check_vector(path, f"{where}.R", det["R"], 9)
+    _numbers(path, f"{where}.score", [det["score"]], 1)
+    _numbers(path, f"{where}.R", det["R"], 9)
     for key in ("t", "position_mm", "axis"):
-        _check_vector(path, f"{where}.{key}", det[key], 3)
+        _numbers(path, f"{where}.{key}", det[key], 3)
     if not np.isclose(np.linalg.norm(det["axis"]), 1.0, atol=1e-3):
         raise FileFormatError(f"{path}: {where}.axis must be a unit vector")
     cov = det["covariance"]
     if not (isinstance(cov, list) and len(cov) == 5 and all(isinstance(r, list) for r in cov)):
         raise FileFormatError(f"{path}: {where}.covariance must be a 5 x 5 list of lists (position 3 + axis 2)")
     for k, row in enumerate(cov):
-        _check_vector(path, f"{where}.covariance[{k}]", row, 5)
+        _numbers(path, f"{where}.covariance[{k}]", row, 5)
     obs = det["observable"]
     if not (isinstance(obs, dict) and all(isinstance(obs.get(k), bool) for k in ("axial", "nose_sign"))):
         raise FileFormatError(f"{path}: {where}.observable must hold booleans axial and nose_sign")
@@ -620,9 +614,9 @@ def _check_detection(path: Path, where: str, det: dict) -> None:
         w = f"{where}.candidates[{k}]"
         if not isinstance(c, dict) or any(key not in c for key in ("position_mm", "axis", "weight")):
             raise FileFormatError(f"{path}: {w} needs position_mm, axis and weight")
-        _check_vector(path, f"{w}.position_mm", c["position_mm"], 3)
-        _check_vector(path, f"{w}.axis", c["axis"], 3)
-        _check_vector(path, f"{w}.weight", [c["weight"]], 1)
+        _numbers(path, f"{w}.position_mm", c["position_mm"], 3)
+        _numbers(path, f"{w}.axis", c["axis"], 3)
+        _numbers(path, f"{w}.weight", [c["weight"]], 1)
 
 
 def _check_report(path: Path, data: Any) -> None:

@@ -92,21 +92,11 @@ def _angles(axis) -> tuple[float, float]:
     return math.degrees(math.asin(np.clip(a[2], -1, 1))), math.degrees(math.atan2(a[1], a[0]))
 
 
-def _surface_vertices(model, n_around: int = 36) -> np.ndarray:
-    """Model-frame points of a body of revolution: every profile vertex on `n_around` meridians."""
-    prof = np.asarray(model.profile, float)
-    a = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
-    z = np.repeat(prof[:, 0], n_around)
-    r = np.repeat(prof[:, 1], n_around)
-    aa = np.tile(a, len(prof))
-    return np.c_[r * np.cos(aa), r * np.sin(aa), z]
-
-
 def mssd(model, R_est, t_est, R_gt, t_gt, n_around: int = 36) -> float:
     """BOP MSSD (mm) of a body of revolution: min over the symmetry (roll about the model axis) of
     the max over model vertices of |P_est S x - P_gt x|. The roll is searched on a 5° grid and
     refined by golden section around the best grid angle."""
-    V = _surface_vertices(model, n_around)
+    V = np.asarray(model.tessellate(n_around)[0])  # the mesh's vertices: n_around meridians per profile point
     R_est, R_gt = np.asarray(R_est, float), np.asarray(R_gt, float)
     t_est, t_gt = np.asarray(t_est, float).reshape(3), np.asarray(t_gt, float).reshape(3)
     gt = V @ R_gt.T + t_gt
