@@ -738,8 +738,8 @@ void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Ve
   e2 = u.cross(e1);
 }
 
-IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
-                                 const Config& config, const cv::Mat& labels) {
+IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
+                            const Config& config, const cv::Mat& labels) {
   const auto t0 = Clock::now();
   config.validate();
   cam.validate();
@@ -790,13 +790,16 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     // normals from central differences over +-k px within the segment (for the line-complex start).
     const int W = wclip.width, H = wclip.height;
     std::vector<Eigen::Vector3d> grid(size_t(W) * H, Eigen::Vector3d::Constant(NAN));
+    std::vector<double> soil_z;  // world z of the window's unlabelled points (the protrusion's reference)
     for (int v = wclip.y; v < wclip.br().y; ++v)
       for (int u = wclip.x; u < wclip.br().x; ++u) {
         const float z = depth.at<float>(v, u);
         if (std::isnan(z)) continue;
         const Eigen::Vector3d X = cam.camera_to_world(cam.backproject(u, v, z));
         grid[size_t(v - wclip.y) * W + (u - wclip.x)] = X;
-        (labels.at<int>(v, u) == l ? sd.seg : sd.around).push_back(X);
+        const int lv = labels.at<int>(v, u);
+        (lv == l ? sd.seg : sd.around).push_back(X);
+        if (lv == 0) soil_z.push_back(X.z());
       }
     const Eigen::Vector3d C = cam.center_world();
     const int k = mc.normal_half_window_px;
@@ -826,12 +829,15 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     out.stage_ms["backproject"] += ms_since(tb);
     // A shell stands out of its surroundings (soil bumps under range noise would be fitted by
     // a deeply buried shell otherwise); checked before any fit, it also saves their cost: 95th percentile height of the segment above the
-    // median height of the window's other points (world z up).
+    // median height of the window's unlabelled points (world z up): another object beside or
+    // under it (a stack) is no part of its surroundings; all other points when too few are left.
     double protrusion = 0.0;
     if (!sd.around.empty()) {
       std::vector<double> zs, za;
       for (const auto& x : sd.seg) zs.push_back(x.z());
-      for (const auto& x : sd.around) za.push_back(x.z());
+      if (soil_z.size() >= 30) za = std::move(soil_z);
+      else
+        for (const auto& x : sd.around) za.push_back(x.z());
       std::nth_element(zs.begin(), zs.begin() + (zs.size() * 95) / 100, zs.end());
       std::nth_element(za.begin(), za.begin() + za.size() / 2, za.end());
       protrusion = zs[(zs.size() * 95) / 100] - za[za.size() / 2];

@@ -6,6 +6,7 @@
 
 #include "excavision/errors.hpp"
 #include "excavision/identify.hpp"
+#include "excavision/visible.hpp"
 #include "ndarray.hpp"
 
 namespace py = pybind11;
@@ -15,7 +16,11 @@ void bind_identify(py::module_& m) {
   py::class_<IdentifyResult>(m, "IdentifyResult")
       .def_readonly("detections", &IdentifyResult::detections)
       .def_readonly("stage_ms", &IdentifyResult::stage_ms)
-      .def_readonly("notes", &IdentifyResult::notes);
+      .def_readonly("notes", &IdentifyResult::notes)
+      .def_property_readonly("labels", [](const IdentifyResult& r) { return py_conv::to_numpy<int32_t>(r.labels.clone()); })
+      .def_property_readonly("object_labels", [](const IdentifyResult& r) {
+        return py_conv::to_numpy<int32_t>(r.object_labels.clone());
+      });
   m.def("identify_segments", [](const py::array& depth, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
                                 const Config& config, const py::array& labels) {
         py::array keep;
@@ -28,6 +33,24 @@ void bind_identify(py::module_& m) {
         py::gil_scoped_release release;
         return identify_segments(d, camera, catalog, config, l);
       }, py::arg("depth_mm"), py::arg("camera"), py::arg("catalog"), py::arg("config"), py::arg("labels"));
+  m.def("visible_labels", [](const py::array& depth, const Camera& camera, const py::array& segments,
+                             const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog) {
+        py::array keep;
+        const cv::Mat d = py_conv::depth_view(depth, keep);
+        if (segments.ndim() != 2 || segments.shape(0) != d.rows || segments.shape(1) != d.cols)
+          throw InvalidInput("segments must be a 2-D array of the depth image's shape");
+        if (segments.dtype().kind() != 'i' && segments.dtype().kind() != 'u')
+          throw InvalidInput("segments must be an integer array");
+        auto seg = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(segments);
+        const cv::Mat s(d.rows, d.cols, CV_32SC1, const_cast<int32_t*>(seg.data()));
+        VisibleLabels v;
+        {
+          py::gil_scoped_release release;
+          v = visible_labels(d, camera, s, detections, catalog);
+        }
+        return py::make_tuple(py_conv::to_numpy<int32_t>(v.labels), py_conv::to_numpy<float>(v.model_depth_mm));
+      }, py::arg("depth_mm"), py::arg("camera"), py::arg("segments"), py::arg("detections"), py::arg("catalog"),
+      "Visible pixels of fitted detections (see Result.object_labels): (labels, model depth mm).");
   m.def("axis_tangent_basis", [](const Eigen::Vector3d& u) {
         Eigen::Vector3d e1, e2;
         axis_tangent_basis(u, e1, e2);

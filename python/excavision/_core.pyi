@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Conic', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'PaperAxisResult', 'PaperAxisSlice', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'describe_conic', 'fit_conic', 'fit_cylinder', 'identify_segments', 'io', 'kcr_bound', 'match_multibaseline', 'match_pair', 'paper_axis', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth']
+__all__: list[str] = ['AxisConfig', 'BodyOfRevolution', 'Camera', 'Config', 'Conic', 'Cylinder', 'Detection', 'FileFormatError', 'IdentifyResult', 'InvalidInputError', 'MatchConfig', 'MatchOptions', 'NumericalError', 'Observability', 'PaperAxisResult', 'PaperAxisSlice', 'Pose', 'PoseCandidate', 'RectifiedRig', 'Rig', 'SegmentConfig', 'StereoConfig', 'axis_angles', 'axis_from_angles', 'axis_tangent_basis', 'builtin_catalog', 'describe_conic', 'fit_conic', 'fit_cylinder', 'identify_segments', 'io', 'kcr_bound', 'match_multibaseline', 'match_pair', 'paper_axis', 'range_from_rig', 'rectify', 'segment', 'sim', 'subpixel_histogram', 'validate_catalog', 'validate_depth', 'visible_labels']
 class InvalidInputError(ValueError):
     pass
 class FileFormatError(ValueError):
@@ -368,6 +368,7 @@ class StereoConfig:
     def uniqueness_ratio(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class MatchConfig:
+    refit_residual: bool
     def __init__(self) -> None:
         ...
     @property
@@ -480,7 +481,13 @@ class IdentifyResult:
     def detections(self) -> list[Detection]:
         ...
     @property
+    def labels(self) -> numpy.typing.NDArray[numpy.int32]:
+        ...
+    @property
     def notes(self) -> list[str]:
+        ...
+    @property
+    def object_labels(self) -> numpy.typing.NDArray[numpy.int32]:
         ...
     @property
     def stage_ms(self) -> dict[str, float]:
@@ -770,6 +777,10 @@ def validate_catalog(models: collections.abc.Sequence[BodyOfRevolution]) -> None
 def validate_depth(depth_mm: numpy.ndarray) -> None:
     """
     Raise InvalidInputError unless depth is finite > 0 mm or NaN everywhere
+    """
+def visible_labels(depth_mm: numpy.ndarray, camera: Camera, segments: numpy.ndarray, detections: collections.abc.Sequence[Detection], catalog: collections.abc.Sequence[BodyOfRevolution]) -> tuple[numpy.typing.NDArray[numpy.int32], numpy.typing.NDArray[numpy.float32]]:
+    """
+    Visible pixels of fitted detections (see Result.object_labels): (labels, model depth mm).
     """
 __version__: str = '0.1.0'
 

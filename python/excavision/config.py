@@ -94,6 +94,7 @@ class MatchConfig(_Section):
     model_floor_mm: float = Field(0.7, ge=0.0)
     model_floor_deg: float = Field(1.0, ge=0.0)
     normal_half_window_px: int = Field(4, ge=1, le=50)
+    refit_residual: bool = True  # fit again what the fitted bodies leave of a segment (stacks)
 
 
 class Config(_Section):

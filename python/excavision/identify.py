@@ -24,10 +24,17 @@ __all__ = ["Result", "identify", "detection_to_json"]
 
 @dataclass
 class Result:
+    """`labels`: the segments the fits used (int32, 0 = background; the segmentation, with the
+    parts of a segment that a second fit explained relabelled, so that each detection's
+    `segment_label` names its pixels). `object_labels`: k = `detections[k - 1]`'s visible pixels,
+    its fitted body rendered back, cut by the soil around it and by nearer surfaces (the object's
+    pixels down to the soil line, which height alone cannot give)."""
+
     detections: list[Detection]
     labels: np.ndarray
     stage_ms: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    object_labels: np.ndarray | None = None
 
     def report_entry(self, scene_id: int, im_id: int, camera: Camera) -> dict:
         return {"scene_id": int(scene_id), "im_id": int(im_id), "stage_ms": dict(self.stage_ms),
@@ -84,4 +91,4 @@ def identify(depth_mm: np.ndarray, camera: Camera, catalog: Catalog | None = Non
         raise InvalidInputError(f"labels must be an integer array, got {labels.dtype}")
     r = _core.identify_segments(depth_mm, camera, catalog.models, native, labels.astype(np.int32, copy=False))
     stage.update(r.stage_ms)
-    return Result(list(r.detections), labels, stage, list(r.notes))
+    return Result(list(r.detections), r.labels, stage, list(r.notes), r.object_labels)

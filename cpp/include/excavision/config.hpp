@@ -90,6 +90,7 @@ struct MatchConfig {
   double model_floor_mm = 0.7;       ///< model-error floor added to each position std (mm)
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
   int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px
+  bool refit_residual = true;        ///< fit again what the fitted bodies leave of a segment (stacks)
 };
 
 struct Config {

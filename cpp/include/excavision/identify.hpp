@@ -16,7 +16,10 @@ namespace excavision {
 
 struct IdentifyResult {
   std::vector<Detection> detections;
-  cv::Mat labels;                          ///< CV_32SC1 segments (0 = background)
+  cv::Mat labels;                          ///< CV_32SC1 segments (0 = background) the fits used
+  /// CV_32SC1: k = detections[k-1]'s visible pixels (its fitted body in front of the soil and
+  /// not occluded; see visible.hpp), 0 = no detection's.
+  cv::Mat object_labels;
   std::map<std::string, double> stage_ms;  ///< per-stage wall time
   std::vector<std::string> notes;          ///< segments not fitted and why
 };
@@ -28,6 +31,16 @@ void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Ve
 /// Fit every catalog type to every labelled segment of `depth_mm` (CV_32FC1 mm, NaN invalid) and
 /// keep the best type per segment. `labels` is CV_32SC1 of the depth's size (0 = background).
 /// Throws InvalidInput on bad depth, camera/size mismatch, an empty catalog or bad labels.
+/// Leaves object_labels empty (identify_segments fills it).
+IdentifyResult fit_segments(const cv::Mat& depth_mm, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
+                            const Config& config, const cv::Mat& labels);
+
+/// fit_segments, then (config.match.refit_residual) fit_segments again on the parts of the
+/// fitted segments that no fitted body explains (a segment over a stack of shells), then the
+/// visible pixels of every detection (object_labels). `labels` of the result = the input labels
+/// with those parts relabelled (new labels above the input's maximum), so that every
+/// detection's segment_label names its pixels (the first fit's `pixels` stays the count of the
+/// whole segment it was fitted to).
 IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
                                  const std::vector<BodyOfRevolution>& catalog, const Config& config,
                                  const cv::Mat& labels);

@@ -1,0 +1,278 @@
+// Visible pixels of the fitted bodies, and the second pass of identify on what they leave
+// unexplained (stacks). See visible.hpp.
+#include "excavision/visible.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "excavision/errors.hpp"
+#include "excavision/identify.hpp"
+#include "excavision/render.hpp"
+
+namespace excavision {
+namespace {
+
+constexpr int kRingInnerPx = 5;   // the soil ring starts this far from the segment (its own edge blur)
+constexpr int kRingOuterPx = 25;  // ... and ends here (about 35 mm at 700 mm: the soil next to it)
+constexpr int kMinRingPx = 30;    // fewer soil pixels: no soil plane
+constexpr int kNearPx = 20;       // bodies are rendered this far around their segment (28 mm at 700 mm)
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+const BodyOfRevolution& model_of(const std::vector<BodyOfRevolution>& catalog, int obj_id) {
+  for (const auto& m : catalog)
+    if (m.id == obj_id) return m;
+  throw InvalidInput("visible_labels: detection obj_id " + std::to_string(obj_id) + " is not in the catalog");
+}
+
+// Trimmed least squares of 1/z = a x + b y + c (x = u - cx, y = v - cy) on the valid unlabelled
+// pixels kRingInnerPx..kRingOuterPx around segment `label`; zero when too few.
+cv::Vec3d soil_ring_plane(const cv::Mat& depth, const cv::Mat& segments, int label, const Camera& cam) {
+  const cv::Mat mask = segments == label;
+  cv::Rect box = cv::boundingRect(mask);
+  if (box.area() == 0) return cv::Vec3d(0, 0, 0);
+  const int pad = kRingOuterPx + 1;
+  box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
+        cv::Rect(0, 0, depth.cols, depth.rows);
+  cv::Mat outside = mask(box) == 0, dist;
+  cv::distanceTransform(outside, dist, cv::DIST_L2, cv::DIST_MASK_5);
+  std::vector<double> xs, ys, zs;
+  for (int y = 0; y < box.height; ++y) {
+    const float* dr = dist.ptr<float>(y);
+    const float* z = depth.ptr<float>(box.y + y) + box.x;
+    const int32_t* s = segments.ptr<int32_t>(box.y + y) + box.x;
+    for (int x = 0; x < box.width; ++x)
+      if (dr[x] > kRingInnerPx && dr[x] <= kRingOuterPx && s[x] == 0 && std::isfinite(z[x])) {
+        xs.push_back(box.x + x - cam.cx());
+        ys.push_back(box.y + y - cam.cy());
+        zs.push_back(z[x]);
+      }
+  }
+  const size_t n = zs.size();
+  if (n < static_cast<size_t>(kMinRingPx)) return cv::Vec3d(0, 0, 0);
+  std::vector<uint8_t> keep(n, 1);
+  std::vector<double> absr;
+  cv::Vec3d p(0, 0, 0);
+  for (int it = 0; it < 5; ++it) {
+    cv::Matx33d A = cv::Matx33d::zeros();
+    cv::Vec3d b(0, 0, 0);
+    size_t m = 0;
+    for (size_t i = 0; i < n; ++i) {
+      if (!keep[i]) continue;
+      const cv::Vec3d a(xs[i], ys[i], 1.0);
+      A += a * a.t();
+      b += a * (1.0 / zs[i]);
+      ++m;
+    }
+    if (m < static_cast<size_t>(kMinRingPx) || !cv::solve(A, b, p, cv::DECOMP_CHOLESKY)) return cv::Vec3d(0, 0, 0);
+    absr.clear();
+    std::vector<double> res(n);
+    for (size_t i = 0; i < n; ++i) {
+      const double inv = p[0] * xs[i] + p[1] * ys[i] + p[2];
+      res[i] = inv > 0 ? 1.0 / inv - zs[i] : INFINITY;
+      if (keep[i] && std::isfinite(res[i])) absr.push_back(std::fabs(res[i]));
+    }
+    if (absr.empty()) return cv::Vec3d(0, 0, 0);
+    std::nth_element(absr.begin(), absr.begin() + absr.size() / 2, absr.end());
+    const double band = std::max(3.0 * 1.4826 * absr[absr.size() / 2], 1.0);
+    for (size_t i = 0; i < n; ++i) keep[i] = std::fabs(res[i]) < band;
+  }
+  return p;
+}
+
+// Pixel box that holds the projection of the body's bounding box; the whole image when a corner
+// is not in front of the camera.
+cv::Rect body_box(const BodyOfRevolution& model, const Pose& m2c, const Camera& cam) {
+  const cv::Rect image(0, 0, cam.width, cam.height);
+  const double r = model.max_radius_mm(), L = model.length_mm();
+  double u0 = INFINITY, v0 = INFINITY, u1 = -INFINITY, v1 = -INFINITY;
+  for (int c = 0; c < 8; ++c) {
+    const Eigen::Vector3d pm((c & 1) ? r : -r, (c & 2) ? r : -r, (c & 4) ? L : 0.0);
+    const Eigen::Vector3d pc = m2c.apply(pm);
+    if (!(pc.z() > 1.0)) return image;
+    const Eigen::Vector2d uv = cam.project(pc);
+    u0 = std::min(u0, uv.x());
+    v0 = std::min(v0, uv.y());
+    u1 = std::max(u1, uv.x());
+    v1 = std::max(v1, uv.y());
+  }
+  if (!(std::isfinite(u0) && std::isfinite(v0) && std::isfinite(u1) && std::isfinite(v1))) return image;
+  const auto lo = [](double a) { return static_cast<int>(std::floor(std::max(a, -1e6))) - 1; };
+  const auto hi = [](double a) { return static_cast<int>(std::ceil(std::min(a, 1e6))) + 2; };
+  return cv::Rect(cv::Point(lo(u0), lo(v0)), cv::Point(hi(u1), hi(v1))) & image;
+}
+
+// The body's first hit along a ray, through its widest cylindrical section first. The body lies
+// inside the infinite cylinder of its largest radius, between z = 0 and its length: a ray that
+// misses that cylinder, or is inside it only beyond the ends, misses the body, and a ray that
+// enters it within the section of that radius enters the body there. Every other ray (ends, ogive) goes to the exact intersect_body_model. Most
+// rays of a shell take one quadratic instead of one per profile segment.
+struct WidestCylinder {
+  double r = 0, z0 = 0, z1 = -1;  // radius and its section [z0, z1]; z1 < z0: none
+  double length = 0;
+  explicit WidestCylinder(const BodyOfRevolution& m) : r(m.max_radius_mm()), length(m.length_mm()) {
+    const auto& P = m.profile;
+    for (size_t i = 0; i + 1 < P.size(); ++i)
+      if (P[i].r_mm == r && P[i + 1].r_mm == r && P[i + 1].z_mm - P[i].z_mm > z1 - z0) {
+        z0 = P[i].z_mm;
+        z1 = P[i + 1].z_mm;
+      }
+  }
+  bool hit(const Eigen::Vector3d& o, const Eigen::Vector3d& d, const BodyOfRevolution& m, double& t) const {
+    const double a = d.x() * d.x() + d.y() * d.y();
+    const double b = o.x() * d.x() + o.y() * d.y();
+    const double c = o.x() * o.x() + o.y() * o.y() - r * r;
+    if (a > 1e-12) {
+      const double disc = b * b - a * c;
+      if (disc < 0) return false;  // outside the widest cylinder: no hit
+      const double q = std::sqrt(disc);
+      const double te = (-b - q) / a, tx = (-b + q) / a;
+      const double ze = o.z() + te * d.z(), zx = o.z() + tx * d.z();
+      if (te > 1e-6 && c > 0 && ze >= z0 && ze <= z1) {
+        t = te;
+        return true;
+      }
+      if (std::max(ze, zx) < 0.0 || std::min(ze, zx) > length) return false;  // inside it beyond the ends only
+    }
+    Eigen::Vector3d n;
+    return intersect_body_model(m, o, d, 1e-6, t, n);
+  }
+};
+
+}  // namespace
+
+VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
+                             const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog) {
+  if (depth.empty() || depth.type() != CV_32FC1) throw InvalidInput("visible_labels: depth must be CV_32FC1");
+  if (depth.cols != cam.width || depth.rows != cam.height)
+    throw InvalidInput("visible_labels: depth and camera sizes differ");
+  if (segments.size() != depth.size() || segments.type() != CV_32SC1)
+    throw InvalidInput("visible_labels: segments must be CV_32SC1 of the depth image's size");
+  VisibleLabels out;
+  out.labels = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+  out.model_depth_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(kNaN));
+  const Eigen::Matrix3d Kinv = cam.K.inverse();
+  for (size_t k = 0; k < detections.size(); ++k) {
+    const Detection& d = detections[k];
+    const BodyOfRevolution& model = model_of(catalog, d.obj_id);
+    const cv::Vec3d plane = soil_ring_plane(depth, segments, d.segment_label, cam);
+    out.soil_plane.push_back(plane);
+    const bool has_plane = plane[2] != 0.0;
+    const double tol = std::max(3.0, 4.0 * d.rms_mm);
+    const Pose c2m = d.pose_m2c.inverse();
+    const WidestCylinder cyl(model);
+    const Eigen::Vector3d o = c2m.t;  // the camera centre in the model frame
+    // Only pixels within kNearPx of the segment are cast: the body's visible part is the
+    // segment plus the band along the soil line that height could not tell from the soil.
+    cv::Rect box = body_box(model, d.pose_m2c, cam);
+    const cv::Rect seg_box = cv::boundingRect(segments == d.segment_label);
+    box &= cv::Rect(seg_box.x - kNearPx, seg_box.y - kNearPx, seg_box.width + 2 * kNearPx,
+                    seg_box.height + 2 * kNearPx);
+    if (box.area() == 0) continue;
+    cv::Mat near;
+    cv::dilate(segments(box) == d.segment_label, near, cv::Mat::ones(2 * kNearPx + 1, 2 * kNearPx + 1, CV_8U),
+               cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+    // Model-frame ray of pixel (u, v), z-depth as its parameter: R_c2m K^-1 (u, v, 1), linear in u.
+    const Eigen::Matrix3d M = c2m.R * Kinv;
+    for (int v = box.y; v < box.y + box.height; ++v) {
+      const float* z = depth.ptr<float>(v);
+      float* zm = out.model_depth_mm.ptr<float>(v);
+      int32_t* lab = out.labels.ptr<int32_t>(v);
+      const uint8_t* nr = near.ptr<uint8_t>(v - box.y) - box.x;
+      for (int u = box.x; u < box.x + box.width; ++u) {
+        if (!nr[u]) continue;
+        const Eigen::Vector3d ray = M * Eigen::Vector3d(u, v, 1.0);  // camera z component 1 (K's last row is 0 0 1)
+        double t = 0;
+        if (!cyl.hit(o, ray, model, t)) continue;
+        if (has_plane) {
+          const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
+          if (inv > 0 && t >= 1.0 / inv) continue;  // behind the soil: buried
+        }
+        if (std::isfinite(z[u])) {
+          if (std::fabs(z[u] - t) > tol) continue;  // an occluder in front, or nothing there
+        } else if (!has_plane) {
+          continue;  // a dropout, and no soil to tell buried from visible
+        }
+        if (!(t < zm[u])) {
+          if (std::isfinite(zm[u])) continue;  // a nearer body holds the pixel
+        }
+        zm[u] = static_cast<float>(t);
+        lab[u] = static_cast<int32_t>(k) + 1;
+      }
+    }
+  }
+  return out;
+}
+
+// Fit the segments, then fit again what the fitted bodies leave unexplained in a segment that
+// produced a detection (one segment over a stack of shells: the first fit explains the nearer
+// shell, the rest is the other one), and label the visible pixels of every body.
+IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
+                                 const Config& config, const cv::Mat& labels) {
+  IdentifyResult out = fit_segments(depth, cam, catalog, config, labels);
+  auto t0 = std::chrono::steady_clock::now();
+  double vis_ms = 0;
+  auto lap = [&]() {
+    const auto now = std::chrono::steady_clock::now();
+    vis_ms += std::chrono::duration<double, std::milli>(now - t0).count();
+    t0 = now;
+  };
+  out.labels = labels.clone();
+  VisibleLabels vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+  if (config.match.refit_residual && !out.detections.empty()) {
+    // The unexplained part: segment pixels with depth, not visible pixels of a body, and more than
+    // 3 px from them (the edge of a fit).
+    cv::Mat explained;
+    cv::dilate(vis.labels > 0, explained, cv::Mat::ones(7, 7, CV_8U));
+    double max_label = 0;
+    cv::minMaxLoc(out.labels, nullptr, &max_label);
+    cv::Mat residual_labels(depth.size(), CV_32S, cv::Scalar(0));
+    int32_t next = static_cast<int32_t>(max_label);
+    for (size_t k = 0; k < out.detections.size(); ++k) {
+      const int l = out.detections[k].segment_label;
+      const cv::Vec3d plane = vis.soil_plane[k];
+      if (plane[2] == 0.0) continue;  // no soil around: nothing tells what stands out
+      const cv::Mat rest = (out.labels == l) & (explained == 0) & (depth == depth);
+      cv::Mat cc, stats, centroids;
+      const int nc = cv::connectedComponentsWithStats(rest, cc, stats, centroids, 8, CV_32S);
+      for (int c = 1; c < nc; ++c) {
+        if (stats.at<int>(c, cv::CC_STAT_AREA) < config.match.min_segment_px) continue;
+        // It must stand out of the soil as an object does (segment.min_object_height_mm).
+        const cv::Rect b(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
+                         stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
+        double top = -INFINITY;
+        for (int v = b.y; v < b.y + b.height; ++v)
+          for (int u = b.x; u < b.x + b.width; ++u) {
+            if (cc.at<int32_t>(v, u) != c) continue;
+            const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
+            if (inv > 0) top = std::max(top, 1.0 / inv - depth.at<float>(v, u));
+          }
+        if (!(top >= config.segment.min_object_height_mm)) continue;
+        residual_labels.setTo(++next, cc == c);
+      }
+    }
+    if (next > max_label) {
+      lap();
+      IdentifyResult more = fit_segments(depth, cam, catalog, config, residual_labels);
+      residual_labels.copyTo(out.labels, residual_labels > 0);
+      for (auto& n : more.notes) out.notes.push_back("unexplained part: " + n);
+      for (auto& [stage, ms] : more.stage_ms) out.stage_ms[stage] += ms;
+      t0 = std::chrono::steady_clock::now();
+      if (!more.detections.empty()) {
+        for (auto& d : more.detections) out.detections.push_back(std::move(d));
+        vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+      }
+    }
+  }
+  out.object_labels = vis.labels;
+  lap();
+  out.stage_ms["visible"] = vis_ms;  // the second fit's time is in the fit stages
+  out.stage_ms["total"] += vis_ms;
+  return out;
+}
+
+}  // namespace excavision

@@ -1,0 +1,139 @@
+"""Visible pixels of the fitted bodies (`Result.object_labels`, `_core.visible_labels`): the body
+rendered back, cut by the soil around its segment and by nearer surfaces (issues 4 and 6).
+
+Oracles: the simulator's exact ray caster for the rendered depth, and the simulator's true
+visible mask for the labels."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import excavision as ev
+from excavision import _core
+from excavision.types import Pose
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_segment_sim import _scene  # noqa: E402
+
+CAT = ev.Catalog.builtin()
+
+
+def _model(obj_id):
+    return next(m for m in CAT.models if m.id == obj_id)
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max(1, (a | b).sum()))
+
+
+def _best_iou(truth_mask: np.ndarray, labels: np.ndarray) -> float:
+    ks = [k for k in np.unique(labels[truth_mask]) if k > 0]
+    return max([_iou(truth_mask, labels == k) for k in ks] or [0.0])
+
+
+def test_model_depth_matches_the_simulator_renderer():
+    scene, render, depth = _scene(3, "shell-90", 0)
+    cam = scene.camera
+    res = ev.identify(depth, cam, CAT, ev.Config())
+    assert len(res.detections) == 1
+    d = res.detections[0]
+    labels, zm = _core.visible_labels(depth, cam, res.labels, res.detections, CAT.models)
+    Rw, tw = np.asarray(cam.R_w2c), np.asarray(cam.t_w2c).reshape(3)
+    R = Rw.T @ np.asarray(d.pose_m2c.R)
+    t = Rw.T @ (np.asarray(d.pose_m2c.t).reshape(3) - tw)
+    oracle = _core.sim.render(cam, None, [_model(d.obj_id)], [Pose(R, t)], False)["depth_mm"]
+    hit = np.isfinite(zm)
+    assert hit.sum() > 3000
+    assert np.isfinite(oracle[hit]).all()
+    np.testing.assert_allclose(zm[hit], oracle[hit], atol=1e-3)
+    # Where our renderer reports nothing near the segment the oracle sees no body either, except
+    # beyond the 20 px band that is never cast.
+    assert (labels > 0).sum() <= hit.sum()
+
+
+def test_exact_depth_gives_the_true_visible_mask():
+    """Noise-free depth, true segmentation: the labels are the simulator's visible mask."""
+    for cond, model in ((1, "shell-75"), (2, "shell-90"), (4, "shell-75")):
+        scene = ev.sim.paper_scene(cond, model, 0)
+        render = scene.render_depth()
+        res = ev.identify(render.depth_mm, scene.camera, CAT, ev.Config(), labels=render.labels)
+        assert len(res.detections) == 1, (cond, res.notes)
+        truth = render.labels == 1
+        iou = _best_iou(truth, res.object_labels)
+        assert iou > 0.97, (cond, model, iou)
+        # Height alone misses the soil-line band of a partly buried shell; the model does not.
+        assert (res.object_labels > 0).sum() > 0.97 * truth.sum()
+
+
+@pytest.mark.parametrize("cond", [1, 2, 3, 4, 5, 7, 8])
+def test_object_labels_reach_iou_09_on_noisy_paper_scenes(cond):
+    """Issue 4's IoU >= 0.9 against the true visible mask, for every object with >= 20 %
+    exposure, with the simulator's stereo-like range noise and our own segmentation. The
+    segmentation alone gives 0.83-0.89 on conditions 2-4 (tests/python/test_segment_sim.py)."""
+    for model in ("shell-75", "shell-90"):
+        scene, render, depth = _scene(cond, model, 0)
+        res = ev.identify(depth, scene.camera, CAT, ev.Config())
+        gt = scene.ground_truth(render)
+        for k, g in enumerate(gt, start=1):
+            if g["info"]["exposed_ratio"] < 0.2:
+                continue
+            iou = _best_iou(render.labels == k, res.object_labels)
+            assert iou >= 0.9, (cond, model, k, iou)
+        # one label per detection, and labels only where a detection is
+        assert res.object_labels.max() == len(res.detections)
+
+
+def test_neighbours_keep_their_own_pixels():
+    scene, render, depth = _scene(8, "shell-75", 1)
+    res = ev.identify(depth, scene.camera, CAT, ev.Config())
+    assert len(res.detections) == 2
+    for k in (1, 2):
+        truth = render.labels == k
+        ks, counts = np.unique(res.object_labels[truth], return_counts=True)
+        counts = dict(zip(ks.tolist(), counts.tolist()))
+        best = max((c, lab) for lab, c in counts.items() if lab > 0)[1]
+        others = sum(c for lab, c in counts.items() if lab not in (0, best))
+        assert others < 0.01 * truth.sum()
+
+
+def test_bad_input():
+    scene, render, depth = _scene(1, "shell-75", 0)
+    res = ev.identify(depth, scene.camera, CAT, ev.Config())
+    d = res.detections[0]
+    with pytest.raises(ev.InvalidInputError, match="not in the catalog"):
+        _core.visible_labels(depth, scene.camera, res.labels, res.detections, [_model(2)] if d.obj_id == 1 else [_model(1)])
+    with pytest.raises(ev.InvalidInputError, match="shape"):
+        _core.visible_labels(depth, scene.camera, res.labels[:10], res.detections, CAT.models)
+    with pytest.raises(ev.InvalidInputError, match="integer"):
+        _core.visible_labels(depth, scene.camera, res.labels.astype(np.float32), res.detections, CAT.models)
+    empty, zm = _core.visible_labels(depth, scene.camera, res.labels, [], CAT.models)
+    assert empty.max() == 0 and np.isnan(zm).all()
+
+
+def test_second_fit_explains_the_rest_of_a_merged_segment():
+    """One segment over two touching shells (a segmentation that merged them): the first fit
+    explains the larger shell; match.refit_residual fits what it leaves and finds the other."""
+    sc = ev.sim.Scene()
+    a = sc.add_object("shell-90", 0, 0, phi=0.3, exposed_ratio=0.9)
+    sc.add_neighbour(a, "shell-75", distance_mm=88, exposed_ratio=0.8)
+    r = sc.render_depth()
+    merged = (r.labels > 0).astype(np.int32)
+    cfg = ev.Config()
+    cfg.match.refit_residual = False
+    single = ev.identify(r.depth_mm, sc.camera, CAT, cfg, labels=merged)
+    assert [d.name for d in single.detections] == ["shell-90"]
+    res = ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=merged)
+    assert sorted(d.name for d in res.detections) == ["shell-75", "shell-90"]
+    gt = sc.ground_truth(r)
+    for k, g in enumerate(gt, start=1):
+        d = next(d for d in res.detections if d.obj_id == g["obj_id"])
+        assert np.abs(np.asarray(d.position_mm) - np.asarray(g["info"]["position_mm"])).max() < 3.0
+        # segment_label names the detection's pixels: all of them for the second fit, the first
+        # fit's segment without the part the second explains (its `pixels` is what it was fitted to)
+        n = (res.labels == d.segment_label).sum()
+        assert n == d.pixels if d.name == "shell-75" else 0.55 * d.pixels < n < 0.75 * d.pixels
+        assert _best_iou(r.labels == k, res.object_labels) > 0.95
+    assert set(np.unique(res.labels)) == {0, 1, 2}
