@@ -35,6 +35,8 @@ void Config::validate() const {
   require(segment.soil_window_px >= 0, "segment.soil_window_px", "must be >= 0");
   require(std::isfinite(segment.background_height_mm), "segment.background_height_mm", "must be finite");
   require(std::isfinite(segment.min_object_height_mm), "segment.min_object_height_mm", "must be finite");
+  require(std::isfinite(segment.min_elongated_height_mm) && segment.min_elongated_height_mm >= 0.0,
+          "segment.min_elongated_height_mm", "must be finite and >= 0");
   require(std::isfinite(segment.jump_mm) && segment.jump_mm >= 0.0, "segment.jump_mm", "must be finite and >= 0");
   require(segment.fill_invalid_px >= 0, "segment.fill_invalid_px", "must be >= 0");
   require(segment.border_band_px >= 0, "segment.border_band_px", "must be >= 0");
@@ -62,6 +64,8 @@ void Config::validate() const {
           "must be > 0");
   require(match.min_explained >= 0.0 && match.min_explained <= 1.0, "match.min_explained", "must be in [0, 1]");
   require(std::isfinite(match.min_protrusion_mm), "match.min_protrusion_mm", "must be finite");
+  require(std::isfinite(match.min_elongated_protrusion_mm) && match.min_elongated_protrusion_mm >= 0.0,
+          "match.min_elongated_protrusion_mm", "must be finite and >= 0");
   require(std::isfinite(match.model_floor_mm) && match.model_floor_mm >= 0.0, "match.model_floor_mm", "must be >= 0");
   require(std::isfinite(match.model_floor_deg) && match.model_floor_deg >= 0.0, "match.model_floor_deg",
           "must be >= 0");

@@ -739,7 +739,7 @@ void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Ve
 }
 
 IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
-                            const Config& config, const cv::Mat& labels) {
+                            const Config& config, const cv::Mat& labels, std::vector<PartialFit>* partial) {
   const auto t0 = Clock::now();
   config.validate();
   cam.validate();
@@ -842,7 +842,24 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       std::nth_element(za.begin(), za.begin() + za.size() / 2, za.end());
       protrusion = zs[(zs.size() * 95) / 100] - za[za.size() / 2];
     }
-    if (protrusion < mc.min_protrusion_mm) {
+    // A partly buried shell may stand less: it passes from min_elongated_protrusion_mm when its
+    // points are elongated in the horizontal plane (a strip; clods and bumps are round).
+    bool low_ok = false;
+    if (protrusion < mc.min_protrusion_mm && mc.min_elongated_protrusion_mm > 0 &&
+        protrusion >= mc.min_elongated_protrusion_mm && !sd.seg.empty()) {
+      double mx = 0, my = 0, sxx = 0, sxy = 0, syy = 0;
+      for (const auto& x : sd.seg) { mx += x.x(); my += x.y(); }
+      mx /= sd.seg.size();
+      my /= sd.seg.size();
+      for (const auto& x : sd.seg) {
+        sxx += (x.x() - mx) * (x.x() - mx);
+        sxy += (x.x() - mx) * (x.y() - my);
+        syy += (x.y() - my) * (x.y() - my);
+      }
+      const double n = static_cast<double>(sd.seg.size());
+      low_ok = is_elongated(sxx / n, sxy / n, syy / n, kElongatedMinLengthMm);
+    }
+    if (protrusion < mc.min_protrusion_mm && !low_ok) {
       std::ostringstream s;
       s.precision(3);
       s << "segment " << l << ": stands only " << protrusion << " mm out of its surroundings (< match.min_protrusion_mm)";
@@ -869,13 +886,17 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     // most of the segment's points within the noise band, or the segment is reported only.
     const double explained = double(f.cyl.inliers.size()) / double(sd.seg.size());
     // (The paper's method had no such test; it is not applied to it, so its errors are measured.)
+    std::string partial_note;  // set: a fit that explains only part of its segment (a stack?)
     if (config.axis.method != "paper" && explained < mc.min_explained) {
       std::ostringstream s;
       s.precision(2);
       s << "segment " << l << ": not a catalog object (best type " << m.name << " explains " << explained * 100
         << " % of its points)";
-      out.notes.push_back(s.str());
-      continue;
+      if (!partial || explained < 0.5 * mc.min_explained) {
+        out.notes.push_back(s.str());
+        continue;
+      }
+      partial_note = s.str();
     }
     // Type posterior. Costs are sums of squared residuals in units of match.noise_mm over
     // correlated pixels: one independent chi-square unit is correlation_px pixels, and the
@@ -958,6 +979,38 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     d.score = d.type_confidence * std::exp(-f.cost / std::max<double>(1.0, 9.0 * sd.seg.size()));
     if (!(d.position_mm.allFinite() && d.axis.allFinite() && d.covariance.allFinite())) {
       out.notes.push_back("segment " + std::to_string(l) + ": fit produced non-finite values; not reported");
+      continue;
+    }
+    if (low_ok) {
+      // Barely proud of the soil (a strip about a centimetre high): its radius and axis line
+      // rest on the strip, but its ends and nose are in the soil's noise. Neither the slide nor
+      // the nose direction is claimed: the admissible slide is the body's length each way,
+      // with candidates at both ends and the middle for both nose directions, for the metal
+      // finder to settle.
+      std::ostringstream s;
+      s.precision(3);
+      s << "segment " << l << ": stands only " << protrusion
+        << " mm out of its surroundings; shell-shaped, fitted with slide and nose direction not observable";
+      out.notes.push_back(s.str());
+      const double half = 0.5 * m.length_mm();
+      d.observable.axial = false;
+      d.observable.nose_sign = false;
+      d.axial_min_mm = std::min(d.axial_min_mm, -half);
+      d.axial_max_mm = std::max(d.axial_max_mm, half);
+      d.candidates.clear();
+      for (int sign : {1, -1})
+        for (double delta : {d.axial_min_mm, 0.5 * (d.axial_min_mm + d.axial_max_mm), d.axial_max_mm}) {
+          PoseCandidate c;
+          c.position_mm = d.position_mm + delta * d.axis;
+          c.axis = sign * d.axis;
+          c.weight = 1.0 / 6.0;
+          d.candidates.push_back(c);
+        }
+      const double w = d.axial_max_mm - d.axial_min_mm;
+      d.covariance.topLeftCorner<3, 3>() += d.axis * d.axis.transpose() * (w * w / 12.0);
+    }
+    if (!partial_note.empty()) {
+      partial->push_back({std::move(d), partial_note});
       continue;
     }
     if (sd.touches_border) out.notes.push_back("segment " + std::to_string(l) + ": touches the image border");

@@ -81,20 +81,34 @@ cv::Mat soil_relief(const SeedResult& seeds, const cv::Mat& height) {
 // seed_rule "soil_height": drop the labels that nowhere reach min_height_mm above the soil (soil
 // pieces split off a region by the smoothing, clods) and those wholly within border_px of the
 // image border (a pit wall's foot), renumbering the rest in order.
-cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height_mm, int border_px) {
+cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height_mm, double min_elongated_mm,
+                        int border_px) {
   double kmax = 0;
   cv::minMaxLoc(labels, nullptr, &kmax);
   const int k = static_cast<int>(kmax);
   if (k == 0) return labels;
   std::vector<uint8_t> high(k + 1, 0), inner(k + 1, border_px <= 0 ? 1 : 0);
+  std::vector<float> top(k + 1, -INFINITY);
+  std::vector<cv::Vec6d> mom(k + 1, cv::Vec6d::all(0));  // n, x, y, xx, xy, yy
   for (int y = 0; y < labels.rows; ++y) {
     const int32_t* l = labels.ptr<int32_t>(y);
     const float* h = height.ptr<float>(y);
     const bool row_inner = y >= border_px && y < labels.rows - border_px;
     for (int x = 0; x < labels.cols; ++x) {
       if (l[x] <= 0) continue;
-      if (h[x] > min_height_mm) high[l[x]] = 1;
+      top[l[x]] = std::max(top[l[x]], h[x]);  // NaN compares false: kept as is
+      cv::Vec6d& m = mom[l[x]];
+      m[0] += 1; m[1] += x; m[2] += y; m[3] += double(x) * x; m[4] += double(x) * y; m[5] += double(y) * y;
       if (row_inner && x >= border_px && x < labels.cols - border_px) inner[l[x]] = 1;
+    }
+  }
+  for (int i = 1; i <= k; ++i) {
+    if (top[i] > min_height_mm) {
+      high[i] = 1;
+    } else if (min_elongated_mm > 0 && top[i] > min_elongated_mm && mom[i][0] > 0) {
+      const cv::Vec6d& m = mom[i];
+      const double n = m[0], mx = m[1] / n, my = m[2] / n;
+      high[i] = is_elongated(m[3] / n - mx * mx, m[4] / n - mx * my, m[5] / n - my * my, kElongatedMinLengthPx);
     }
   }
   std::vector<int32_t> to(k + 1, 0);
@@ -201,6 +215,13 @@ void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
 
 }  // namespace
 
+bool is_elongated(double sxx, double sxy, double syy, double min_length) {
+  const double tr = 0.5 * (sxx + syy), det = sxx * syy - sxy * sxy;
+  const double disc = std::sqrt(std::max(0.0, tr * tr - det));
+  const double l1 = tr + disc, l2 = std::max(tr - disc, 1e-12);
+  return std::sqrt(12.0 * l1) >= min_length && l1 >= 2.5 * 2.5 * l2;
+}
+
 cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& roi) {
   if (depth_in.empty() || depth_in.type() != CV_32FC1)
     throw InvalidInput("segment: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
@@ -226,7 +247,8 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
     }
     cv::Mat out = segment_markers(relief, seeds, valid, cfg);
     if (!soil) return out;
-    out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.border_band_px);
+    out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
+                          cfg.border_band_px);
     fill_invalid(out, valid, cfg.fill_invalid_px);
     if (cfg.jump_mm > 0) merge_enclosed(out);
     return out;
@@ -238,7 +260,8 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   grown_on.setTo(std::numeric_limits<float>::quiet_NaN(), seeds.height_fine_mm < cfg.background_height_mm);
   for (const cv::Point& p : seeds.seeds) grown_on.at<float>(p) = relief.at<float>(p);
   cv::Mat out = dynamic_watershed(grown_on, seeds.seeds, cfg).labels;
-  out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.border_band_px);
+  out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
+                          cfg.border_band_px);
   fill_invalid(out, depth == depth, cfg.fill_invalid_px);
   if (cfg.jump_mm > 0) merge_enclosed(out);
   return out;

@@ -13,6 +13,7 @@
 #include "excavision/errors.hpp"
 #include "excavision/identify.hpp"
 #include "excavision/render.hpp"
+#include "excavision/segment.hpp"
 
 namespace excavision {
 namespace {
@@ -213,7 +214,9 @@ VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::
 // shell, the rest is the other one), and label the visible pixels of every body.
 IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
                                  const Config& config, const cv::Mat& labels) {
-  IdentifyResult out = fit_segments(depth, cam, catalog, config, labels);
+  const bool refit = config.match.refit_residual;
+  std::vector<PartialFit> partial;
+  IdentifyResult out = fit_segments(depth, cam, catalog, config, labels, refit ? &partial : nullptr);
   auto t0 = std::chrono::steady_clock::now();
   double vis_ms = 0;
   auto lap = [&]() {
@@ -222,8 +225,13 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     t0 = now;
   };
   out.labels = labels.clone();
-  VisibleLabels vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
-  if (config.match.refit_residual && !out.detections.empty()) {
+  // The first fits: accepted ones, then the partial ones.
+  const size_t n_ok = out.detections.size();
+  std::vector<Detection> first = out.detections;
+  for (const auto& p : partial) first.push_back(p.detection);
+  VisibleLabels vis = visible_labels(depth, cam, out.labels, first, catalog);
+  std::vector<char> partial_ok(partial.size(), 0);
+  if (refit && !first.empty()) {
     // The unexplained part: segment pixels with depth, not visible pixels of a body, and more than
     // 3 px from them (the edge of a fit).
     cv::Mat explained;
@@ -231,9 +239,10 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     double max_label = 0;
     cv::minMaxLoc(out.labels, nullptr, &max_label);
     cv::Mat residual_labels(depth.size(), CV_32S, cv::Scalar(0));
+    std::vector<size_t> source;  // residual label - max_label - 1 -> index in `first`
     int32_t next = static_cast<int32_t>(max_label);
-    for (size_t k = 0; k < out.detections.size(); ++k) {
-      const int l = out.detections[k].segment_label;
+    for (size_t k = 0; k < first.size(); ++k) {
+      const int l = first[k].segment_label;
       const cv::Vec3d plane = vis.soil_plane[k];
       if (plane[2] == 0.0) continue;  // no soil around: nothing tells what stands out
       const cv::Mat rest = (out.labels == l) & (explained == 0) & (depth == depth);
@@ -241,33 +250,81 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       const int nc = cv::connectedComponentsWithStats(rest, cc, stats, centroids, 8, CV_32S);
       for (int c = 1; c < nc; ++c) {
         if (stats.at<int>(c, cv::CC_STAT_AREA) < config.match.min_segment_px) continue;
-        // It must stand out of the soil as an object does (segment.min_object_height_mm).
+        // It must stand out of the soil as an object does (segment.min_object_height_mm, or
+        // min_elongated_height_mm when shell-shaped).
         const cv::Rect b(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
                          stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
-        double top = -INFINITY;
+        double top = -INFINITY, n = 0, mx = 0, my = 0, mxx = 0, mxy = 0, myy = 0;
         for (int v = b.y; v < b.y + b.height; ++v)
           for (int u = b.x; u < b.x + b.width; ++u) {
             if (cc.at<int32_t>(v, u) != c) continue;
             const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
             if (inv > 0) top = std::max(top, 1.0 / inv - depth.at<float>(v, u));
+            n += 1; mx += u; my += v; mxx += double(u) * u; mxy += double(u) * v; myy += double(v) * v;
           }
-        if (!(top >= config.segment.min_object_height_mm)) continue;
+        const SegmentConfig& sc = config.segment;
+        const bool tall = top >= sc.min_object_height_mm;
+        const bool shell_like = sc.min_elongated_height_mm > 0 && top >= sc.min_elongated_height_mm &&
+                                is_elongated(mxx / n - (mx / n) * (mx / n), mxy / n - (mx / n) * (my / n),
+                                             myy / n - (my / n) * (my / n), kElongatedMinLengthPx);
+        if (!tall && !shell_like) continue;
         residual_labels.setTo(++next, cc == c);
+        source.push_back(k);
       }
     }
+    std::vector<Detection> second;
     if (next > max_label) {
       lap();
       IdentifyResult more = fit_segments(depth, cam, catalog, config, residual_labels);
-      residual_labels.copyTo(out.labels, residual_labels > 0);
-      for (auto& n : more.notes) out.notes.push_back("unexplained part: " + n);
       for (auto& [stage, ms] : more.stage_ms) out.stage_ms[stage] += ms;
       t0 = std::chrono::steady_clock::now();
-      if (!more.detections.empty()) {
-        for (auto& d : more.detections) out.detections.push_back(std::move(d));
-        vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+      second = std::move(more.detections);
+      for (auto& n : more.notes) out.notes.push_back("unexplained part: " + n);
+    }
+    // A partial first fit stands when a second fit explains more of its segment and both
+    // together explain match.min_explained of it.
+    std::vector<char> keep_second(second.size(), 0);
+    for (size_t j = 0; j < second.size(); ++j) keep_second[j] = source[second[j].segment_label - max_label - 1] < n_ok;
+    if (!partial.empty() && !second.empty()) {
+      std::vector<Detection> trial(first);
+      for (const auto& d : second) trial.push_back(d);
+      const VisibleLabels tv = visible_labels(depth, cam, out.labels, trial, catalog);
+      for (size_t p = 0; p < partial.size(); ++p) {
+        const size_t k = n_ok + p;
+        std::vector<int32_t> mine{static_cast<int32_t>(k) + 1};  // visible labels of k and its second fits
+        for (size_t j = 0; j < second.size(); ++j)
+          if (source[second[j].segment_label - max_label - 1] == k) mine.push_back(static_cast<int32_t>(first.size() + j) + 1);
+        if (mine.size() < 2) continue;
+        int64_t seg_px = 0, covered = 0;
+        for (int v = 0; v < depth.rows; ++v) {
+          const int32_t* sl = out.labels.ptr<int32_t>(v);
+          const int32_t* vl = tv.labels.ptr<int32_t>(v);
+          const float* z = depth.ptr<float>(v);
+          for (int u = 0; u < depth.cols; ++u) {
+            if (sl[u] != first[k].segment_label || !std::isfinite(z[u])) continue;
+            ++seg_px;
+            covered += std::find(mine.begin(), mine.end(), vl[u]) != mine.end();
+          }
+        }
+        if (covered < config.match.min_explained * static_cast<double>(seg_px)) continue;
+        partial_ok[p] = 1;
+        for (size_t j = 0; j < second.size(); ++j)
+          if (source[second[j].segment_label - max_label - 1] == k) keep_second[j] = 1;
       }
     }
+    std::vector<Detection> final_dets(first.begin(), first.begin() + static_cast<std::ptrdiff_t>(n_ok));
+    for (size_t p = 0; p < partial.size(); ++p)
+      if (partial_ok[p]) final_dets.push_back(partial[p].detection);
+    for (size_t j = 0; j < second.size(); ++j) {
+      if (!keep_second[j]) continue;
+      out.labels.setTo(second[j].segment_label, residual_labels == second[j].segment_label);
+      final_dets.push_back(std::move(second[j]));
+    }
+    out.detections = std::move(final_dets);
+    vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
   }
+  for (size_t p = 0; p < partial.size(); ++p)
+    if (!partial_ok[p]) out.notes.push_back(partial[p].note);
   out.object_labels = vis.labels;
   lap();
   out.stage_ms["visible"] = vis_ms;  // the second fit's time is in the fit stages

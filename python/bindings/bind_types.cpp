@@ -222,6 +222,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("soil_window_px", &SegmentConfig::soil_window_px)
       .def_readwrite("background_height_mm", &SegmentConfig::background_height_mm)
       .def_readwrite("min_object_height_mm", &SegmentConfig::min_object_height_mm)
+      .def_readwrite("min_elongated_height_mm", &SegmentConfig::min_elongated_height_mm)
       .def_readwrite("jump_mm", &SegmentConfig::jump_mm)
       .def_readwrite("fill_invalid_px", &SegmentConfig::fill_invalid_px)
       .def_readwrite("border_band_px", &SegmentConfig::border_band_px);
@@ -255,6 +256,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("axial_observable_mm", &MatchConfig::axial_observable_mm)
       .def_readwrite("min_explained", &MatchConfig::min_explained)
       .def_readwrite("min_protrusion_mm", &MatchConfig::min_protrusion_mm)
+      .def_readwrite("min_elongated_protrusion_mm", &MatchConfig::min_elongated_protrusion_mm)
       .def_readwrite("model_floor_mm", &MatchConfig::model_floor_mm)
       .def_readwrite("model_floor_deg", &MatchConfig::model_floor_deg)
       .def_readwrite("normal_half_window_px", &MatchConfig::normal_half_window_px)

@@ -46,6 +46,7 @@ class SegmentConfig(_Section):
     soil_window_px: int = Field(100, ge=0)
     background_height_mm: float = Field(3.5, allow_inf_nan=False)
     min_object_height_mm: float = Field(16.0, allow_inf_nan=False)
+    min_elongated_height_mm: float = Field(10.0, ge=0.0, allow_inf_nan=False)  # ... or this when elongated (shell-shaped)
     jump_mm: float = Field(8.0, ge=0.0)
     fill_invalid_px: int = Field(3, ge=0)
     # labels wholly within this many px of the image border are dropped (a pit wall's foot; 0 = keep)
@@ -91,6 +92,7 @@ class MatchConfig(_Section):
     axial_observable_mm: float = Field(10.0, gt=0.0)
     min_explained: float = Field(0.6, ge=0.0, le=1.0)
     min_protrusion_mm: float = 15.0
+    min_elongated_protrusion_mm: float = Field(10.0, ge=0.0, allow_inf_nan=False)  # ... or this when elongated
     model_floor_mm: float = Field(0.7, ge=0.0)
     model_floor_deg: float = Field(1.0, ge=0.0)
     normal_half_window_px: int = Field(4, ge=1, le=50)

@@ -5,6 +5,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -531,4 +532,25 @@ TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
   cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth);
   EXPECT_GT(lo, 25.0);  // the block stands out of the local soil
   EXPECT_LT(hi, 35.0);
+}
+
+// is_elongated on closed-form second moments: a uniform w x h rectangle has w^2/12 and h^2/12.
+TEST(Segment, IsElongatedClosedForms) {
+  auto rect = [](double w, double h, double angle) {
+    const double a = w * w / 12.0, b = h * h / 12.0, c = std::cos(angle), s = std::sin(angle);
+    return std::array<double, 3>{a * c * c + b * s * s, (a - b) * c * s, a * s * s + b * c * c};
+  };
+  for (double ang : {0.0, 0.4, 1.2, 2.5}) {
+    auto m = rect(250.0, 57.0, ang);  // a 70 %-buried 75 mm shell's strip
+    EXPECT_TRUE(excavision::is_elongated(m[0], m[1], m[2], 100.0)) << ang;
+    m = rect(36.0, 36.0, ang);  // the largest clod
+    EXPECT_FALSE(excavision::is_elongated(m[0], m[1], m[2], 10.0)) << ang;
+    m = rect(90.0, 20.0, ang);  // long enough in aspect, too short
+    EXPECT_FALSE(excavision::is_elongated(m[0], m[1], m[2], 100.0)) << ang;
+    m = rect(240.0, 100.0, ang);  // aspect 2.4 < 2.5
+    EXPECT_FALSE(excavision::is_elongated(m[0], m[1], m[2], 100.0)) << ang;
+    m = rect(260.0, 100.0, ang);  // aspect 2.6
+    EXPECT_TRUE(excavision::is_elongated(m[0], m[1], m[2], 100.0)) << ang;
+  }
+  EXPECT_FALSE(excavision::is_elongated(0, 0, 0, 1.0));
 }

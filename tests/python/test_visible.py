@@ -137,3 +137,54 @@ def test_second_fit_explains_the_rest_of_a_merged_segment():
         assert n == d.pixels if d.name == "shell-75" else 0.55 * d.pixels < n < 0.75 * d.pixels
         assert _best_iou(r.labels == k, res.object_labels) > 0.95
     assert set(np.unique(res.labels)) == {0, 1, 2}
+
+
+def _strip_and_bump(height_mm: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth of a plane 700 mm away with a 250 mm long strip of a buried 75 mm cylinder and a
+    round soil lump (radius 18 mm), both `height_mm` proud, 1.36 mm per pixel, 0.5 mm noise."""
+    rng = np.random.default_rng(seed)
+    v, u = np.mgrid[0:480, 0:640].astype(float)
+    x, y = (u - 320) * 1.36, (v - 240) * 1.36
+    R = 37.5
+    d = np.abs(y - 60.0)
+    strip = np.where((np.abs(x) < 125) & (d < R), np.sqrt(np.maximum(R * R - d * d, 0)) - (R - height_mm), 0)
+    strip = np.maximum(strip, 0)
+    r = np.hypot(x - 0, y + 120)
+    bump = height_mm * np.exp(-0.5 * (r / 9.0) ** 2)  # 2 sigma = 18 mm
+    depth = (700.0 - np.maximum(strip, bump) + rng.normal(0, 0.5, u.shape)).astype(np.float32)
+    return depth, strip > 0.5, bump > 0.5
+
+
+def test_segmentation_keeps_a_low_shell_strip_and_drops_a_lump_of_the_same_height():
+    depth, strip, bump = _strip_and_bump(12.5)
+    labels = ev.segment(depth, ev.Config())
+    ks = [k for k in np.unique(labels[strip]) if k > 0]
+    assert len(ks) == 1 and _iou(strip, labels == ks[0]) > 0.6
+    assert (labels[bump] > 0).mean() < 0.05
+    cfg = ev.Config()
+    cfg.segment.min_elongated_height_mm = 0.0  # the exception off: only min_object_height_mm
+    assert (ev.segment(depth, cfg)[strip] > 0).mean() < 0.05
+
+
+def test_barely_proud_shell_is_fitted_with_slide_and_nose_unobservable():
+    """Condition 2 (70 % buried, top 13.6 mm above the soil), exact depth: the protrusion is
+    below match.min_protrusion_mm; being elongated, it is fitted, but its slide and nose
+    direction are not claimed, and the truth lies in the reported interval."""
+    scene = ev.sim.paper_scene(2, "shell-75", 0)
+    render = scene.render_depth()
+    res = ev.identify(render.depth_mm, scene.camera, CAT, ev.Config(), labels=render.labels)
+    assert len(res.detections) == 1, res.notes
+    d = res.detections[0]
+    assert any("shell-shaped" in n for n in res.notes)
+    assert not d.observable.axial and not d.observable.nose_sign
+    g = scene.ground_truth(render)[0]["info"]
+    e = np.asarray(g["position_mm"]) - np.asarray(d.position_mm)
+    a = np.asarray(d.axis)
+    along = float(e @ a)
+    assert d.axial_min_mm <= along <= d.axial_max_mm
+    assert np.linalg.norm(e - along * a) < 3.0  # across the axis it is accurate
+    assert len(d.candidates) == 6 and abs(sum(c.weight for c in d.candidates) - 1) < 1e-9
+    cfg = ev.Config()
+    cfg.match.min_elongated_protrusion_mm = 0.0
+    res = ev.identify(render.depth_mm, scene.camera, CAT, cfg, labels=render.labels)
+    assert not res.detections and "stands only" in res.notes[0]

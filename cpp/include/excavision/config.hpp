@@ -43,6 +43,9 @@ struct SegmentConfig {
   /// (measured on the simulator: at most 14.4 mm) are dropped, the shells (at least 20.1 mm,
   /// the 70 %-exposed and 20 %-exposed upright ones) kept (bench/bench_segment_sim.py).
   double min_object_height_mm = 16.0;
+  /// ... or this height when it is shell-shaped: elongated (see is_elongated in segment.hpp),
+  /// as a partly buried shell is and a clod or a bump is not; 0 = no exception.
+  double min_elongated_height_mm = 10.0;
   /// Seed pixels next to a depth step larger than this are not seeds, so that objects resting on
   /// one another (stacks) get a seed each; 0 = off.
   double jump_mm = 8.0;
@@ -87,6 +90,7 @@ struct MatchConfig {
   double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
   double min_explained = 0.6;        ///< fraction of a segment's points the model must explain
   double min_protrusion_mm = 15.0;   ///< a segment must stand this far out of its surroundings
+  double min_elongated_protrusion_mm = 10.0;  ///< ... or this far when elongated (is_elongated); 0 = off
   double model_floor_mm = 0.7;       ///< model-error floor added to each position std (mm)
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
   int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px

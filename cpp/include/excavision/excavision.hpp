@@ -21,6 +21,7 @@
 #include "excavision/roi.hpp"
 #include "excavision/seeds.hpp"
 #include "excavision/segment.hpp"
+#include "excavision/visible.hpp"
 #include "excavision/types.hpp"
 #include "excavision/watershed.hpp"
 

@@ -32,12 +32,21 @@ void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Ve
 /// keep the best type per segment. `labels` is CV_32SC1 of the depth's size (0 = background).
 /// Throws InvalidInput on bad depth, camera/size mismatch, an empty catalog or bad labels.
 /// Leaves object_labels empty (identify_segments fills it).
+/// `partial` (optional): fits that explain at least half of match.min_explained of their
+/// segment but less than all of it go there with the note that rejects them, instead of
+/// being dropped (identify_segments accepts them when a second fit explains the rest).
+struct PartialFit {
+  Detection detection;
+  std::string note;
+};
 IdentifyResult fit_segments(const cv::Mat& depth_mm, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
-                            const Config& config, const cv::Mat& labels);
+                            const Config& config, const cv::Mat& labels, std::vector<PartialFit>* partial = nullptr);
 
 /// fit_segments, then (config.match.refit_residual) fit_segments again on the parts of the
 /// fitted segments that no fitted body explains (a segment over a stack of shells), then the
-/// visible pixels of every detection (object_labels). `labels` of the result = the input labels
+/// visible pixels of every detection (object_labels). A first fit that explains too little of
+/// its segment (match.min_explained) is kept when the second fit finds another body in the
+/// rest and the two together explain match.min_explained of the segment's pixels. `labels` of the result = the input labels
 /// with those parts relabelled (new labels above the input's maximum), so that every
 /// detection's segment_label names its pixels (the first fit's `pixels` stays the count of the
 /// whole segment it was fitted to).

@@ -16,7 +16,8 @@ namespace excavision {
 /// one another get a seed each), and both methods run on the relief zref - height; the markers'
 /// background is the soil below background_height_mm (smoothed height, the height itself within
 /// 2 px of a depth step), the dynamic watershed grows only above it; then labels that nowhere
-/// reach min_object_height_mm or lie wholly within border_band_px of the border are dropped,
+/// reach min_object_height_mm (min_elongated_height_mm when is_elongated in pixels) or lie
+/// wholly within border_band_px of the border are dropped,
 /// invalid pixels within fill_invalid_px take their nearest valid pixel's label, and a label
 /// sharing a quarter of its boundary with another is merged into it.
 ///
@@ -29,5 +30,15 @@ namespace excavision {
 /// Throws InvalidInput on invalid depth (see validate_depth), config or ROI. All-NaN or constant
 /// depth gives a defined result (no object when there is nothing nearer than the rest).
 cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfig(), const Roi& roi = Roi());
+
+/// Shell-shaped: a region whose second moments about its centroid (sxx, sxy, syy: mean squared
+/// offsets, in any unit) give a principal length sqrt(12 l1) >= min_length and a principal
+/// aspect sqrt(l1 / l2) >= 2.5. A partly buried shell shows a strip (285-335 mm long, <= 90 mm
+/// wide: aspect >= 3); a clod (<= 36 mm) or a soil bump (round) does not.
+bool is_elongated(double sxx, double sxy, double syy, double min_length);
+/// Lengths of is_elongated: a shell's exposed strip is at least this long (mm), and in pixels at
+/// the paper rig's scale (1.36 mm/px at 700 mm).
+constexpr double kElongatedMinLengthMm = 100.0;
+constexpr double kElongatedMinLengthPx = 70.0;
 
 }  // namespace excavision
