@@ -9,8 +9,10 @@ IoU of an object = |S ∩ T| / |S ∪ T| of its best segment S against the simul
 mask T (all of its pixels, dropouts included); "valid" restricts both to pixels with depth.
 Columns per method: IoU min / median over the objects with >= 20 % exposure, the number of them
 below 0.9, objects sharing a segment with another (merged), and the pixels of segments that are
-no object's best (extra). Methods: the default (soil_height + markers), soil_height + paper, and
-the paper's own pipeline (nearest_fraction + paper).
+no object's best (extra). Methods: the default (soil_height + markers), soil_height + paper, the
+paper's own pipeline (nearest_fraction + paper), and "identify": `ev.identify(...).object_labels`
+with the default configuration (each detection's fitted body rendered back, cut by the soil and by
+nearer surfaces; an object without a detection scores 0).
 """
 from __future__ import annotations
 
@@ -30,7 +32,14 @@ METHODS = {
     "default": SegmentConfig(),
     "soil+paper": SegmentConfig(method="paper"),
     "paper": SegmentConfig(method="paper", seed_rule="nearest_fraction"),
+    "identify": None,  # object_labels of ev.identify
 }
+
+
+def _labels(name: str, cfg, depth: np.ndarray, camera) -> np.ndarray:
+    if cfg is None:
+        return ev.identify(depth, camera, ev.Catalog.builtin(), ev.Config()).object_labels
+    return ev.segment(depth, cfg)
 
 
 def main() -> None:
@@ -50,7 +59,7 @@ def main() -> None:
                 valid = np.isfinite(depth)
                 gt = scene.ground_truth(render)
                 for name, cfg in methods.items():
-                    seg = ev.segment(depth, cfg)
+                    seg = _labels(name, cfg, depth, scene.camera)
                     rows, ex = _score(render.labels, seg, valid)
                     labs = [r[3] for r in rows]
                     merged[name][cond] += sum(1 for lab in labs if lab > 0 and labs.count(lab) > 1)
@@ -82,7 +91,7 @@ def main() -> None:
             gt = scene.ground_truth(render)
             line = [f"  {seed}: exposure {[round(g['info']['exposed_ratio'], 2) for g in gt]}"]
             for name, cfg in methods.items():
-                rows, ex = _score(render.labels, ev.segment(depth, cfg), np.isfinite(depth))
+                rows, ex = _score(render.labels, _labels(name, cfg, depth, scene.camera), np.isfinite(depth))
                 line.append(f"{name}: IoU {[round(r[1], 2) for r in rows]} extra {ex}")
             print("\n      ".join(line))
 

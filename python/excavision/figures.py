@@ -151,8 +151,19 @@ def show_image(dataset: str | Path, scene_id: int, im_id: int, out: str | Path, 
     fig.savefig(paths[1], dpi=100)
     plt.close(fig)
 
-    # 3. segments
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    # 3. segments, and the objects' visible pixels from their fitted bodies
+    fig, axes = plt.subplots(1, 2, figsize=(15, 5.5))
+    ax = axes[1]
+    ax.imshow(depth, cmap="gray")
+    obj = result.object_labels if result.object_labels is not None else np.zeros_like(labels)
+    ax.imshow(np.ma.masked_equal(obj, 0), cmap="tab20", alpha=0.6, interpolation="nearest")
+    for k_det, d in enumerate(result.detections, start=1):
+        if (obj == k_det).any():
+            v, u = np.nonzero(obj == k_det)
+            ax.text(u.mean(), v.mean(), d.name, color="k", fontsize=9, ha="center",
+                    bbox=dict(fc="w", alpha=0.7, lw=0))
+    ax.set_title("object pixels: fitted bodies in front of the soil, not occluded")
+    ax = axes[0]
     ax.imshow(depth, cmap="gray")
     ax.imshow(np.ma.masked_equal(labels, 0), cmap="tab20", alpha=0.6, interpolation="nearest")
     for lab in np.unique(labels[labels > 0]):
