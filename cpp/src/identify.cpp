@@ -831,7 +831,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     // a deeply buried shell otherwise); checked before any fit, it also saves their cost: 95th percentile height of the segment above the
     // median height of the window's unlabelled points (world z up): another object beside or
     // under it (a stack) is no part of its surroundings; all other points when too few are left.
-    double protrusion = 0.0;
+    double protrusion = 0.0, soil_ref_z = 0.0;
     if (!sd.around.empty()) {
       std::vector<double> zs, za;
       for (const auto& x : sd.seg) zs.push_back(x.z());
@@ -840,24 +840,30 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         for (const auto& x : sd.around) za.push_back(x.z());
       std::nth_element(zs.begin(), zs.begin() + (zs.size() * 95) / 100, zs.end());
       std::nth_element(za.begin(), za.begin() + za.size() / 2, za.end());
-      protrusion = zs[(zs.size() * 95) / 100] - za[za.size() / 2];
+      soil_ref_z = za[za.size() / 2];
+      protrusion = zs[(zs.size() * 95) / 100] - soil_ref_z;
     }
     // A partly buried shell may stand less: it passes from min_elongated_protrusion_mm when its
     // points are elongated in the horizontal plane (a strip; clods and bumps are round).
     bool low_ok = false;
     if (protrusion < mc.min_protrusion_mm && mc.min_elongated_protrusion_mm > 0 &&
         protrusion >= mc.min_elongated_protrusion_mm && !sd.seg.empty()) {
-      double mx = 0, my = 0, sxx = 0, sxy = 0, syy = 0;
-      for (const auto& x : sd.seg) { mx += x.x(); my += x.y(); }
-      mx /= sd.seg.size();
-      my /= sd.seg.size();
-      for (const auto& x : sd.seg) {
-        sxx += (x.x() - mx) * (x.x() - mx);
-        sxy += (x.x() - mx) * (x.y() - my);
-        syy += (x.y() - my) * (x.y() - my);
+      // The shape of its upper half (a range sensor's blur widens the foot of a segment).
+      const double z_half = soil_ref_z + 0.5 * protrusion;
+      double n = 0, mx = 0, my = 0, sxx = 0, sxy = 0, syy = 0;
+      for (const auto& x : sd.seg)
+        if (x.z() >= z_half) { n += 1; mx += x.x(); my += x.y(); }
+      if (n > 0) {
+        mx /= n;
+        my /= n;
+        for (const auto& x : sd.seg) {
+          if (x.z() < z_half) continue;
+          sxx += (x.x() - mx) * (x.x() - mx);
+          sxy += (x.x() - mx) * (x.y() - my);
+          syy += (x.y() - my) * (x.y() - my);
+        }
+        low_ok = is_elongated(sxx / n, sxy / n, syy / n, kElongatedMinLengthMm);
       }
-      const double n = static_cast<double>(sd.seg.size());
-      low_ok = is_elongated(sxx / n, sxy / n, syy / n, kElongatedMinLengthMm);
     }
     if (protrusion < mc.min_protrusion_mm && !low_ok) {
       std::ostringstream s;
@@ -1008,6 +1014,14 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         }
       const double w = d.axial_max_mm - d.axial_min_mm;
       d.covariance.topLeftCorner<3, 3>() += d.axis * d.axis.transpose() * (w * w / 12.0);
+      // Nor is the type settled by a strip this low (measured: a 75 mm shell on the stereo path
+      // typed 90 mm at 0.96): the confidence is capped, the runner-up keeps the rest.
+      constexpr double kLowTypeCap = 0.7;
+      if (d.runner_up_obj_id != 0 && d.type_confidence > kLowTypeCap) {
+        d.score *= kLowTypeCap / d.type_confidence;
+        d.type_confidence = kLowTypeCap;
+        d.runner_up_confidence = std::max(d.runner_up_confidence, 1.0 - kLowTypeCap);
+      }
     }
     if (!partial_note.empty()) {
       partial->push_back({std::move(d), partial_note});

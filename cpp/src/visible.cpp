@@ -144,6 +144,29 @@ struct WidestCylinder {
   }
 };
 
+// Fraction of segment `label`'s valid pixels standing more than min_height_mm above the soil
+// plane (all of them without a plane) that one of the visible labels in `mine` holds.
+double covered_fraction(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments, int label,
+                        const cv::Mat& visible, const std::vector<int32_t>& mine, const cv::Vec3d& plane,
+                        double min_height_mm) {
+  int64_t n = 0, covered = 0;
+  for (int v = 0; v < depth.rows; ++v) {
+    const int32_t* sl = segments.ptr<int32_t>(v);
+    const int32_t* vl = visible.ptr<int32_t>(v);
+    const float* z = depth.ptr<float>(v);
+    for (int u = 0; u < depth.cols; ++u) {
+      if (sl[u] != label || !std::isfinite(z[u])) continue;
+      if (plane[2] != 0.0) {
+        const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
+        if (inv > 0 && 1.0 / inv - z[u] <= min_height_mm) continue;  // on the soil
+      }
+      ++n;
+      covered += std::find(mine.begin(), mine.end(), vl[u]) != mine.end();
+    }
+  }
+  return n > 0 ? static_cast<double>(covered) / static_cast<double>(n) : 0.0;
+}
+
 }  // namespace
 
 VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
@@ -295,22 +318,24 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         for (size_t j = 0; j < second.size(); ++j)
           if (source[second[j].segment_label - max_label - 1] == k) mine.push_back(static_cast<int32_t>(first.size() + j) + 1);
         if (mine.size() < 2) continue;
-        int64_t seg_px = 0, covered = 0;
-        for (int v = 0; v < depth.rows; ++v) {
-          const int32_t* sl = out.labels.ptr<int32_t>(v);
-          const int32_t* vl = tv.labels.ptr<int32_t>(v);
-          const float* z = depth.ptr<float>(v);
-          for (int u = 0; u < depth.cols; ++u) {
-            if (sl[u] != first[k].segment_label || !std::isfinite(z[u])) continue;
-            ++seg_px;
-            covered += std::find(mine.begin(), mine.end(), vl[u]) != mine.end();
-          }
-        }
-        if (covered < config.match.min_explained * static_cast<double>(seg_px)) continue;
+        if (covered_fraction(depth, cam, out.labels, first[k].segment_label, tv.labels, mine, vis.soil_plane[k],
+                             config.segment.min_seed_height_mm) < config.match.min_explained)
+          continue;
         partial_ok[p] = 1;
         for (size_t j = 0; j < second.size(); ++j)
           if (source[second[j].segment_label - max_label - 1] == k) keep_second[j] = 1;
       }
+    }
+    // A partial fit with no second body: it stands when it explains min_explained of the part
+    // of its segment that stands out of the soil (a blurred range image widens a segment's
+    // foot onto the soil around it, which no body explains).
+    for (size_t p = 0; p < partial.size(); ++p) {
+      if (partial_ok[p]) continue;
+      const size_t k = n_ok + p;
+      const std::vector<int32_t> mine{static_cast<int32_t>(k) + 1};
+      if (covered_fraction(depth, cam, out.labels, first[k].segment_label, vis.labels, mine, vis.soil_plane[k],
+                           config.segment.min_seed_height_mm) >= config.match.min_explained)
+        partial_ok[p] = 1;
     }
     std::vector<Detection> final_dets(first.begin(), first.begin() + static_cast<std::ptrdiff_t>(n_ok));
     for (size_t p = 0; p < partial.size(); ++p)

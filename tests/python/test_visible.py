@@ -184,6 +184,7 @@ def test_barely_proud_shell_is_fitted_with_slide_and_nose_unobservable():
     assert d.axial_min_mm <= along <= d.axial_max_mm
     assert np.linalg.norm(e - along * a) < 3.0  # across the axis it is accurate
     assert len(d.candidates) == 6 and abs(sum(c.weight for c in d.candidates) - 1) < 1e-9
+    assert d.type_confidence <= 0.7 and d.runner_up_confidence >= 0.3 - 1e-12
     cfg = ev.Config()
     cfg.match.min_elongated_protrusion_mm = 0.0
     res = ev.identify(render.depth_mm, scene.camera, CAT, cfg, labels=render.labels)
