@@ -4,3 +4,6 @@ add_executable(bench_cylinder bench_cylinder.cpp)
 target_link_libraries(bench_cylinder PRIVATE excavision::excavision ${PCL_LIBRARIES})
 target_include_directories(bench_cylinder SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(bench_cylinder PRIVATE ${PCL_DEFINITIONS})
+# identify_segments on a stored image (bench/bench_identify.py --dump DIR writes it): CPU time, profiling.
+add_executable(bench_identify bench_identify.cpp)
+target_link_libraries(bench_identify PRIVATE excavision::excavision)

@@ -1,6 +1,9 @@
 // fit_cylinder (known radius) vs PCL normals + SACSegmentationFromNormals (cylinder) on the same
 // points: a camera-facing half cylinder of a 75 mm shell with 30 % outliers, 0.5 mm noise.
-// Prints times, the ratio and the axis errors. One thread.   build/cpp/bench/cpp/bench_cylinder
+// Prints times (wall and this thread's CPU time, mean over the trials), the ratios and the axis
+// errors. One thread.   build/cpp/bench/cpp/bench_cylinder
+#include <time.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -22,11 +25,17 @@ static double ms(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
 }
 
+static double cpu_ms() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return 1e3 * t.tv_sec + 1e-6 * t.tv_nsec;
+}
+
 int main() {
   const int n_in = 4000, n_out = 1700;
   const double r = 37.5;
   const Eigen::Vector3d axis = Eigen::Vector3d(1, 0.35, -0.25).normalized(), p0(20, -30, 650);
-  double ours_ms = 0, pcl_ms = 0, ours_err = 0, pcl_err = 0;
+  double ours_ms = 0, pcl_ms = 0, ours_err = 0, pcl_err = 0, ours_cpu = 0, pcl_cpu = 0;
   const int trials = 10;
   for (int t = 0; t < trials; ++t) {
     std::mt19937_64 g(t + 1);
@@ -43,17 +52,20 @@ int main() {
     for (int i = 0; i < n_out; ++i)
       for (int k = 0; k < 3; ++k) P(n_in + i, k) = lo[k] + U(g) * (hi[k] - lo[k]);
 
+    double c0 = cpu_ms();
     auto a = Clock::now();
     CylinderFitOptions o;
     o.radius_mm = r;
     o.seed = t + 1;
     const Cylinder c = fit_cylinder(P, o);
     auto b = Clock::now();
+    ours_cpu += cpu_ms() - c0;
     ours_ms += ms(a, b);
     ours_err += std::acos(std::min(1.0, std::abs(c.axis.dot(axis)))) * 180 / M_PI;
 
     pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
     for (Eigen::Index i = 0; i < P.rows(); ++i) cloud->push_back(pcl::PointXYZ(P(i, 0), P(i, 1), P(i, 2)));
+    c0 = cpu_ms();
     a = Clock::now();
     pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
     pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
@@ -76,6 +88,7 @@ int main() {
     pcl::ModelCoefficients coef;
     seg.segment(inl, coef);
     b = Clock::now();
+    pcl_cpu += cpu_ms() - c0;
     pcl_ms += ms(a, b);
     if (coef.values.size() == 7) {
       const Eigen::Vector3d pa(coef.values[3], coef.values[4], coef.values[5]);
@@ -85,10 +98,10 @@ int main() {
     }
   }
   std::printf("points %d (%d outliers), %d trials\n", n_in + n_out, n_out, trials);
-  std::printf("excavision fit_cylinder (known radius): %.2f ms, axis error %.3f deg\n", ours_ms / trials,
-              ours_err / trials);
-  std::printf("PCL normals + SACSegmentationFromNormals: %.2f ms, axis error %.3f deg\n", pcl_ms / trials,
-              pcl_err / trials);
-  std::printf("speed ratio PCL / ours: %.1fx (goal >= 10x)\n", pcl_ms / ours_ms);
+  std::printf("excavision fit_cylinder (known radius): %.2f ms wall, %.2f ms CPU, axis error %.3f deg\n",
+              ours_ms / trials, ours_cpu / trials, ours_err / trials);
+  std::printf("PCL normals + SACSegmentationFromNormals: %.2f ms wall, %.2f ms CPU, axis error %.3f deg\n",
+              pcl_ms / trials, pcl_cpu / trials, pcl_err / trials);
+  std::printf("speed ratio PCL / ours: %.1fx wall, %.1fx CPU (goal >= 10x)\n", pcl_ms / ours_ms, pcl_cpu / ours_cpu);
   return 0;
 }

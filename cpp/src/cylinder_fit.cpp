@@ -75,29 +75,24 @@ Hypothesis best_circle(const std::vector<Eigen::Vector3d>& P, int n, int iterati
   plane_basis(a, e1, e2);
   n = std::min<int>(n, static_cast<int>(P.size()));
   std::vector<Eigen::Vector2d> q(n);
-  for (int i = 0; i < n; ++i) q[i] = {P[i].dot(e1), P[i].dot(e2)};
+  Eigen::ArrayXd qx(n), qy(n);  // the same coordinates as arrays: the scoring runs on SIMD packets
+  for (int i = 0; i < n; ++i) {
+    q[i] = {P[i].dot(e1), P[i].dot(e2)};
+    qx[i] = q[i].x();
+    qy[i] = q[i].y();
+  }
   std::uniform_int_distribution<int> pick(0, n - 1);
   Hypothesis best;
   best.axis = a;
   const double band2 = band * band;
   auto score = [&](const Eigen::Vector2d& c, double r) {
-    double cost = 0.0;
-    int in = 0;
-    const double inv2r = 0.5 / r;
-    for (int i = 0; i < n; ++i) {
-      // d - r = (d^2 - r^2) / (d + r) ~ (d^2 - r^2) / 2r inside the band: no square root.
-      const double e = ((q[i] - c).squaredNorm() - r * r) * inv2r;
-      const double e2v = e * e;
-      if (e2v < band2) {
-        ++in;
-        cost += e2v;
-      } else {
-        cost += band2;
-      }
-    }
+    const double inv2r = 0.5 / r, r2 = r * r;
+    // d - r = (d^2 - r^2) / (d + r) ~ (d^2 - r^2) / 2r inside the band: no square root.
+    const auto e2v = ((((qx - c.x()).square() + (qy - c.y()).square()) - r2) * inv2r).square();
+    const double cost = e2v.min(band2).sum();  // truncated quadratic
     if (cost < best.cost) {
       best.cost = cost;
-      best.inliers = in;
+      best.inliers = static_cast<int>((e2v < band2).count());
       best.radius = r;
       best.point = c.x() * e1 + c.y() * e2;
     }
@@ -250,6 +245,13 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   // The first passes run on a subsample (they only have to reach the basin); the last on all.
   const int passes = 3;
   const size_t stride = std::max<size_t>(1, X.size() / 1500);
+  // Radial residuals of every point at the current (a, p, r): computed once per pass, used by
+  // the next pass's selection and by the report below.
+  std::vector<double> res(X.size());
+  auto residuals = [&]() {
+    for (size_t ix = 0; ix < X.size(); ++ix) res[ix] = (X[ix] - p).cross(a).norm() - r;
+  };
+  residuals();
   for (int outer = 0; outer < passes; ++outer) {
     std::vector<Eigen::Vector3d> Xi;
     std::vector<double> w;
@@ -257,7 +259,7 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
     const size_t step = outer + 1 < passes ? stride : 1;
     for (size_t ix = 0; ix < X.size(); ix += step) {
       const Eigen::Vector3d& x = X[ix];
-      const double e = (x - p).cross(a).norm() - r;
+      const double e = res[ix];
       if (std::abs(e) < 3.0 * c) {
         Xi.push_back(x);
         w.push_back(1.0 / std::sqrt(1.0 + (e / c) * (e / c)));
@@ -285,8 +287,8 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
     // Inliers and RMS for the next band.
     double ss = 0.0;
     int n_in = 0;
-    for (const auto& xv : X) {
-      const double e = (xv - p).cross(a).norm() - r;
+    residuals();
+    for (const double e : res) {
       if (std::abs(e) < band) {
         ss += e * e;
         ++n_in;
@@ -301,7 +303,7 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   double ss = 0.0;
   for (Eigen::Index i = 0; i < N; ++i) {
-    const double e = (X[i] - p).cross(a).norm() - r;
+    const double e = res[i];  // at (a, p, r); |(x - p) x a| is the same for -a
     if (std::abs(e) < band) {
       out.inliers.push_back(static_cast<int>(i));
       mean += X[i];

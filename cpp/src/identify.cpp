@@ -32,6 +32,7 @@ struct FitTimers {
   double cylinder = 0.0, starts = 0.0, slide = 0.0, refine = 0.0;
 };
 thread_local FitTimers g_timers;
+thread_local int g_reference = 0;  // detail::set_identify_reference
 
 // Points of one segment, and the other valid points of the window around it.
 struct SegmentData {
@@ -103,6 +104,10 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
   Cyl c;
   c.s.reserve(X.size());
   c.rho.reserve(X.size());
+  if (eye) {
+    c.rr.reserve(X.size());
+    c.ar.reserve(X.size());
+  }
   for (const auto& x : X) {
     const Eigen::Vector3d v = x - p;
     const double s = v.dot(a);
@@ -128,8 +133,11 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 //  - an observed point of the window lying inside the model's volume is impossible (the camera
 //    saw it, so nothing solid is in front of or around it): free-space violation.
 //    Observed soil above a buried model part is outside its volume and costs nothing.
+// `bound`: the caller only needs the cost when it is below this; the sum (of non-negative terms)
+// stops as soon as its partial value, formed as the final one is, reaches the bound, and that
+// partial value (>= bound) is returned. Costs below the bound are exact.
 double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double delta, int sign, double noise,
-                  double cap, double seg_scale, double around_scale) {
+                  double cap, double seg_scale, double around_scale, double bound = INFINITY) {
   const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
   double cs = 0.0, ca = 0.0;
   const size_t ns = seg.s.size(), na = around.s.size();
@@ -154,11 +162,15 @@ double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double de
       e /= std::max(g, 0.3 * m.grad[k]);
     }
     cs += std::min(e * e, cap);
+    if ((i & 15) == 15 && cs * seg_scale >= bound) return cs * seg_scale;
   }
   for (size_t j = 0; j < na; ++j) {
     const double z = sign * (around.s[j] - delta);
     if (z <= 0.0 || z >= L) continue;
-    if (around.rho[j] < m.at(z) - thr) ca += cap;
+    if (around.rho[j] < m.at(z) - thr) {
+      ca += cap;
+      if (cs * seg_scale + ca * around_scale >= bound) return cs * seg_scale + ca * around_scale;
+    }
   }
   return cs * seg_scale + ca * around_scale;
 }
@@ -200,6 +212,48 @@ struct ProfileFunctor {
     unpack(x, a, p, delta);
     for (size_t i = 0; i < X->size(); ++i) f[i] = w[i] * residual((*X)[i], a, p, delta);
     return 0;
+  }
+  // Analytic Jacobian of the residuals above (it replaced forward differences, which cost six
+  // evaluations of all residuals per step). With v = x - p, s = v.a, g = (v - s a) / rho and
+  // z = sign (s - delta): d rho / d tilt_k = -s g.(da/dx_k), d rho / d shift_k = -g.e_k,
+  // d s / d tilt_k = v.(da/dx_k), d s / d shift_k = -a.e_k, dz = sign (ds - d delta); inside
+  // the model d residual = d rho - r'(z) dz (r' of the 0.25 mm table, as `at` interpolates it).
+  // Returns 6: the evaluations forward differences counted, so that LM's maxfev budget (which
+  // counts them) stops the refinement where it did.
+  int df(const Eigen::VectorXd& x, Eigen::MatrixXd& J) const {
+    Eigen::Vector3d a, p;
+    double delta;
+    unpack(x, a, p, delta);
+    const Eigen::Vector3d b = a0 + x[0] * e1 + x[1] * e2;
+    const double nb = b.norm();
+    const Eigen::Vector3d da0 = (e1 - a * a.dot(e1)) / nb, da1 = (e2 - a * a.dot(e2)) / nb;
+    const double ae1 = a.dot(e1), ae2 = a.dot(e2), L = m->L;
+    for (size_t i = 0; i < X->size(); ++i) {
+      const Eigen::Vector3d v = (*X)[i] - p;
+      const double s = v.dot(a);
+      const Eigen::Vector3d radial = v - s * a;
+      const double rho = radial.norm();
+      const double z = sign * (s - delta);
+      // d residual = cr * d rho + cz * dz
+      double cr = 1.0, cz = 0.0;
+      if (z < 0.0) {
+        cr = 0.0;
+        cz = -1.0;
+      } else if (z > L) {
+        cr = 0.0;
+        cz = 1.0;
+      } else {
+        cz = -m->slope[static_cast<int>(z / m->step)];
+      }
+      const Eigen::Vector3d g = rho > 1e-12 ? Eigen::Vector3d(radial / rho) : Eigen::Vector3d::Zero();
+      const double ds[5] = {v.dot(da0), v.dot(da1), -ae1, -ae2, 0.0};
+      const double drho[5] = {-s * g.dot(da0), -s * g.dot(da1), -g.dot(e1), -g.dot(e2), 0.0};
+      for (int j = 0; j < 5; ++j) {
+        const double dz = sign * (ds[j] - (j == 4 ? 1.0 : 0.0));
+        J(static_cast<Eigen::Index>(i), j) = w[i] * (cr * drho[j] + cz * dz);
+      }
+    }
+    return 6;
   }
 };
 
@@ -566,8 +620,14 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
       const double e = pf.residual(sub[i], a, p, delta) / c;
       pf.w[i] = 1.0 / std::sqrt(1.0 + e * e);
     }
-    Eigen::NumericalDiff<ProfileFunctor> nd(pf);
-    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
+    if (g_reference & 2) {  // the reference: forward differences
+      Eigen::NumericalDiff<ProfileFunctor> nd(pf);
+      Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
+      lm.parameters.maxfev = max_fev;
+      lm.minimize(x);
+      continue;
+    }
+    Eigen::LevenbergMarquardt<ProfileFunctor> lm(pf);
     lm.parameters.maxfev = max_fev;
     lm.minimize(x);
   }
@@ -602,16 +662,25 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   } tick;
   const double rmax = *std::max_element(m.r.begin(), m.r.end());
   const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
-  const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
+  // (The fine window points are not needed by a coarse-only search.)
+  const Cyl around = coarse_only ? Cyl() : cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye);
   const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const double L = m.L, cap = 9.0;
-  auto cost = [&](double d, int sign) {
-    return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale);
+  const bool fast = !(g_reference & 1);
+  // `bound`: see slide_cost (the exact cost when below it).
+  auto cost = [&](double d, int sign, double bound = INFINITY) {
+    return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale,
+                      fast ? bound : INFINITY);
   };
-  auto coarse_cost = [&](double d, int sign) {
-    return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale);
+  auto coarse_cost = [&](double d, int sign, double bound) {
+    return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale,
+                      fast ? bound : INFINITY);
   };
+  // Where the previous search of this start put each nose direction's minimum (a hint only: it
+  // orders the coarse scan so that most placements are rejected early, not its result).
+  const bool have_hint = fast && std::isfinite(f.cost);
+  const double hint[2] = {f.sign > 0 ? f.delta : f.other_sign_delta, f.sign > 0 ? f.other_sign_delta : f.delta};
   // The placements worth scanning cover the segment's extent along the axis (robust 1 % / 99 %
   // quantiles; a visible point outside the model costs the cap), with a margin; when the
   // segment is longer than the model (merged neighbours), every overlapping placement.
@@ -627,6 +696,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     double delta = 0.0, cost = INFINITY;
   } best[2];
   double lo_hi[2][2];
+  std::vector<double> grid_[2];
   for (int si = 0; si < 2; ++si) {
     const int sign = si == 0 ? 1 : -1;
     // sign +1: the model spans s in [delta, delta + L]; sign -1: [delta - L, delta].
@@ -638,9 +708,27 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
       d0 = sign > 0 ? smin - L : smin;
       d1 = sign > 0 ? smax : smax + L;
     }
-    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      const double c = coarse_cost(d, sign);
-      if (c < best[si].cost) best[si] = {d, c};
+    // The coarse grid d0, d0 + step, ... (accumulated as the scan always did). Its first minimum
+    // is wanted; the hinted placement is scored first so that the others can stop early: one
+    // before the current best must be strictly cheaper to replace it, one after it cheaper.
+    std::vector<double>& grid = grid_[si];
+    grid.clear();
+    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) grid.push_back(d);
+    int bk = -1;
+    if (have_hint && !grid.empty()) {
+      bk = static_cast<int>(std::lround((hint[si] - d0) / mc.slide_step_mm));
+      bk = std::clamp(bk, 0, static_cast<int>(grid.size()) - 1);
+      best[si] = {grid[bk], coarse_cost(grid[bk], sign, INFINITY)};
+    }
+    const int hinted = bk;
+    for (int k = 0; k < static_cast<int>(grid.size()); ++k) {
+      if (k == hinted) continue;
+      const bool before = bk >= 0 && k < bk;
+      const double c = coarse_cost(grid[k], sign, before ? std::nextafter(best[si].cost, INFINITY) : best[si].cost);
+      if (c < best[si].cost || (before && c == best[si].cost)) {
+        best[si] = {grid[k], c};
+        bk = k;
+      }
     }
     if (coarse_only) {
       lo_hi[si][0] = lo_hi[si][1] = best[si].delta;
@@ -648,22 +736,40 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     }
     best[si].cost = cost(best[si].delta, sign);
     // Golden-section-free fine search: bisection of the step around the best (the cost is
-    // piecewise smooth at this scale).
+    // piecewise smooth at this scale). (A side at or above the best is never taken, so its cost
+    // is only needed below the best.)
     for (double h = mc.slide_step_mm; h > mc.slide_step_mm / 16.0; h *= 0.5) {
-      const double cm = cost(best[si].delta - h, sign), cp = cost(best[si].delta + h, sign);
+      const double cm = cost(best[si].delta - h, sign, best[si].cost),
+                   cp = cost(best[si].delta + h, sign, best[si].cost);
       if (cm < best[si].cost && cm <= cp) best[si] = {best[si].delta - h, cm};
       else if (cp < best[si].cost) best[si] = {best[si].delta + h, cp};
     }
     // The admissible interval: every delta whose cost is within the threshold, scanned at the
-    // coarse step over the range (the cost may be flat over a long body part).
-    const double thr = best[si].cost + 4.0 * mc.correlation_px;
+    // coarse step over the range (the cost may be flat over a long body part): the lowest and
+    // the highest such grid placement (and the best), found from each end of the grid.
+    const double thr = best[si].cost + 4.0 * mc.correlation_px, above = std::nextafter(thr, INFINITY);
     double lo = best[si].delta, hi = best[si].delta;
-    for (double d = d0; interval && d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      if (d > lo && d < hi) continue;
-      if (cost(d, sign) <= thr) {
-        lo = std::min(lo, d);
-        hi = std::max(hi, d);
+    if (interval && !fast) {  // the reference: every grid placement outside the interval so far
+      for (double d : grid) {
+        if (d > lo && d < hi) continue;
+        if (cost(d, sign) <= thr) {
+          lo = std::min(lo, d);
+          hi = std::max(hi, d);
+        }
       }
+    } else if (interval) {
+      int k_lo = static_cast<int>(grid.size());
+      for (int k = 0; k < static_cast<int>(grid.size()) && grid[k] < lo; ++k)
+        if (cost(grid[k], sign, above) <= thr) {
+          lo = grid[k];
+          k_lo = k;
+          break;
+        }
+      for (int k = static_cast<int>(grid.size()) - 1; k > k_lo && grid[k] > hi; --k)
+        if (cost(grid[k], sign, above) <= thr) {
+          hi = grid[k];
+          break;
+        }
     }
     lo_hi[si][0] = lo;
     lo_hi[si][1] = hi;
@@ -730,6 +836,8 @@ void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
 }
 
 }  // namespace
+
+void detail::set_identify_reference(int flags) { g_reference = flags; }
 
 void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
   e1 = Eigen::Vector3d::UnitZ().cross(u);

@@ -28,6 +28,8 @@ void bind_identify(py::module_& m) {
         py::gil_scoped_release release;
         return identify_segments(d, camera, catalog, config, l);
       }, py::arg("depth_mm"), py::arg("camera"), py::arg("catalog"), py::arg("config"), py::arg("labels"));
+  m.def("_set_identify_reference", &detail::set_identify_reference, py::arg("flags"),
+        "Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian); 0 = fast.");
   m.def("axis_tangent_basis", [](const Eigen::Vector3d& u) {
         Eigen::Vector3d e1, e2;
         axis_tangent_basis(u, e1, e2);

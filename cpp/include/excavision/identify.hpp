@@ -36,4 +36,12 @@ IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
 IdentifyResult identify(const cv::Mat& depth_mm, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
                         const Config& config = Config());
 
+namespace detail {
+/// Tests only (this thread): run identify's reference implementations instead of the fast ones,
+/// to check that both agree. Bit 1: the slide search without early rejection, hint ordering or
+/// the two-ended interval scan (same result exactly); bit 2: the profile refinement with forward
+/// differences instead of the analytic Jacobian (same within the LM tolerance). 0 = fast.
+void set_identify_reference(int flags);
+}  // namespace detail
+
 }  // namespace excavision
