@@ -80,7 +80,20 @@ struct Profile {
       slope[k] = (r[k + 1] - r[k]) / step;
       grad[k] = std::sqrt(1.0 + slope[k] * slope[k]);
     }
+    // The longest run of flat bins (r[k] == r[k + 1]: the cylinder part) strictly inside (0, L).
+    for (int k = 1, run = -1; k + 1 < n; ++k) {
+      if (r[k] == r[k + 1] && (k + 1) * step < L) {
+        if (run < 0) run = k;
+        if (k - run > flat1 - flat0) {
+          flat0 = run;
+          flat1 = k;
+        }
+      } else {
+        run = -1;
+      }
+    }
   }
+  int flat0 = 0, flat1 = -1;  // bins flat0..flat1 are flat (none when flat1 < flat0)
   double at(double z) const {
     if (z < 0.0 || z > L) return 0.0;
     const double u = z / step;
@@ -133,6 +146,20 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 //  - an observed point of the window lying inside the model's volume is impossible (the camera
 //    saw it, so nothing solid is in front of or around it): free-space violation.
 //    Observed soil above a buried model part is outside its volume and costs nothing.
+// One segment point's term of slide_cost, for z in [0, L].
+inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int sign, double inv, double cap,
+                       bool ray) {
+  const double u = z / m.step;
+  const int k = static_cast<int>(u);
+  const double rz = m.r[k] + (u - k) * (m.r[k + 1] - m.r[k]);
+  double e = (seg.rho[i] - rz) * inv;
+  if (ray) {
+    const double g = std::abs(seg.rr[i] - sign * m.slope[k] * seg.ar[i]);
+    e /= std::max(g, 0.3 * m.grad[k]);
+  }
+  return std::min(e * e, cap);
+}
+
 // `bound`: the caller only needs the cost when it is below this; the sum (of non-negative terms)
 // stops as soon as its partial value, formed as the final one is, reaches the bound, and that
 // partial value (>= bound) is returned. Costs below the bound are exact.
@@ -153,15 +180,7 @@ double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double de
       cs += cap;
       continue;
     }
-    const double u = z / m.step;
-    const int k = static_cast<int>(u);
-    const double rz = m.r[k] + (u - k) * (m.r[k + 1] - m.r[k]);
-    double e = (seg.rho[i] - rz) * inv;
-    if (ray) {
-      const double g = std::abs(seg.rr[i] - sign * m.slope[k] * seg.ar[i]);
-      e /= std::max(g, 0.3 * m.grad[k]);
-    }
-    cs += std::min(e * e, cap);
+    cs += seg_term(m, seg, i, z, sign, inv, cap, ray);
     if ((i & 15) == 15 && cs * seg_scale >= bound) return cs * seg_scale;
   }
   for (size_t j = 0; j < na; ++j) {
@@ -173,6 +192,97 @@ double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double de
     }
   }
   return cs * seg_scale + ca * around_scale;
+}
+
+// slide_cost by classes of points, for the coarse scan's many placements. Points sorted by s
+// fall into contiguous classes for any placement: beyond the model's ends (a segment point costs
+// the cap, a window point nothing), on its flat (cylinder) part, where a point's term does not
+// depend on the placement (a prefix sum over the sorted points gives their total), and on the
+// sloped ends, which are scored as in slide_cost. The classes are found by bisection with the
+// same floating-point tests as slide_cost, so every term is slide_cost's; only the order of the
+// sum differs (the window count is exact).
+struct SortedCyl {
+  std::vector<int> idx;     // point indices by ascending s
+  std::vector<double> pre;  // prefix sums over idx of the flat-part terms (window points: counts)
+};
+
+SortedCyl sort_cyl(const Profile& m, const Cyl& c, bool window, double noise, double cap) {
+  SortedCyl out;
+  const size_t n = c.s.size();
+  out.idx.resize(n);
+  for (size_t i = 0; i < n; ++i) out.idx[i] = static_cast<int>(i);
+  std::sort(out.idx.begin(), out.idx.end(), [&](int a, int b) { return c.s[a] < c.s[b]; });
+  out.pre.assign(n + 1, 0.0);
+  if (m.flat1 < m.flat0) return out;
+  const double zf = (m.flat0 + 0.5) * m.step, inv = 1.0 / noise, thr = 3.0 * noise;
+  const bool ray = !c.rr.empty();
+  for (size_t j = 0; j < n; ++j) {
+    const int i = out.idx[j];
+    const double t = window ? (c.rho[i] < m.at(zf) - thr ? 1.0 : 0.0) : seg_term(m, c, i, zf, 1, inv, cap, ray);
+    out.pre[j + 1] = out.pre[j] + t;
+  }
+  return out;
+}
+
+double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, const Cyl& around, const SortedCyl& A,
+                         double delta, int sign, double noise, double cap, double seg_scale, double around_scale) {
+  const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
+  const bool ray = !seg.rr.empty(), flat = m.flat1 >= m.flat0;
+  // Position t along the placement's z (ascending): j = t for sign +1, n - 1 - t for sign -1.
+  auto first = [&](const Cyl& c, const SortedCyl& X, auto pred) {  // first t with pred(z(t)) (monotone)
+    int lo = 0, hi = static_cast<int>(X.idx.size());
+    while (lo < hi) {
+      const int t = (lo + hi) / 2;
+      const int j = sign > 0 ? t : static_cast<int>(X.idx.size()) - 1 - t;
+      if (pred(sign * (c.s[X.idx[j]] - delta))) hi = t;
+      else lo = t + 1;
+    }
+    return lo;
+  };
+  auto bin = [&](double z) { return static_cast<int>(z / m.step); };
+  auto range_sum = [&](const SortedCyl& X, int t0, int t1) {  // sum of pre over positions [t0, t1)
+    const int n = static_cast<int>(X.idx.size());
+    return sign > 0 ? X.pre[t1] - X.pre[t0] : X.pre[n - t0] - X.pre[n - t1];
+  };
+  // Segment points: z < 0 | [0, flat) | flat | (flat, L] | z > L.
+  double cs = 0.0;
+  {
+    const int n = static_cast<int>(S.idx.size());
+    const int a = first(seg, S, [&](double z) { return !(z < 0.0); });
+    const int d = first(seg, S, [&](double z) { return z > L; });
+    const int b = flat ? std::max(a, first(seg, S, [&](double z) { return !(z < 0.0) && bin(z) >= m.flat0; })) : d;
+    const int c = flat ? std::max(b, first(seg, S, [&](double z) { return !(z < 0.0) && bin(z) > m.flat1; })) : d;
+    auto eval = [&](int t0, int t1) {
+      for (int t = t0; t < t1; ++t) {
+        const int i = S.idx[sign > 0 ? t : n - 1 - t];
+        cs += seg_term(m, seg, i, sign * (seg.s[i] - delta), sign, inv, cap, ray);
+      }
+    };
+    eval(a, b);
+    eval(c, d);
+    if (flat) cs += range_sum(S, b, c);
+    cs += double(a + (n - d)) * cap;
+  }
+  // Window points: z <= 0 | (0, flat) | flat | (flat, L) | z >= L; only those inside the model count.
+  int count = 0;
+  {
+    const int n = static_cast<int>(A.idx.size());
+    const int a = first(around, A, [&](double z) { return z > 0.0; });
+    const int d = std::max(a, first(around, A, [&](double z) { return z >= L; }));
+    const int b = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) >= m.flat0; }), a, d) : d;
+    const int c = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) > m.flat1; }), b, d) : d;
+    auto eval = [&](int t0, int t1) {
+      for (int t = t0; t < t1; ++t) {
+        const int i = A.idx[sign > 0 ? t : n - 1 - t];
+        const double z = sign * (around.s[i] - delta);
+        if (around.rho[i] < m.at(z) - thr) ++count;
+      }
+    };
+    eval(a, b);
+    eval(c, d);
+    if (flat) count += static_cast<int>(std::lround(range_sum(A, b, c)));
+  }
+  return cs * seg_scale + (cap * count) * around_scale;
 }
 
 // Full-profile refinement (issue 6: "cylinder part first, then the full profile"): the axis
@@ -673,9 +783,13 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale,
                       fast ? bound : INFINITY);
   };
+  const SortedCyl scseg = fast ? sort_cyl(m, cseg, false, mc.noise_mm, cap) : SortedCyl();
+  const SortedCyl scaround = fast ? sort_cyl(m, caround, true, mc.noise_mm, cap) : SortedCyl();
   auto coarse_cost = [&](double d, int sign, double bound) {
-    return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale,
-                      fast ? bound : INFINITY);
+    if (fast)
+      return slide_cost_sorted(m, cseg, scseg, caround, scaround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale,
+                               sd.coarse.around_scale);
+    return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale);
   };
   // Where the previous search of this start put each nose direction's minimum (a hint only: it
   // orders the coarse scan so that most placements are rejected early, not its result).

@@ -276,19 +276,21 @@ def _detections_with_reference(flags: int, cond: int, model: str, seed: int):
 @pytest.mark.parametrize("cond, model, seed", [(1, "shell-75", 0), (3, "shell-90", 1), (6, "shell-75", 0),
                                                (8, "shell-90", 0)])
 def test_fast_slide_search_and_analytic_jacobian_match_the_reference(cond, model, seed):
-    # The slide search's early rejection, hint ordering and two-ended interval scan are exact
-    # (bit 1); the analytic Jacobian of the profile refinement agrees with the forward differences
-    # it replaced within the refinement's tolerance (bit 2).
+    # Bit 1: the slide search's early rejection, hint ordering and two-ended interval scan are
+    # exact, and the coarse scan by point classes (prefix sums over the flat part) differs from the
+    # plain sum only in the order of the sum. Bit 2: the analytic Jacobian of the profile refinement
+    # agrees with the forward differences it replaced within the refinement's tolerance.
     fast = _detections_with_reference(0, cond, model, seed)
     slide_ref = _detections_with_reference(1, cond, model, seed)
     jac_ref = _detections_with_reference(2, cond, model, seed)
     assert fast and len(fast) == len(slide_ref) == len(jac_ref)
     for d, s, j in zip(fast, slide_ref, jac_ref):
         assert d.obj_id == s.obj_id == j.obj_id
-        np.testing.assert_array_equal(d.position_mm, s.position_mm)
-        np.testing.assert_array_equal(d.axis, s.axis)
-        np.testing.assert_array_equal(d.covariance, s.covariance)
-        assert (d.axial_min_mm, d.axial_max_mm, d.type_confidence) == (s.axial_min_mm, s.axial_max_mm, s.type_confidence)
+        np.testing.assert_allclose(d.position_mm, s.position_mm, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(d.axis, s.axis, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(d.covariance, s.covariance, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose([d.axial_min_mm, d.axial_max_mm, d.type_confidence],
+                                   [s.axial_min_mm, s.axial_max_mm, s.type_confidence], rtol=0, atol=1e-6)
         np.testing.assert_allclose(d.position_mm, j.position_mm, atol=0.05)
         assert float(np.dot(d.axis, j.axis)) > math.cos(math.radians(0.05))
         assert (d.observable.axial, d.observable.nose_sign) == (j.observable.axial, j.observable.nose_sign)
