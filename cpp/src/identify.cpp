@@ -69,6 +69,7 @@ void make_subsamples(SegmentData& sd) {
 // The profile sampled every 0.25 mm: the slide search evaluates r(z) millions of times.
 struct Profile {
   double L = 0.0, step = 0.25;
+  double inv_step = 4.0;  // 1 / step; step is a power of two, so z * inv_step == z / step exactly
   std::vector<double> r, slope, grad;  // r(z), dr/dz and sqrt(1 + slope^2) per bin
   explicit Profile(const BodyOfRevolution& m) : L(m.length_mm()) {
     const int n = static_cast<int>(std::ceil(L / step)) + 2;
@@ -96,7 +97,7 @@ struct Profile {
   int flat0 = 0, flat1 = -1;  // bins flat0..flat1 are flat (none when flat1 < flat0)
   double at(double z) const {
     if (z < 0.0 || z > L) return 0.0;
-    const double u = z / step;
+    const double u = z * inv_step;
     const int k = static_cast<int>(u);
     const double t = u - k;
     return r[k] + t * (r[k + 1] - r[k]);
@@ -149,7 +150,7 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 // One segment point's term of slide_cost, for z in [0, L].
 inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int sign, double inv, double cap,
                        bool ray) {
-  const double u = z / m.step;
+  const double u = z * m.inv_step;
   const int k = static_cast<int>(u);
   const double rz = m.r[k] + (u - k) * (m.r[k + 1] - m.r[k]);
   double e = (seg.rho[i] - rz) * inv;
@@ -239,7 +240,7 @@ double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, c
     }
     return lo;
   };
-  auto bin = [&](double z) { return static_cast<int>(z / m.step); };
+  auto bin = [&](double z) { return static_cast<int>(z * m.inv_step); };
   auto range_sum = [&](const SortedCyl& X, int t0, int t1) {  // sum of pre over positions [t0, t1)
     const int n = static_cast<int>(X.idx.size());
     return sign > 0 ? X.pre[t1] - X.pre[t0] : X.pre[n - t0] - X.pre[n - t1];
@@ -353,7 +354,7 @@ struct ProfileFunctor {
         cr = 0.0;
         cz = 1.0;
       } else {
-        cz = -m->slope[static_cast<int>(z / m->step)];
+        cz = -m->slope[static_cast<int>(z * m->inv_step)];
       }
       const Eigen::Vector3d g = rho > 1e-12 ? Eigen::Vector3d(radial / rho) : Eigen::Vector3d::Zero();
       const double ds[5] = {v.dot(da0), v.dot(da1), -ae1, -ae2, 0.0};
@@ -779,9 +780,14 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   const double L = m.L, cap = 9.0;
   const bool fast = !(g_reference & 1);
   // `bound`: see slide_cost (the exact cost when below it).
+  // (The fine scans sort their points too when they run: a dozen placements or more per call.)
+  const SortedCyl sseg = fast && !coarse_only ? sort_cyl(m, seg, false, mc.noise_mm, cap) : SortedCyl();
+  const SortedCyl saround = fast && !coarse_only ? sort_cyl(m, around, true, mc.noise_mm, cap) : SortedCyl();
   auto cost = [&](double d, int sign, double bound = INFINITY) {
-    return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale,
-                      fast ? bound : INFINITY);
+    if (fast)
+      return slide_cost_sorted(m, seg, sseg, around, saround, d, sign, mc.noise_mm, cap, sd.fine.seg_scale,
+                               sd.fine.around_scale);
+    return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale);
   };
   const SortedCyl scseg = fast ? sort_cyl(m, cseg, false, mc.noise_mm, cap) : SortedCyl();
   const SortedCyl scaround = fast ? sort_cyl(m, caround, true, mc.noise_mm, cap) : SortedCyl();
