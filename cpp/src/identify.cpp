@@ -139,14 +139,6 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
   return c;
 }
 
-// Cost of the model with its base at axial coordinate `delta` and the nose towards sign * a
-// (paper 4.5, with the proposed end-of-model term and free space):
-//  - a segment point is explained when the profile radius at its axial position matches its
-//    distance to the axis (truncated quadratic in units of the noise); outside the model it
-//    costs the truncation (the model is too short or misplaced: the end term);
-//  - an observed point of the window lying inside the model's volume is impossible (the camera
-//    saw it, so nothing solid is in front of or around it): free-space violation.
-//    Observed soil above a buried model part is outside its volume and costs nothing.
 // One segment point's term of slide_cost, for z in [0, L].
 inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int sign, double inv, double cap,
                        bool ray) {
@@ -161,6 +153,14 @@ inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int
   return std::min(e * e, cap);
 }
 
+// Cost of the model with its base at axial coordinate `delta` and the nose towards sign * a
+// (paper 4.5, with the proposed end-of-model term and free space):
+//  - a segment point is explained when the profile radius at its axial position matches its
+//    distance to the axis (truncated quadratic in units of the noise); outside the model it
+//    costs the truncation (the model is too short or misplaced: the end term);
+//  - an observed point of the window lying inside the model's volume is impossible (the camera
+//    saw it, so nothing solid is in front of or around it): free-space violation.
+//    Observed soil above a buried model part is outside its volume and costs nothing.
 // `bound`: the caller only needs the cost when it is below this; the sum (of non-negative terms)
 // stops as soon as its partial value, formed as the final one is, reaches the bound, and that
 // partial value (>= bound) is returned. Costs below the bound are exact.
@@ -289,7 +289,7 @@ double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, c
 // Full-profile refinement (issue 6: "cylinder part first, then the full profile"): the axis
 // (tilt 2, shift 2) and the slide are refined together so that every segment point's distance
 // to the axis matches the profile radius at its axial position; points beyond the model's ends
-// are pulled in by their distance past the end. Cauchy-weighted, Eigen's LM, numeric Jacobian.
+// are pulled in by their distance past the end. Cauchy-weighted, Eigen's LM, analytic Jacobian.
 struct ProfileFunctor {
   using Scalar = double;
   using InputType = Eigen::VectorXd;
