@@ -32,6 +32,7 @@ struct FitTimers {
   double cylinder = 0.0, starts = 0.0, slide = 0.0, refine = 0.0;
 };
 thread_local FitTimers g_timers;
+thread_local int g_reference = 0;  // detail::set_identify_reference
 
 // Points of one segment, and the other valid points of the window around it.
 struct SegmentData {
@@ -68,6 +69,7 @@ void make_subsamples(SegmentData& sd) {
 // The profile sampled every 0.25 mm: the slide search evaluates r(z) millions of times.
 struct Profile {
   double L = 0.0, step = 0.25;
+  double inv_step = 4.0;  // 1 / step; step is a power of two, so z * inv_step == z / step exactly
   std::vector<double> r, slope, grad;  // r(z), dr/dz and sqrt(1 + slope^2) per bin
   explicit Profile(const BodyOfRevolution& m) : L(m.length_mm()) {
     const int n = static_cast<int>(std::ceil(L / step)) + 2;
@@ -79,10 +81,23 @@ struct Profile {
       slope[k] = (r[k + 1] - r[k]) / step;
       grad[k] = std::sqrt(1.0 + slope[k] * slope[k]);
     }
+    // The longest run of flat bins (r[k] == r[k + 1]: the cylinder part) strictly inside (0, L).
+    for (int k = 1, run = -1; k + 1 < n; ++k) {
+      if (r[k] == r[k + 1] && (k + 1) * step < L) {
+        if (run < 0) run = k;
+        if (k - run > flat1 - flat0) {
+          flat0 = run;
+          flat1 = k;
+        }
+      } else {
+        run = -1;
+      }
+    }
   }
+  int flat0 = 0, flat1 = -1;  // bins flat0..flat1 are flat (none when flat1 < flat0)
   double at(double z) const {
     if (z < 0.0 || z > L) return 0.0;
-    const double u = z / step;
+    const double u = z * inv_step;
     const int k = static_cast<int>(u);
     const double t = u - k;
     return r[k] + t * (r[k + 1] - r[k]);
@@ -103,6 +118,10 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
   Cyl c;
   c.s.reserve(X.size());
   c.rho.reserve(X.size());
+  if (eye) {
+    c.rr.reserve(X.size());
+    c.ar.reserve(X.size());
+  }
   for (const auto& x : X) {
     const Eigen::Vector3d v = x - p;
     const double s = v.dot(a);
@@ -120,6 +139,20 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
   return c;
 }
 
+// One segment point's term of slide_cost, for z in [0, L].
+inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int sign, double inv, double cap,
+                       bool ray) {
+  const double u = z * m.inv_step;
+  const int k = static_cast<int>(u);
+  const double rz = m.r[k] + (u - k) * (m.r[k + 1] - m.r[k]);
+  double e = (seg.rho[i] - rz) * inv;
+  if (ray) {
+    const double g = std::abs(seg.rr[i] - sign * m.slope[k] * seg.ar[i]);
+    e /= std::max(g, 0.3 * m.grad[k]);
+  }
+  return std::min(e * e, cap);
+}
+
 // Cost of the model with its base at axial coordinate `delta` and the nose towards sign * a
 // (paper 4.5, with the proposed end-of-model term and free space):
 //  - a segment point is explained when the profile radius at its axial position matches its
@@ -128,8 +161,11 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 //  - an observed point of the window lying inside the model's volume is impossible (the camera
 //    saw it, so nothing solid is in front of or around it): free-space violation.
 //    Observed soil above a buried model part is outside its volume and costs nothing.
+// `bound`: the caller only needs the cost when it is below this; the sum (of non-negative terms)
+// stops as soon as its partial value, formed as the final one is, reaches the bound, and that
+// partial value (>= bound) is returned. Costs below the bound are exact.
 double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double delta, int sign, double noise,
-                  double cap, double seg_scale, double around_scale) {
+                  double cap, double seg_scale, double around_scale, double bound = INFINITY) {
   const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
   double cs = 0.0, ca = 0.0;
   const size_t ns = seg.s.size(), na = around.s.size();
@@ -145,28 +181,115 @@ double slide_cost(const Profile& m, const Cyl& seg, const Cyl& around, double de
       cs += cap;
       continue;
     }
-    const double u = z / m.step;
-    const int k = static_cast<int>(u);
-    const double rz = m.r[k] + (u - k) * (m.r[k + 1] - m.r[k]);
-    double e = (seg.rho[i] - rz) * inv;
-    if (ray) {
-      const double g = std::abs(seg.rr[i] - sign * m.slope[k] * seg.ar[i]);
-      e /= std::max(g, 0.3 * m.grad[k]);
-    }
-    cs += std::min(e * e, cap);
+    cs += seg_term(m, seg, i, z, sign, inv, cap, ray);
+    if ((i & 15) == 15 && cs * seg_scale >= bound) return cs * seg_scale;
   }
   for (size_t j = 0; j < na; ++j) {
     const double z = sign * (around.s[j] - delta);
     if (z <= 0.0 || z >= L) continue;
-    if (around.rho[j] < m.at(z) - thr) ca += cap;
+    if (around.rho[j] < m.at(z) - thr) {
+      ca += cap;
+      if (cs * seg_scale + ca * around_scale >= bound) return cs * seg_scale + ca * around_scale;
+    }
   }
   return cs * seg_scale + ca * around_scale;
+}
+
+// slide_cost by classes of points, for the coarse scan's many placements. Points sorted by s
+// fall into contiguous classes for any placement: beyond the model's ends (a segment point costs
+// the cap, a window point nothing), on its flat (cylinder) part, where a point's term does not
+// depend on the placement (a prefix sum over the sorted points gives their total), and on the
+// sloped ends, which are scored as in slide_cost. The classes are found by bisection with the
+// same floating-point tests as slide_cost, so every term is slide_cost's; only the order of the
+// sum differs (the window count is exact).
+struct SortedCyl {
+  std::vector<int> idx;     // point indices by ascending s
+  std::vector<double> pre;  // prefix sums over idx of the flat-part terms (window points: counts)
+};
+
+SortedCyl sort_cyl(const Profile& m, const Cyl& c, bool window, double noise, double cap) {
+  SortedCyl out;
+  const size_t n = c.s.size();
+  out.idx.resize(n);
+  for (size_t i = 0; i < n; ++i) out.idx[i] = static_cast<int>(i);
+  std::sort(out.idx.begin(), out.idx.end(), [&](int a, int b) { return c.s[a] < c.s[b]; });
+  out.pre.assign(n + 1, 0.0);
+  if (m.flat1 < m.flat0) return out;
+  const double zf = (m.flat0 + 0.5) * m.step, inv = 1.0 / noise, thr = 3.0 * noise;
+  const bool ray = !c.rr.empty();
+  for (size_t j = 0; j < n; ++j) {
+    const int i = out.idx[j];
+    const double t = window ? (c.rho[i] < m.at(zf) - thr ? 1.0 : 0.0) : seg_term(m, c, i, zf, 1, inv, cap, ray);
+    out.pre[j + 1] = out.pre[j] + t;
+  }
+  return out;
+}
+
+double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, const Cyl& around, const SortedCyl& A,
+                         double delta, int sign, double noise, double cap, double seg_scale, double around_scale) {
+  const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
+  const bool ray = !seg.rr.empty(), flat = m.flat1 >= m.flat0;
+  // Position t along the placement's z (ascending): j = t for sign +1, n - 1 - t for sign -1.
+  auto first = [&](const Cyl& c, const SortedCyl& X, auto pred) {  // first t with pred(z(t)) (monotone)
+    int lo = 0, hi = static_cast<int>(X.idx.size());
+    while (lo < hi) {
+      const int t = (lo + hi) / 2;
+      const int j = sign > 0 ? t : static_cast<int>(X.idx.size()) - 1 - t;
+      if (pred(sign * (c.s[X.idx[j]] - delta))) hi = t;
+      else lo = t + 1;
+    }
+    return lo;
+  };
+  auto bin = [&](double z) { return static_cast<int>(z * m.inv_step); };
+  auto range_sum = [&](const SortedCyl& X, int t0, int t1) {  // sum of pre over positions [t0, t1)
+    const int n = static_cast<int>(X.idx.size());
+    return sign > 0 ? X.pre[t1] - X.pre[t0] : X.pre[n - t0] - X.pre[n - t1];
+  };
+  // Segment points: z < 0 | [0, flat) | flat | (flat, L] | z > L.
+  double cs = 0.0;
+  {
+    const int n = static_cast<int>(S.idx.size());
+    const int a = first(seg, S, [&](double z) { return !(z < 0.0); });
+    const int d = first(seg, S, [&](double z) { return z > L; });
+    const int b = flat ? std::max(a, first(seg, S, [&](double z) { return !(z < 0.0) && bin(z) >= m.flat0; })) : d;
+    const int c = flat ? std::max(b, first(seg, S, [&](double z) { return !(z < 0.0) && bin(z) > m.flat1; })) : d;
+    auto eval = [&](int t0, int t1) {
+      for (int t = t0; t < t1; ++t) {
+        const int i = S.idx[sign > 0 ? t : n - 1 - t];
+        cs += seg_term(m, seg, i, sign * (seg.s[i] - delta), sign, inv, cap, ray);
+      }
+    };
+    eval(a, b);
+    eval(c, d);
+    if (flat) cs += range_sum(S, b, c);
+    cs += double(a + (n - d)) * cap;
+  }
+  // Window points: z <= 0 | (0, flat) | flat | (flat, L) | z >= L; only those inside the model count.
+  int count = 0;
+  {
+    const int n = static_cast<int>(A.idx.size());
+    const int a = first(around, A, [&](double z) { return z > 0.0; });
+    const int d = std::max(a, first(around, A, [&](double z) { return z >= L; }));
+    const int b = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) >= m.flat0; }), a, d) : d;
+    const int c = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) > m.flat1; }), b, d) : d;
+    auto eval = [&](int t0, int t1) {
+      for (int t = t0; t < t1; ++t) {
+        const int i = A.idx[sign > 0 ? t : n - 1 - t];
+        const double z = sign * (around.s[i] - delta);
+        if (around.rho[i] < m.at(z) - thr) ++count;
+      }
+    };
+    eval(a, b);
+    eval(c, d);
+    if (flat) count += static_cast<int>(std::lround(range_sum(A, b, c)));
+  }
+  return cs * seg_scale + (cap * count) * around_scale;
 }
 
 // Full-profile refinement (issue 6: "cylinder part first, then the full profile"): the axis
 // (tilt 2, shift 2) and the slide are refined together so that every segment point's distance
 // to the axis matches the profile radius at its axial position; points beyond the model's ends
-// are pulled in by their distance past the end. Cauchy-weighted, Eigen's LM, numeric Jacobian.
+// are pulled in by their distance past the end. Cauchy-weighted, Eigen's LM, analytic Jacobian.
 struct ProfileFunctor {
   using Scalar = double;
   using InputType = Eigen::VectorXd;
@@ -200,6 +323,48 @@ struct ProfileFunctor {
     unpack(x, a, p, delta);
     for (size_t i = 0; i < X->size(); ++i) f[i] = w[i] * residual((*X)[i], a, p, delta);
     return 0;
+  }
+  // Analytic Jacobian of the residuals above (it replaced forward differences, which cost six
+  // evaluations of all residuals per step). With v = x - p, s = v.a, g = (v - s a) / rho and
+  // z = sign (s - delta): d rho / d tilt_k = -s g.(da/dx_k), d rho / d shift_k = -g.e_k,
+  // d s / d tilt_k = v.(da/dx_k), d s / d shift_k = -a.e_k, dz = sign (ds - d delta); inside
+  // the model d residual = d rho - r'(z) dz (r' of the 0.25 mm table, as `at` interpolates it).
+  // Returns 6: the evaluations forward differences counted, so that LM's maxfev budget (which
+  // counts them) stops the refinement where it did.
+  int df(const Eigen::VectorXd& x, Eigen::MatrixXd& J) const {
+    Eigen::Vector3d a, p;
+    double delta;
+    unpack(x, a, p, delta);
+    const Eigen::Vector3d b = a0 + x[0] * e1 + x[1] * e2;
+    const double nb = b.norm();
+    const Eigen::Vector3d da0 = (e1 - a * a.dot(e1)) / nb, da1 = (e2 - a * a.dot(e2)) / nb;
+    const double ae1 = a.dot(e1), ae2 = a.dot(e2), L = m->L;
+    for (size_t i = 0; i < X->size(); ++i) {
+      const Eigen::Vector3d v = (*X)[i] - p;
+      const double s = v.dot(a);
+      const Eigen::Vector3d radial = v - s * a;
+      const double rho = radial.norm();
+      const double z = sign * (s - delta);
+      // d residual = cr * d rho + cz * dz
+      double cr = 1.0, cz = 0.0;
+      if (z < 0.0) {
+        cr = 0.0;
+        cz = -1.0;
+      } else if (z > L) {
+        cr = 0.0;
+        cz = 1.0;
+      } else {
+        cz = -m->slope[static_cast<int>(z * m->inv_step)];
+      }
+      const Eigen::Vector3d g = rho > 1e-12 ? Eigen::Vector3d(radial / rho) : Eigen::Vector3d::Zero();
+      const double ds[5] = {v.dot(da0), v.dot(da1), -ae1, -ae2, 0.0};
+      const double drho[5] = {-s * g.dot(da0), -s * g.dot(da1), -g.dot(e1), -g.dot(e2), 0.0};
+      for (int j = 0; j < 5; ++j) {
+        const double dz = sign * (ds[j] - (j == 4 ? 1.0 : 0.0));
+        J(static_cast<Eigen::Index>(i), j) = w[i] * (cr * drho[j] + cz * dz);
+      }
+    }
+    return 6;
   }
 };
 
@@ -566,8 +731,14 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
       const double e = pf.residual(sub[i], a, p, delta) / c;
       pf.w[i] = 1.0 / std::sqrt(1.0 + e * e);
     }
-    Eigen::NumericalDiff<ProfileFunctor> nd(pf);
-    Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
+    if (g_reference & 2) {  // the reference: forward differences
+      Eigen::NumericalDiff<ProfileFunctor> nd(pf);
+      Eigen::LevenbergMarquardt<Eigen::NumericalDiff<ProfileFunctor>> lm(nd);
+      lm.parameters.maxfev = max_fev;
+      lm.minimize(x);
+      continue;
+    }
+    Eigen::LevenbergMarquardt<ProfileFunctor> lm(pf);
     lm.parameters.maxfev = max_fev;
     lm.minimize(x);
   }
@@ -602,16 +773,34 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   } tick;
   const double rmax = *std::max_element(m.r.begin(), m.r.end());
   const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
-  const Cyl around = cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
+  // (The fine window points are not needed by a coarse-only search.)
+  const Cyl around = coarse_only ? Cyl() : cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye);
   const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const double L = m.L, cap = 9.0;
-  auto cost = [&](double d, int sign) {
+  const bool fast = !(g_reference & 1);
+  // `bound`: see slide_cost (the exact cost when below it).
+  // (The fine scans sort their points too when they run: a dozen placements or more per call.)
+  const SortedCyl sseg = fast && !coarse_only ? sort_cyl(m, seg, false, mc.noise_mm, cap) : SortedCyl();
+  const SortedCyl saround = fast && !coarse_only ? sort_cyl(m, around, true, mc.noise_mm, cap) : SortedCyl();
+  auto cost = [&](double d, int sign, double bound = INFINITY) {
+    if (fast)
+      return slide_cost_sorted(m, seg, sseg, around, saround, d, sign, mc.noise_mm, cap, sd.fine.seg_scale,
+                               sd.fine.around_scale);
     return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale);
   };
-  auto coarse_cost = [&](double d, int sign) {
+  const SortedCyl scseg = fast ? sort_cyl(m, cseg, false, mc.noise_mm, cap) : SortedCyl();
+  const SortedCyl scaround = fast ? sort_cyl(m, caround, true, mc.noise_mm, cap) : SortedCyl();
+  auto coarse_cost = [&](double d, int sign, double bound) {
+    if (fast)
+      return slide_cost_sorted(m, cseg, scseg, caround, scaround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale,
+                               sd.coarse.around_scale);
     return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale);
   };
+  // Where the previous search of this start put each nose direction's minimum (a hint only: it
+  // orders the coarse scan so that most placements are rejected early, not its result).
+  const bool have_hint = fast && std::isfinite(f.cost);
+  const double hint[2] = {f.sign > 0 ? f.delta : f.other_sign_delta, f.sign > 0 ? f.other_sign_delta : f.delta};
   // The placements worth scanning cover the segment's extent along the axis (robust 1 % / 99 %
   // quantiles; a visible point outside the model costs the cap), with a margin; when the
   // segment is longer than the model (merged neighbours), every overlapping placement.
@@ -627,6 +816,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     double delta = 0.0, cost = INFINITY;
   } best[2];
   double lo_hi[2][2];
+  std::vector<double> grid_[2];
   for (int si = 0; si < 2; ++si) {
     const int sign = si == 0 ? 1 : -1;
     // sign +1: the model spans s in [delta, delta + L]; sign -1: [delta - L, delta].
@@ -638,9 +828,27 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
       d0 = sign > 0 ? smin - L : smin;
       d1 = sign > 0 ? smax : smax + L;
     }
-    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      const double c = coarse_cost(d, sign);
-      if (c < best[si].cost) best[si] = {d, c};
+    // The coarse grid d0, d0 + step, ... (accumulated as the scan always did). Its first minimum
+    // is wanted; the hinted placement is scored first so that the others can stop early: one
+    // before the current best must be strictly cheaper to replace it, one after it cheaper.
+    std::vector<double>& grid = grid_[si];
+    grid.clear();
+    for (double d = d0; d <= d1 + 1e-9; d += mc.slide_step_mm) grid.push_back(d);
+    int bk = -1;
+    if (have_hint && !grid.empty()) {
+      bk = static_cast<int>(std::lround((hint[si] - d0) / mc.slide_step_mm));
+      bk = std::clamp(bk, 0, static_cast<int>(grid.size()) - 1);
+      best[si] = {grid[bk], coarse_cost(grid[bk], sign, INFINITY)};
+    }
+    const int hinted = bk;
+    for (int k = 0; k < static_cast<int>(grid.size()); ++k) {
+      if (k == hinted) continue;
+      const bool before = bk >= 0 && k < bk;
+      const double c = coarse_cost(grid[k], sign, before ? std::nextafter(best[si].cost, INFINITY) : best[si].cost);
+      if (c < best[si].cost || (before && c == best[si].cost)) {
+        best[si] = {grid[k], c};
+        bk = k;
+      }
     }
     if (coarse_only) {
       lo_hi[si][0] = lo_hi[si][1] = best[si].delta;
@@ -648,22 +856,40 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
     }
     best[si].cost = cost(best[si].delta, sign);
     // Golden-section-free fine search: bisection of the step around the best (the cost is
-    // piecewise smooth at this scale).
+    // piecewise smooth at this scale). (A side at or above the best is never taken, so its cost
+    // is only needed below the best.)
     for (double h = mc.slide_step_mm; h > mc.slide_step_mm / 16.0; h *= 0.5) {
-      const double cm = cost(best[si].delta - h, sign), cp = cost(best[si].delta + h, sign);
+      const double cm = cost(best[si].delta - h, sign, best[si].cost),
+                   cp = cost(best[si].delta + h, sign, best[si].cost);
       if (cm < best[si].cost && cm <= cp) best[si] = {best[si].delta - h, cm};
       else if (cp < best[si].cost) best[si] = {best[si].delta + h, cp};
     }
     // The admissible interval: every delta whose cost is within the threshold, scanned at the
-    // coarse step over the range (the cost may be flat over a long body part).
-    const double thr = best[si].cost + 4.0 * mc.correlation_px;
+    // coarse step over the range (the cost may be flat over a long body part): the lowest and
+    // the highest such grid placement (and the best), found from each end of the grid.
+    const double thr = best[si].cost + 4.0 * mc.correlation_px, above = std::nextafter(thr, INFINITY);
     double lo = best[si].delta, hi = best[si].delta;
-    for (double d = d0; interval && d <= d1 + 1e-9; d += mc.slide_step_mm) {
-      if (d > lo && d < hi) continue;
-      if (cost(d, sign) <= thr) {
-        lo = std::min(lo, d);
-        hi = std::max(hi, d);
+    if (interval && !fast) {  // the reference: every grid placement outside the interval so far
+      for (double d : grid) {
+        if (d > lo && d < hi) continue;
+        if (cost(d, sign) <= thr) {
+          lo = std::min(lo, d);
+          hi = std::max(hi, d);
+        }
       }
+    } else if (interval) {
+      int k_lo = static_cast<int>(grid.size());
+      for (int k = 0; k < static_cast<int>(grid.size()) && grid[k] < lo; ++k)
+        if (cost(grid[k], sign, above) <= thr) {
+          lo = grid[k];
+          k_lo = k;
+          break;
+        }
+      for (int k = static_cast<int>(grid.size()) - 1; k > k_lo && grid[k] > hi; --k)
+        if (cost(grid[k], sign, above) <= thr) {
+          hi = grid[k];
+          break;
+        }
     }
     lo_hi[si][0] = lo;
     lo_hi[si][1] = hi;
@@ -730,6 +956,8 @@ void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
 }
 
 }  // namespace
+
+void detail::set_identify_reference(int flags) { g_reference = flags; }
 
 void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
   e1 = Eigen::Vector3d::UnitZ().cross(u);
