@@ -746,6 +746,10 @@ class PaperAxisResult:
     @property
     def slices(self) -> list[PaperAxisSlice]:
         ...
+def _set_identify_reference(flags: typing.SupportsInt | typing.SupportsIndex) -> None:
+    """
+    Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian); 0 = fast.
+    """
 def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
     """
     (theta, phi) in radians of a world axis: inclination and heading (paper)
