@@ -32,14 +32,12 @@ const BodyOfRevolution& model_of(const std::vector<BodyOfRevolution>& catalog, i
 
 // Trimmed least squares of 1/z = a x + b y + c (x = u - cx, y = v - cy) on the valid unlabelled
 // pixels kRingInnerPx..kRingOuterPx around segment `label`; zero when too few.
-cv::Vec3d soil_ring_plane(const cv::Mat& depth, const cv::Mat& segments, int label, const Camera& cam) {
-  const cv::Mat mask = segments == label;
-  cv::Rect box = cv::boundingRect(mask);
+cv::Vec3d soil_ring_plane(const cv::Mat& depth, const cv::Mat& segments, int label, cv::Rect box, const Camera& cam) {
   if (box.area() == 0) return cv::Vec3d(0, 0, 0);
   const int pad = kRingOuterPx + 1;
   box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
         cv::Rect(0, 0, depth.cols, depth.rows);
-  cv::Mat outside = mask(box) == 0, dist;
+  cv::Mat outside = segments(box) != label, dist;
   cv::distanceTransform(outside, dist, cv::DIST_L2, cv::DIST_MASK_5);
   std::vector<double> xs, ys, zs;
   for (int y = 0; y < box.height; ++y) {
@@ -167,6 +165,32 @@ double covered_fraction(const cv::Mat& depth, const Camera& cam, const cv::Mat& 
   return n > 0 ? static_cast<double>(covered) / static_cast<double>(n) : 0.0;
 }
 
+// Bounding box of every label > 0 in one pass (empty rectangles for absent labels).
+std::vector<cv::Rect> label_boxes(const cv::Mat& segments) {
+  std::vector<cv::Vec4i> e;  // x0, y0, x1, y1
+  for (int v = 0; v < segments.rows; ++v) {
+    const int32_t* s = segments.ptr<int32_t>(v);
+    for (int u = 0; u < segments.cols; ++u) {
+      const int32_t l = s[u];
+      if (l <= 0) continue;
+      if (static_cast<size_t>(l) >= e.size()) e.resize(l + 1, cv::Vec4i(INT32_MAX, INT32_MAX, -1, -1));
+      cv::Vec4i& b = e[l];
+      b[0] = std::min(b[0], u);
+      b[1] = std::min(b[1], v);
+      b[2] = std::max(b[2], u);
+      b[3] = std::max(b[3], v);
+    }
+  }
+  std::vector<cv::Rect> out(e.size());
+  for (size_t l = 0; l < e.size(); ++l)
+    if (e[l][2] >= 0) out[l] = cv::Rect(e[l][0], e[l][1], e[l][2] - e[l][0] + 1, e[l][3] - e[l][1] + 1);
+  return out;
+}
+
+cv::Rect box_of(const std::vector<cv::Rect>& boxes, int label) {
+  return label > 0 && static_cast<size_t>(label) < boxes.size() ? boxes[label] : cv::Rect();
+}
+
 }  // namespace
 
 VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
@@ -180,10 +204,12 @@ VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::
   out.labels = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   out.model_depth_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(kNaN));
   const Eigen::Matrix3d Kinv = cam.K.inverse();
+  const std::vector<cv::Rect> boxes = label_boxes(segments);
   for (size_t k = 0; k < detections.size(); ++k) {
     const Detection& d = detections[k];
     const BodyOfRevolution& model = model_of(catalog, d.obj_id);
-    const cv::Vec3d plane = soil_ring_plane(depth, segments, d.segment_label, cam);
+    const cv::Rect seg_box = box_of(boxes, d.segment_label);
+    const cv::Vec3d plane = soil_ring_plane(depth, segments, d.segment_label, seg_box, cam);
     out.soil_plane.push_back(plane);
     const bool has_plane = plane[2] != 0.0;
     const double tol = std::max(3.0, 4.0 * d.rms_mm);
@@ -193,7 +219,6 @@ VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::
     // Only pixels within kNearPx of the segment are cast: the body's visible part is the
     // segment plus the band along the soil line that height could not tell from the soil.
     cv::Rect box = body_box(model, d.pose_m2c, cam);
-    const cv::Rect seg_box = cv::boundingRect(segments == d.segment_label);
     box &= cv::Rect(seg_box.x - kNearPx, seg_box.y - kNearPx, seg_box.width + 2 * kNearPx,
                     seg_box.height + 2 * kNearPx);
     if (box.area() == 0) continue;
@@ -263,14 +288,24 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     cv::minMaxLoc(out.labels, nullptr, &max_label);
     cv::Mat residual_labels(depth.size(), CV_32S, cv::Scalar(0));
     std::vector<size_t> source;  // residual label - max_label - 1 -> index in `first`
+    const std::vector<cv::Rect> seg_boxes = label_boxes(out.labels);
     int32_t next = static_cast<int32_t>(max_label);
     for (size_t k = 0; k < first.size(); ++k) {
       const int l = first[k].segment_label;
       const cv::Vec3d plane = vis.soil_plane[k];
       if (plane[2] == 0.0) continue;  // no soil around: nothing tells what stands out
-      const cv::Mat rest = (out.labels == l) & (explained == 0) & (depth == depth);
-      cv::Mat cc, stats, centroids;
-      const int nc = cv::connectedComponentsWithStats(rest, cc, stats, centroids, 8, CV_32S);
+      const cv::Rect sb = box_of(seg_boxes, l);
+      if (sb.area() == 0) continue;
+      const cv::Mat rest = (out.labels(sb) == l) & (explained(sb) == 0) & (depth(sb) == depth(sb));
+      cv::Mat cc_box, stats, centroids;
+      const int nc = cv::connectedComponentsWithStats(rest, cc_box, stats, centroids, 8, CV_32S);
+      if (nc < 2) continue;
+      cv::Mat cc(depth.size(), CV_32S, cv::Scalar(0));  // component ids in image coordinates
+      cc_box.copyTo(cc(sb));
+      for (int c = 1; c < nc; ++c) {
+        stats.at<int>(c, cv::CC_STAT_LEFT) += sb.x;
+        stats.at<int>(c, cv::CC_STAT_TOP) += sb.y;
+      }
       for (int c = 1; c < nc; ++c) {
         if (stats.at<int>(c, cv::CC_STAT_AREA) < config.match.min_segment_px) continue;
         // It must stand out of the soil as an object does (segment.min_object_height_mm, or
@@ -291,7 +326,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
                                 is_elongated(mxx / n - (mx / n) * (mx / n), mxy / n - (mx / n) * (my / n),
                                              myy / n - (my / n) * (my / n), kElongatedMinLengthPx);
         if (!tall && !shell_like) continue;
-        residual_labels.setTo(++next, cc == c);
+        residual_labels(sb).setTo(++next, cc_box == c);
         source.push_back(k);
       }
     }
@@ -345,8 +380,9 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       out.labels.setTo(second[j].segment_label, residual_labels == second[j].segment_label);
       final_dets.push_back(std::move(second[j]));
     }
+    const bool changed = final_dets.size() != n_ok;  // else: the accepted first fits alone, as computed
     out.detections = std::move(final_dets);
-    vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+    if (changed || !partial.empty()) vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
   }
   for (size_t p = 0; p < partial.size(); ++p)
     if (!partial_ok[p]) out.notes.push_back(partial[p].note);
