@@ -45,6 +45,9 @@ void check_options(const MatchOptions& o) {
   if (o.speckle_window_px < 0) throw InvalidInput("speckle_window_px must be >= 0");
   if (!std::isfinite(o.speckle_range_px) || o.speckle_range_px < 0) throw InvalidInput("speckle_range_px must be >= 0");
   if (o.threads < 0) throw InvalidInput("threads must be >= 0");
+  if (o.window_correction_smoothing_px < 1 || o.window_correction_smoothing_px % 2 == 0)
+    throw InvalidInput("window_correction_smoothing_px must be odd and >= 1, got " +
+                       std::to_string(o.window_correction_smoothing_px));
 }
 
 /// Derivative along the pair's baseline, clipped and offset to [0, 2 cap] (StereoBM's XSOBEL
@@ -183,34 +186,52 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
       if (rid[p] >= 0 && sz[par[rid[p]]] <= max_size) d[p] = bad;
 }
 
-/// See MatchOptions::window_correction. Windows of the matcher's size; the outside of the image and
-/// NaN count as invalid.
-void correct_window_bias(cv::Mat& disp, int block) {
-  const cv::Size ks(block, block);
-  cv::Mat valid(disp.size(), CV_8UC1), d0(disp.size(), CV_32FC1), v2, b1, b2;
+/// See MatchOptions::window_correction. Windows of the matcher's size (B) and of the smoothing
+/// size (S); averages are taken over the valid pixels only (normalised box filters; the outside of
+/// the image and NaN count as invalid). With y the matched disparity, B y ~ d + a lap d and
+/// B B y ~ d + 2 a lap d + a lap d for the true d (a = (B^2 - 1) / 24 per axis, so S's moment is
+/// a (S^2 - 1) / (B^2 - 1)); the output S y + (1 + (S^2 - 1) / (B^2 - 1)) (B y - B B y) is then
+/// free of the second-order (curvature) bias and, for S > 1, also averages the matching noise.
+/// S = 1 is the plain Van Cittert step y + B y - B B y. Applied only where the B and the S windows
+/// are (all but a percent) valid, so never across a silhouette with missing pixels, and where the
+/// step is below half a pixel.
+void correct_window_bias(cv::Mat& disp, int block, int smooth) {
+  const cv::Size kb(block, block), ks(smooth, smooth);
+  cv::Mat valid(disp.size(), CV_32FC1), y0(disp.size(), CV_32FC1), w1, s1, by(disp.size(), CV_32FC1), s2, ws, sy;
   for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
     const float* d = disp.ptr<float>(y);
-    float* z = d0.ptr<float>(y);
-    uchar* v = valid.ptr<uchar>(y);
+    float* z = y0.ptr<float>(y);
+    float* v = valid.ptr<float>(y);
     for (int x = 0; x < disp.cols; ++x) {
       const bool ok = d[x] == d[x];
       z[x] = ok ? d[x] : 0.f;
-      v[x] = ok ? 255 : 0;
+      v[x] = ok ? 1.f : 0.f;
     }
   }
-  // B B d at a pixel reads B d over one window, each of which reads d over another: both windows
-  // all valid = the validity eroded by a (2 block - 1) square.
-  cv::erode(valid, v2, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * block - 1, 2 * block - 1)),
-            cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-  cv::boxFilter(d0, b1, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
-  cv::boxFilter(b1, b2, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  cv::boxFilter(valid, w1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  cv::boxFilter(y0, s1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  for (int y = 0; y < disp.rows; ++y) {  // B y on the valid pixels (0 elsewhere: the next sum skips them)
+    const float *s = s1.ptr<float>(y), *w = w1.ptr<float>(y), *v = valid.ptr<float>(y);
+    float* b = by.ptr<float>(y);
+    for (int x = 0; x < disp.cols; ++x) b[x] = v[x] > 0.f ? s[x] / w[x] : 0.f;
+  }
+  cv::boxFilter(by, s2, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);  // B B y (/ w1)
+  if (smooth > 1) {
+    cv::boxFilter(valid, ws, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+    cv::boxFilter(y0, sy, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  }
+  const float gain = 1.f + static_cast<float>(smooth * smooth - 1) / static_cast<float>(block * block - 1);
+  constexpr float kMinValid = 0.99f;
   for (int y = 0; y < disp.rows; ++y) {
     float* d = disp.ptr<float>(y);
-    const float *p1 = b1.ptr<float>(y), *p2 = b2.ptr<float>(y);
-    const uchar* ok = v2.ptr<uchar>(y);
+    const float *p1 = by.ptr<float>(y), *p2 = s2.ptr<float>(y), *w = w1.ptr<float>(y);
+    const float* pws = smooth > 1 ? ws.ptr<float>(y) : w;
+    const float* psy = smooth > 1 ? sy.ptr<float>(y) : nullptr;
     for (int x = 0; x < disp.cols; ++x) {
-      const float c = p1[x] - p2[x];
-      if (ok[x] && c < 0.5f && c > -0.5f) d[x] += c;
+      if (!(d[x] == d[x]) || w[x] < kMinValid || pws[x] < kMinValid) continue;
+      const float base = smooth > 1 ? psy[x] / pws[x] : d[x];
+      const float c = base + gain * (p1[x] - p2[x] / w[x]) - d[x];
+      if (c < 0.5f && c > -0.5f) d[x] += c;
     }
   }
 }
@@ -240,6 +261,7 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.speckle_window_px = c.speckle_window_px;
   o.speckle_range_px = c.speckle_range_px;
   o.window_correction = c.window_correction;
+  o.window_correction_smoothing_px = c.window_correction_smoothing_px;
   return o;
 }
 
@@ -458,7 +480,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
   }
-  if (o.window_correction) correct_window_bias(out, o.block_size);
+  if (o.window_correction) correct_window_bias(out, o.block_size, o.window_correction_smoothing_px);
   return out;
 }
 

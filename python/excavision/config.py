@@ -78,6 +78,7 @@ class StereoConfig(_Section):
     speckle_window_px: int = Field(100, ge=0)
     speckle_range_px: float = Field(2.0, ge=0.0)
     window_correction: bool = True  # remove the window-average (curvature) bias of the SAD window
+    window_correction_smoothing_px: int = Field(7, ge=1)  # ... and average over this odd window, bias-free
 
 
 class MatchConfig(_Section):

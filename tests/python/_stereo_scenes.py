@@ -93,3 +93,76 @@ def render(cameras: list[ev.Camera], radius: float = 37.5, axis_z: float = 10.0,
             acc += val
         images.append(np.clip(np.rint(acc / (len(samples) - (1 if ci == 0 else 0))), 0, 255).astype(np.uint8))
     return images, depth.astype(np.float32), label
+
+
+# ------------------------------------------------------------------ simulator scenes (issue 3)
+def sim_paper_scenes(count: int = 1, seed: int = 0) -> list[dict]:
+    """The simulator's paper preset (9 conditions x 2 types x count): the three rig images and the
+    reference camera's exact z-depth and object labels (0 soil, k > 0 object)."""
+    from excavision.sim.dataset import preset_scenes
+
+    out = []
+    for sid, im, sc in preset_scenes("paper", count, seed):
+        r = sc.render_depth()
+        out.append({"sid": sid, "im": im, "images": sc.render_stereo(), "rig": sc.rig(),
+                    "depth": r.depth_mm, "labels": r.labels})
+    return out
+
+
+def silhouette_band(labels: np.ndarray, depth: np.ndarray, f: float, margin_px: int, mm: float = 5.0) -> np.ndarray:
+    """Pixels within `mm` (at their true depth) of a label boundary, on either side (soil or
+    object), outside a `margin_px` image border."""
+    from scipy import ndimage
+
+    edge = np.zeros(labels.shape, bool)
+    dv = labels[1:] != labels[:-1]
+    dh = labels[:, 1:] != labels[:, :-1]
+    edge[1:] |= dv
+    edge[:-1] |= dv
+    edge[:, 1:] |= dh
+    edge[:, :-1] |= dh
+    band = (ndimage.distance_transform_edt(~edge) * depth / f <= mm) & np.isfinite(depth)
+    band[:margin_px] = band[-margin_px:] = False
+    band[:, :margin_px] = band[:, -margin_px:] = False
+    return band
+
+
+def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_mm: float = 100.0) -> dict:
+    """Issue 7's simulator acceptance figures, pooled over `scenes`, against the exact render:
+    - on the shells (label > 0): `cover` (valid fraction), `median_mm` = median |z - z_true| over the
+      valid shell pixels, `bad1` = fraction of the valid shell pixels whose disparity is off by > 1 px;
+    - silhouettes: the pixels of silhouette_band (5 mm) inside the part of the image both pairs see
+      over the whole disparity range; a pixel is bad when it is MISSING (no depth) or WRONG (off by
+      > 1 px), both counted (`tri_missing`, `tri_wrong`, and `hor_*` for the horizontal pair alone
+      with the same settings); `sil_ratio` = bad(trinocular) / bad(horizontal pair);
+    - `bias_mm`: median signed z - z_true on the valid shell pixels (> 0: too far)."""
+    config = config or ev.Config()
+    tot = dict.fromkeys(("shell", "shell_valid", "band", "tri_missing", "tri_wrong", "hor_missing", "hor_wrong"), 0)
+    errs, signed, bad1 = [], [], []
+    for s in scenes:
+        cams, depth, labels = s["rig"], s["depth"], s["labels"]
+        f = cams[0].K[0, 0]
+        fb = f * baseline_mm
+        shell = labels > 0
+        dmax = int(np.ceil(fb / config.stereo.min_depth_mm)) + 2
+        band = silhouette_band(labels, depth, f, dmax + config.stereo.block_size // 2)
+        tot["band"] += int(band.sum())
+        tot["shell"] += int(shell.sum())
+        for name, n in (("tri", 3), ("hor", 2)):
+            z, _ = ev.stereo.range_from_trinocular(s["images"][:n], cams[:n], config)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                wrong_px = np.abs(fb / z - fb / depth) > 1.0  # False where z is NaN
+            found = np.isfinite(z)
+            tot[name + "_missing"] += int((band & ~found).sum())
+            tot[name + "_wrong"] += int((band & found & wrong_px).sum())
+            if name == "tri":
+                ok = shell & found
+                tot["shell_valid"] += int(ok.sum())
+                errs.append(np.abs(z - depth)[ok])
+                signed.append((z - depth)[ok])
+                bad1.append(wrong_px[ok])
+    tri = tot["tri_missing"] + tot["tri_wrong"]
+    hor = tot["hor_missing"] + tot["hor_wrong"]
+    return {"median_mm": float(np.median(np.concatenate(errs))), "bias_mm": float(np.median(np.concatenate(signed))),
+            "bad1": float(np.concatenate(bad1).mean()),
+            "cover": tot["shell_valid"] / max(tot["shell"], 1), "sil_ratio": tri / max(hor, 1), **tot}

@@ -9,7 +9,7 @@ import pytest
 from scipy import ndimage
 
 import excavision as ev
-from _stereo_scenes import paper_trinocular, render
+from _stereo_scenes import paper_trinocular, render, sim_accuracy, sim_paper_scenes
 
 # Middlebury 2014 motorcycle calibration (scikit-image's docstring).
 MOTO_F, MOTO_B, MOTO_DOFFS = 994.978, 193.001, 31.086
@@ -146,6 +146,26 @@ def test_trinocular_helps_at_silhouettes_parallel_to_horizontal_baseline(texture
     hor = bad(ev.stereo.range_from_trinocular(images[:2], cams[:2])[0])
     assert band.sum() > 1000
     assert tri <= 0.75 * hor, (tri, hor)
+
+
+@pytest.fixture(scope="module")
+def sim_scenes():
+    return sim_paper_scenes(1, 0)  # the 18 paper scenes (9 conditions x 2 types), exact depth and labels
+
+
+def test_simulator_paper_scenes_accuracy(sim_scenes):
+    # Issue 7 acceptance on the simulator (pooled over the 18 scenes, against the exact render).
+    # Measured (bench/stereo_sim_accuracy.py): median 0.496 mm (plain Van Cittert step 0.529,
+    # no correction 0.631), bias +0.03 mm, bad-1 2.40 % (goal 2 %), cover 0.933, silhouette
+    # ratio 0.935 (goal 0.5): the last two are not met yet; the bounds below catch regressions.
+    r = sim_accuracy(sim_scenes)
+    assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
+    assert r["cover"] > 0.92 and r["bad1"] < 0.026, r
+    assert r["sil_ratio"] < 0.97, r  # the vertical pair helps at silhouettes, if not yet by half
+    # The smoothing of the correction must beat the plain step, without bias (same pixels).
+    plain = sim_accuracy(sim_scenes, ev.Config(stereo={"window_correction_smoothing_px": 1}))
+    assert plain["tri_missing"] == r["tri_missing"] and plain["shell_valid"] == r["shell_valid"]
+    assert r["median_mm"] < plain["median_mm"] - 0.02 and abs(plain["bias_mm"]) < 0.1, (r, plain)
 
 
 def test_rotated_rig_is_rectified(textured_scene):
@@ -333,3 +353,8 @@ def test_bad_input_raises_typed_errors():
         ev.stereo.Rig.from_cameras([ev.Camera(K, 640, 480), cams[1], cams[2]])
     with pytest.raises(ev.InvalidInputError, match="min_depth_mm"):
         ev.stereo.range_from_trinocular(imgs, cams, ev.config.StereoConfig.model_construct(min_depth_mm=-1.0))
+    with pytest.raises(ev.InvalidInputError, match="window_correction_smoothing_px"):
+        ev.stereo.range_from_trinocular(imgs, cams, ev.Config(stereo={"window_correction_smoothing_px": 4}))
+    with pytest.raises(ev.InvalidInputError, match="window_correction_smoothing_px"):
+        ev.stereo.match_multibaseline(a, [b], ["horizontal"], 0, 16, window_correction=True,
+                                      window_correction_smoothing_px=0)

@@ -75,6 +75,7 @@ struct StereoConfig {
   int speckle_window_px = 100;       ///< speckle filter region size (cv::filterSpeckles); 0 off
   double speckle_range_px = 2.0;     ///< max disparity step inside one region
   bool window_correction = true;     ///< remove the window-average (curvature) bias: d += B d - B B d
+  int window_correction_smoothing_px = 7;  ///< ... and average the result over this window (odd; 1 = none), bias-free
 };
 
 struct MatchConfig {

@@ -1,0 +1,48 @@
+"""Accuracy of the trinocular range image on the simulator's paper scenes (issue 7 acceptance),
+against the exact render of the reference camera (metric: tests/python/_stereo_scenes.sim_accuracy).
+
+    .venv/bin/python bench/stereo_sim_accuracy.py [--count 1] [--seed 0] [--cache /tmp/x.npz] [key=value ...]
+
+The paper preset with `count` images per (condition, type): 9 x 2 x count scenes. Extra
+`key=value` arguments override `StereoConfig` fields (e.g. uniqueness_ratio=5). Printed, pooled
+over all scenes: shell coverage, median |dz| and bad-1; silhouette bad pixels (missing and wrong,
+counted separately and together) of the trinocular result and of the horizontal pair alone.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import excavision as ev
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "python"))
+from _stereo_scenes import sim_accuracy, sim_paper_scenes  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--count", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cache", type=Path, default=None, help="npz of the rendered scenes (written when missing)")
+    ap.add_argument("overrides", nargs="*", help="StereoConfig key=value")
+    a = ap.parse_args()
+    over = dict(kv.split("=", 1) for kv in a.overrides)
+    if a.cache is not None and a.cache.exists():
+        scenes = list(np.load(a.cache, allow_pickle=True)["scenes"])
+    else:
+        scenes = sim_paper_scenes(a.count, a.seed)
+        if a.cache is not None:
+            np.savez(a.cache, scenes=np.array(scenes, dtype=object))
+    r = sim_accuracy(scenes, ev.Config(stereo=over))
+    print(f"{len(scenes)} scenes, stereo overrides {over or '{}'}")
+    print(f"shells: cover {r['cover']:.4f}, median |dz| {r['median_mm']:.4f} mm, bad-1 {100 * r['bad1']:.3f} %")
+    print(f"silhouettes ({r['band']} px within 5 mm): trinocular {r['tri_missing']} missing + {r['tri_wrong']} wrong"
+          f" = {r['tri_missing'] + r['tri_wrong']}; horizontal pair {r['hor_missing']} missing + {r['hor_wrong']} wrong"
+          f" = {r['hor_missing'] + r['hor_wrong']}; ratio {r['sil_ratio']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
