@@ -197,40 +197,40 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
 /// step is below half a pixel.
 void correct_window_bias(cv::Mat& disp, int block, int smooth) {
   const cv::Size kb(block, block), ks(smooth, smooth);
-  cv::Mat valid(disp.size(), CV_32FC1), y0(disp.size(), CV_32FC1), w1, s1, by(disp.size(), CV_32FC1), s2, ws, sy;
+  // (y, valid) interleaved: one box filter gives both the sum and the count of a window.
+  cv::Mat yv(disp.size(), CV_32FC2), b1, bs, by(disp.size(), CV_32FC1), s2;
   for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
     const float* d = disp.ptr<float>(y);
-    float* z = y0.ptr<float>(y);
-    float* v = valid.ptr<float>(y);
+    float* p = yv.ptr<float>(y);
     for (int x = 0; x < disp.cols; ++x) {
       const bool ok = d[x] == d[x];
-      z[x] = ok ? d[x] : 0.f;
-      v[x] = ok ? 1.f : 0.f;
+      p[2 * x] = ok ? d[x] : 0.f;
+      p[2 * x + 1] = ok ? 1.f : 0.f;
     }
   }
-  cv::boxFilter(valid, w1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
-  cv::boxFilter(y0, s1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  cv::boxFilter(yv, b1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
   for (int y = 0; y < disp.rows; ++y) {  // B y on the valid pixels (0 elsewhere: the next sum skips them)
-    const float *s = s1.ptr<float>(y), *w = w1.ptr<float>(y), *v = valid.ptr<float>(y);
+    const float *p = b1.ptr<float>(y), *v = yv.ptr<float>(y);
     float* b = by.ptr<float>(y);
-    for (int x = 0; x < disp.cols; ++x) b[x] = v[x] > 0.f ? s[x] / w[x] : 0.f;
+    for (int x = 0; x < disp.cols; ++x) b[x] = v[2 * x + 1] > 0.f ? p[2 * x] / p[2 * x + 1] : 0.f;
   }
-  cv::boxFilter(by, s2, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);  // B B y (/ w1)
-  if (smooth > 1) {
-    cv::boxFilter(valid, ws, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
-    cv::boxFilter(y0, sy, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
-  }
+  cv::boxFilter(by, s2, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);  // B B y (/ count)
+  if (smooth > 1) cv::boxFilter(yv, bs, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
   const float gain = 1.f + static_cast<float>(smooth * smooth - 1) / static_cast<float>(block * block - 1);
   constexpr float kMinValid = 0.99f;
   for (int y = 0; y < disp.rows; ++y) {
     float* d = disp.ptr<float>(y);
-    const float *p1 = by.ptr<float>(y), *p2 = s2.ptr<float>(y), *w = w1.ptr<float>(y);
-    const float* pws = smooth > 1 ? ws.ptr<float>(y) : w;
-    const float* psy = smooth > 1 ? sy.ptr<float>(y) : nullptr;
+    const float *p1 = by.ptr<float>(y), *p2 = s2.ptr<float>(y), *w = b1.ptr<float>(y);
+    const float* ps = smooth > 1 ? bs.ptr<float>(y) : nullptr;
     for (int x = 0; x < disp.cols; ++x) {
-      if (!(d[x] == d[x]) || w[x] < kMinValid || pws[x] < kMinValid) continue;
-      const float base = smooth > 1 ? psy[x] / pws[x] : d[x];
-      const float c = base + gain * (p1[x] - p2[x] / w[x]) - d[x];
+      const float w1 = w[2 * x + 1];
+      if (!(d[x] == d[x]) || w1 < kMinValid) continue;
+      float base = d[x];
+      if (smooth > 1) {
+        if (ps[2 * x + 1] < kMinValid) continue;
+        base = ps[2 * x] / ps[2 * x + 1];
+      }
+      const float c = base + gain * (p1[x] - p2[x] / w1) - d[x];
       if (c < 0.5f && c > -0.5f) d[x] += c;
     }
   }
