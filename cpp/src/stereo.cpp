@@ -188,13 +188,13 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
 
 /// See MatchOptions::window_correction. Windows of the matcher's size (B) and of the smoothing
 /// size (S); averages are taken over the valid pixels only (normalised box filters; the outside of
-/// the image and NaN count as invalid). With y the matched disparity, B y ~ d + a lap d and
-/// B B y ~ d + 2 a lap d + a lap d for the true d (a = (B^2 - 1) / 24 per axis, so S's moment is
-/// a (S^2 - 1) / (B^2 - 1)); the output S y + (1 + (S^2 - 1) / (B^2 - 1)) (B y - B B y) is then
-/// free of the second-order (curvature) bias and, for S > 1, also averages the matching noise.
-/// S = 1 is the plain Van Cittert step y + B y - B B y. Applied only where the B and the S windows
-/// are (all but a percent) valid, so never across a silhouette with missing pixels, and where the
-/// step is below half a pixel.
+/// the image and NaN count as invalid). The matched y is about the window average of the true d,
+/// y ~ d + a lap d with a = (B^2 - 1) / 24; then B y ~ d + 2 a lap d, B B y ~ d + 3 a lap d and
+/// S y ~ d + (a + a_S) lap d with a_S = a (S^2 - 1) / (B^2 - 1). So S y + g (B y - B B y) with
+/// g = 1 + (S^2 - 1) / (B^2 - 1) is free of the second-order (curvature) bias and, for S > 1, also
+/// averages the matching noise over S x S; S = 1 is the plain Van Cittert step y + B y - B B y.
+/// Applied only where the B and the S windows are (all but a percent) valid, so never across a
+/// silhouette with missing pixels, and where the step is below half a pixel.
 void correct_window_bias(cv::Mat& disp, int block, int smooth) {
   const cv::Size kb(block, block), ks(smooth, smooth);
   // (y, valid) interleaved: one box filter gives both the sum and the count of a window.

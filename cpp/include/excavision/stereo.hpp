@@ -37,8 +37,9 @@ struct MatchOptions {
   /// A SAD window returns (to first order) the window average B d of the true disparity d, which
   /// is biased by (w^2 - 1)/24 times its Laplacian on curved surfaces (shells: convex, so too far).
   /// The correction is one Van Cittert deconvolution step, d += B d - B B d, computed from the
-  /// doubly smoothed result so that it adds little noise; only where the windows are all valid
-  /// (never across a silhouette or a hole) and the step is below half a pixel. Off by default in
+  /// doubly smoothed result so that it adds little noise, with averages over the valid pixels of
+  /// each window; only where the windows are all valid (never across a silhouette or a hole) and
+  /// the step is below half a pixel. Off by default in
   /// the matcher (comparable to StereoBM); on in the range image (StereoConfig).
   bool window_correction = false;
   /// Smoothing window (odd, px) of the corrected result: the correction is computed so that the
