@@ -258,6 +258,7 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.texture_threshold = c.texture_threshold;
   o.uniqueness_ratio = c.uniqueness_ratio;
   o.lr_max_diff = c.lr_max_diff;
+  o.lr_keep_occluded = c.lr_keep_occluded;
   o.speckle_window_px = c.speckle_window_px;
   o.speckle_range_px = c.speckle_range_px;
   o.window_correction = c.window_correction;
@@ -407,6 +408,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       b.uniqueness = o.uniqueness_ratio;
       b.texture_threshold = static_cast<float>(o.texture_threshold);
       b.lr_max_diff = o.lr_max_diff;
+      b.lr_keep_occluded = o.lr_keep_occluded ? 1 : 0;
       b.out = out.ptr<float>(0);
       b.out_step = static_cast<std::ptrdiff_t>(out.step1());
       for (const PairPrep& q : prep) {

@@ -40,6 +40,7 @@ struct KernelBand {
   float texture_threshold = 0.f;
   int lr_max_diff = -1;
   int lr_pair = -1;                    ///< index of the horizontal pair for the reference-back check
+  int lr_keep_occluded = 1;            ///< with two pairs, keep pixels the check finds occluded (see lr_check)
   float* out = nullptr;                ///< disparity (common axis), NaN invalid
   std::ptrdiff_t out_step = 0;         ///< in floats
   void* workspace = nullptr;           ///< kernel_workspace_bytes(band)

@@ -221,8 +221,12 @@ void lr_check(const KernelBand& b, int y, const int* best_d, const float* cost, 
     if (!(out[b.x0 + i] == out[b.x0 + i])) continue;
     const int xr = b.x0 + i - (s == 1.0 ? best_d[i] : static_cast<int>(s * best_d[i] + 0.5));
     if (xr < 0 || xr >= b.W) continue;
+    // dd > 0: a nearer point wins that target pixel, so this one is occluded in the horizontal
+    // view. Binocular, that leaves it without depth; with the vertical pair too it is one of the
+    // "seen by two cameras" pixels (Okutomi-Kanade), kept. dd < 0 is a mismatch either way.
     const int dd = lr_d[xr] - best_d[i];
-    if (dd > b.lr_max_diff || -dd > b.lr_max_diff) out[b.x0 + i] = __builtin_nanf("");
+    const bool occluded_ok = b.lr_keep_occluded && b.np > 1;
+    if ((!occluded_ok && dd > b.lr_max_diff) || -dd > b.lr_max_diff) out[b.x0 + i] = __builtin_nanf("");
   }
 }
 

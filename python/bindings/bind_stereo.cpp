@@ -47,6 +47,7 @@ void bind_stereo(py::module_& m) {
       .def_readwrite("speckle_window_px", &MatchOptions::speckle_window_px)
       .def_readwrite("speckle_range_px", &MatchOptions::speckle_range_px)
       .def_readwrite("window_correction", &MatchOptions::window_correction)
+      .def_readwrite("lr_keep_occluded", &MatchOptions::lr_keep_occluded)
       .def_readwrite("window_correction_smoothing_px", &MatchOptions::window_correction_smoothing_px)
       .def_readwrite("threads", &MatchOptions::threads)
       .def_static("from_config", &match_options_from, py::arg("stereo_config"))

@@ -308,6 +308,7 @@ class AxisConfig:
     def slice_step_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
 class StereoConfig:
+    lr_keep_occluded: bool
     prefilter: str
     subpixel: str
     window_correction: bool
@@ -495,6 +496,7 @@ class MatchOptions:
     """
     Settings of the SAD matcher (see StereoConfig)
     """
+    lr_keep_occluded: bool
     prefilter: str
     subpixel: str
     window_correction: bool

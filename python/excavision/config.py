@@ -75,6 +75,7 @@ class StereoConfig(_Section):
     texture_threshold: int = Field(10, ge=0)
     uniqueness_ratio: int = Field(11, ge=0, le=99)
     lr_max_diff: int = Field(1, ge=-1)
+    lr_keep_occluded: bool = True  # trinocular: occluded in the horizontal view is not a mismatch
     speckle_window_px: int = Field(100, ge=0)
     speckle_range_px: float = Field(2.0, ge=0.0)
     window_correction: bool = True  # remove the window-average (curvature) bias of the SAD window

@@ -156,12 +156,18 @@ def sim_scenes():
 def test_simulator_paper_scenes_accuracy(sim_scenes):
     # Issue 7 acceptance on the simulator (pooled over the 18 scenes, against the exact render).
     # Measured (bench/stereo_sim_accuracy.py): median 0.496 mm (plain Van Cittert step 0.529,
-    # no correction 0.631), bias +0.03 mm, bad-1 2.40 % (goal 2 %), cover 0.933, silhouette
-    # ratio 0.935 (goal 0.5): the last two are not met yet; the bounds below catch regressions.
+    # no correction 0.631), bias +0.03 mm, bad-1 2.49 % (goal 2 %), cover 0.934, silhouette
+    # ratio 0.868 (goal 0.5): the last two are not met yet; the bounds below catch regressions.
     r = sim_accuracy(sim_scenes)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
-    assert r["cover"] > 0.92 and r["bad1"] < 0.026, r
-    assert r["sil_ratio"] < 0.97, r  # the vertical pair helps at silhouettes, if not yet by half
+    assert r["cover"] > 0.92 and r["bad1"] < 0.027, r
+    assert r["sil_ratio"] < 0.9, r  # the vertical pair helps at silhouettes, if not yet by half
+    # Keeping the pixels occluded in the horizontal view: fewer missing, few more wrong
+    # (measured 0.868 vs 0.935; 14720 vs 16340 missing, 3900 vs 3719 wrong).
+    drop = sim_accuracy(sim_scenes, ev.Config(stereo={"lr_keep_occluded": False}))
+    assert r["sil_ratio"] < drop["sil_ratio"] - 0.04, (r, drop)
+    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 1000, (r, drop)
+    assert drop["hor_missing"] == r["hor_missing"] and drop["hor_wrong"] == r["hor_wrong"]  # one pair: unchanged
     # The smoothing of the correction must beat the plain step, without bias (same pixels).
     plain = sim_accuracy(sim_scenes, ev.Config(stereo={"window_correction_smoothing_px": 1}))
     assert plain["tri_missing"] == r["tri_missing"] and plain["shell_valid"] == r["shell_valid"]
@@ -292,6 +298,52 @@ def test_opencv_yaml_rig_reads_and_rectifies_a_real_calibration(shared_data, tmp
 
 
 # ------------------------------------------------------------------ bad input
+def _occlusion_scene(d_bg=10, d_fg=22, box=(160, 120, 280, 220), h=300, w=400):
+    """Fronto-parallel textured background at disparity d_bg and a textured box (x0, y0, x1, y1)
+    at d_fg, drawn exactly into the reference, the horizontal (u - d) and the vertical (v - d)
+    target in painter's order. Reference pixels in [x0 - (d_fg - d_bg), x0) left of the box are
+    hidden from the horizontal camera, those above it from the vertical one."""
+    rng = np.random.default_rng(5)
+
+    def tex(shape):
+        t = cv2.GaussianBlur(rng.integers(0, 256, shape).astype(np.float32), (0, 0), 1.2)
+        return cv2.normalize(t, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+    bg, fg = tex((h + 64, w + 64)), tex((h + 64, w + 64))
+    x0, y0, x1, y1 = box
+    ref = bg[:h, :w].copy()
+    ref[y0:y1, x0:x1] = fg[y0:y1, x0:x1]
+    hor = bg[:h, d_bg:d_bg + w].copy()                         # hor(u) = bg(u + d_bg)
+    hor[y0:y1, x0 - d_fg:x1 - d_fg] = fg[y0:y1, x0:x1]
+    ver = bg[d_bg:d_bg + h, :w].copy()
+    ver[y0 - d_fg:y1 - d_fg, x0:x1] = fg[y0:y1, x0:x1]
+    return ref, hor, ver
+
+
+def test_pixels_occluded_in_the_horizontal_view_keep_depth_from_the_vertical_pair():
+    # Paper: range wherever at least two cameras see the point. The strip left of the box is seen
+    # by the reference and the vertical camera only: the reference-back check along the horizontal
+    # pair finds it occluded there, which with both pairs is no reason to drop it.
+    d_bg, d_fg, (x0, y0, x1, y1) = 10, 30, (160, 120, 280, 220)
+    ref, hor, ver = _occlusion_scene(d_bg, d_fg, (x0, y0, x1, y1))
+    strip = (slice(y0 + 10, y1 - 10), slice(x0 - (d_fg - d_bg), x0))  # occluded in hor only
+
+    def run(pairs, keep):
+        return ev.stereo.match_multibaseline(ref, pairs[0], pairs[1], 0, 40, lr_keep_occluded=keep)
+
+    tri_keep = run(([hor, ver], ["horizontal", "vertical"]), True)
+    tri_drop = run(([hor, ver], ["horizontal", "vertical"]), False)
+    good = lambda d: int((np.abs(d[strip] - d_bg) <= 1).sum())  # noqa: E731 (NaN compares False)
+    n = tri_keep[strip].size
+    assert good(tri_keep) > 0.5 * n and good(tri_keep) > good(tri_drop) + 0.2 * n, (good(tri_keep), good(tri_drop), n)
+    # The kept pixels are right, not just present, and elsewhere nothing changes for the worse.
+    kept = np.isfinite(tri_keep[strip])
+    assert np.mean(np.abs(tri_keep[strip][kept] - d_bg) <= 1) > 0.95
+    # Binocular: the horizontal pair cannot see the strip; the check still removes it.
+    bino = run(([hor], ["horizontal"]), True)
+    assert good(bino) < 0.2 * n, good(bino)
+
+
 @pytest.mark.parametrize("threads", [1, 2, 3])
 def test_speckle_filter_equals_opencv_filterspeckles(cones, threads):
     # The matcher's own (parallel) speckle filter against cv2.filterSpeckles on the same 1/16-px

@@ -72,6 +72,7 @@ struct StereoConfig {
   int texture_threshold = 10;        ///< min window sum of |derivative| (StereoBM textureThreshold)
   int uniqueness_ratio = 11;         ///< percent margin of the best over the second best (StereoBM)
   int lr_max_diff = 1;               ///< reference-back consistency along the horizontal pair, px; -1 off
+  bool lr_keep_occluded = true;      ///< trinocular: keep pixels that check finds occluded in the horizontal view
   int speckle_window_px = 100;       ///< speckle filter region size (cv::filterSpeckles); 0 off
   double speckle_range_px = 2.0;     ///< max disparity step inside one region
   bool window_correction = true;     ///< remove the window-average (curvature) bias: d += B d - B B d

@@ -32,6 +32,11 @@ struct MatchOptions {
   int texture_threshold = 10;            ///< min window sum of |clipped derivative| (StereoBM semantics)
   int uniqueness_ratio = 11;             ///< percent; second best outside +-1 must be this much worse (StereoBM rule)
   int lr_max_diff = 1;                   ///< reference-back consistency (px); < 0 disables
+  /// With both pairs: a pixel the reference-back check finds occluded in the horizontal view (a
+  /// nearer point wins its target pixel) keeps the depth the sum gave it, as a point seen by the
+  /// reference and vertical cameras; only mismatches (a farther point wins) are removed. One pair
+  /// (binocular, or near the borders): both are removed, as StereoBM / SGBM do.
+  bool lr_keep_occluded = true;
   int speckle_window_px = 100;           ///< cv::filterSpeckles region size; 0 disables
   double speckle_range_px = 2.0;         ///< max disparity step inside a speckle region
   /// A SAD window returns (to first order) the window average B d of the true disparity d, which
