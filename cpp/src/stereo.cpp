@@ -197,8 +197,12 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
 /// silhouette with missing pixels, and where the step is below half a pixel.
 void correct_window_bias(cv::Mat& disp, int block, int smooth) {
   const cv::Size kb(block, block), ks(smooth, smooth);
-  // (y, valid) interleaved: one box filter gives both the sum and the count of a window.
-  cv::Mat yv(disp.size(), CV_32FC2), b1, bs, by(disp.size(), CV_32FC1), s2;
+  // (y, valid) interleaved: one box filter gives both the sum and the count of a window. Buffers
+  // kept between calls (no page faults on every image; box filters reuse a destination of the
+  // right size and type).
+  thread_local cv::Mat yv, b1, bs, by, s2;
+  yv.create(disp.size(), CV_32FC2);
+  by.create(disp.size(), CV_32FC1);
   for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
     const float* d = disp.ptr<float>(y);
     float* p = yv.ptr<float>(y);
