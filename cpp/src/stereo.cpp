@@ -45,6 +45,9 @@ void check_options(const MatchOptions& o) {
   if (o.speckle_window_px < 0) throw InvalidInput("speckle_window_px must be >= 0");
   if (!std::isfinite(o.speckle_range_px) || o.speckle_range_px < 0) throw InvalidInput("speckle_range_px must be >= 0");
   if (o.threads < 0) throw InvalidInput("threads must be >= 0");
+  if (o.window_correction_smoothing_px < 1 || o.window_correction_smoothing_px % 2 == 0)
+    throw InvalidInput("window_correction_smoothing_px must be odd and >= 1, got " +
+                       std::to_string(o.window_correction_smoothing_px));
 }
 
 /// Derivative along the pair's baseline, clipped and offset to [0, 2 cap] (StereoBM's XSOBEL
@@ -183,34 +186,56 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
       if (rid[p] >= 0 && sz[par[rid[p]]] <= max_size) d[p] = bad;
 }
 
-/// See MatchOptions::window_correction. Windows of the matcher's size; the outside of the image and
-/// NaN count as invalid.
-void correct_window_bias(cv::Mat& disp, int block) {
-  const cv::Size ks(block, block);
-  cv::Mat valid(disp.size(), CV_8UC1), d0(disp.size(), CV_32FC1), v2, b1, b2;
+/// See MatchOptions::window_correction. Windows of the matcher's size (B) and of the smoothing
+/// size (S); averages are taken over the valid pixels only (normalised box filters; the outside of
+/// the image and NaN count as invalid). The matched y is about the window average of the true d,
+/// y ~ d + a lap d with a = (B^2 - 1) / 24; then B y ~ d + 2 a lap d, B B y ~ d + 3 a lap d and
+/// S y ~ d + (a + a_S) lap d with a_S = a (S^2 - 1) / (B^2 - 1). So S y + g (B y - B B y) with
+/// g = 1 + (S^2 - 1) / (B^2 - 1) is free of the second-order (curvature) bias and, for S > 1, also
+/// averages the matching noise over S x S; S = 1 is the plain Van Cittert step y + B y - B B y.
+/// Applied only where the B and the S windows are (all but a percent) valid, so never across a
+/// silhouette with missing pixels, and where the step is below half a pixel.
+void correct_window_bias(cv::Mat& disp, int block, int smooth) {
+  const cv::Size kb(block, block), ks(smooth, smooth);
+  // (y, valid) interleaved: one box filter gives both the sum and the count of a window. Buffers
+  // kept between calls (no page faults on every image; box filters reuse a destination of the
+  // right size and type).
+  thread_local cv::Mat yv, b1, bs, by, s2;
+  yv.create(disp.size(), CV_32FC2);
+  by.create(disp.size(), CV_32FC1);
   for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
     const float* d = disp.ptr<float>(y);
-    float* z = d0.ptr<float>(y);
-    uchar* v = valid.ptr<uchar>(y);
+    float* p = yv.ptr<float>(y);
     for (int x = 0; x < disp.cols; ++x) {
       const bool ok = d[x] == d[x];
-      z[x] = ok ? d[x] : 0.f;
-      v[x] = ok ? 255 : 0;
+      p[2 * x] = ok ? d[x] : 0.f;
+      p[2 * x + 1] = ok ? 1.f : 0.f;
     }
   }
-  // B B d at a pixel reads B d over one window, each of which reads d over another: both windows
-  // all valid = the validity eroded by a (2 block - 1) square.
-  cv::erode(valid, v2, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * block - 1, 2 * block - 1)),
-            cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-  cv::boxFilter(d0, b1, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
-  cv::boxFilter(b1, b2, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  cv::boxFilter(yv, b1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  for (int y = 0; y < disp.rows; ++y) {  // B y on the valid pixels (0 elsewhere: the next sum skips them)
+    const float *p = b1.ptr<float>(y), *v = yv.ptr<float>(y);
+    float* b = by.ptr<float>(y);
+    for (int x = 0; x < disp.cols; ++x) b[x] = v[2 * x + 1] > 0.f ? p[2 * x] / p[2 * x + 1] : 0.f;
+  }
+  cv::boxFilter(by, s2, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);  // B B y (/ count)
+  if (smooth > 1) cv::boxFilter(yv, bs, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  const float gain = 1.f + static_cast<float>(smooth * smooth - 1) / static_cast<float>(block * block - 1);
+  constexpr float kMinValid = 0.99f;
   for (int y = 0; y < disp.rows; ++y) {
     float* d = disp.ptr<float>(y);
-    const float *p1 = b1.ptr<float>(y), *p2 = b2.ptr<float>(y);
-    const uchar* ok = v2.ptr<uchar>(y);
+    const float *p1 = by.ptr<float>(y), *p2 = s2.ptr<float>(y), *w = b1.ptr<float>(y);
+    const float* ps = smooth > 1 ? bs.ptr<float>(y) : nullptr;
     for (int x = 0; x < disp.cols; ++x) {
-      const float c = p1[x] - p2[x];
-      if (ok[x] && c < 0.5f && c > -0.5f) d[x] += c;
+      const float w1 = w[2 * x + 1];
+      if (!(d[x] == d[x]) || w1 < kMinValid) continue;
+      float base = d[x];
+      if (smooth > 1) {
+        if (ps[2 * x + 1] < kMinValid) continue;
+        base = ps[2 * x] / ps[2 * x + 1];
+      }
+      const float c = base + gain * (p1[x] - p2[x] / w1) - d[x];
+      if (c < 0.5f && c > -0.5f) d[x] += c;
     }
   }
 }
@@ -237,9 +262,11 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.texture_threshold = c.texture_threshold;
   o.uniqueness_ratio = c.uniqueness_ratio;
   o.lr_max_diff = c.lr_max_diff;
+  o.lr_keep_occluded = c.lr_keep_occluded;
   o.speckle_window_px = c.speckle_window_px;
   o.speckle_range_px = c.speckle_range_px;
   o.window_correction = c.window_correction;
+  o.window_correction_smoothing_px = c.window_correction_smoothing_px;
   return o;
 }
 
@@ -385,6 +412,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       b.uniqueness = o.uniqueness_ratio;
       b.texture_threshold = static_cast<float>(o.texture_threshold);
       b.lr_max_diff = o.lr_max_diff;
+      b.lr_keep_occluded = o.lr_keep_occluded ? 1 : 0;
       b.out = out.ptr<float>(0);
       b.out_step = static_cast<std::ptrdiff_t>(out.step1());
       for (const PairPrep& q : prep) {
@@ -458,7 +486,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
   }
-  if (o.window_correction) correct_window_bias(out, o.block_size);
+  if (o.window_correction) correct_window_bias(out, o.block_size, o.window_correction_smoothing_px);
   return out;
 }
 

@@ -314,6 +314,7 @@ class AxisConfig:
     def slice_step_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
 class StereoConfig:
+    lr_keep_occluded: bool
     prefilter: str
     subpixel: str
     window_correction: bool
@@ -372,6 +373,12 @@ class StereoConfig:
         ...
     @uniqueness_ratio.setter
     def uniqueness_ratio(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def window_correction_smoothing_px(self) -> int:
+        ...
+    @window_correction_smoothing_px.setter
+    def window_correction_smoothing_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class MatchConfig:
     refit_residual: bool
@@ -508,6 +515,7 @@ class MatchOptions:
     """
     Settings of the SAD matcher (see StereoConfig)
     """
+    lr_keep_occluded: bool
     prefilter: str
     subpixel: str
     window_correction: bool
@@ -565,6 +573,12 @@ class MatchOptions:
         ...
     @uniqueness_ratio.setter
     def uniqueness_ratio(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def window_correction_smoothing_px(self) -> int:
+        ...
+    @window_correction_smoothing_px.setter
+    def window_correction_smoothing_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class Rig:
     """

@@ -32,15 +32,24 @@ struct MatchOptions {
   int texture_threshold = 10;            ///< min window sum of |clipped derivative| (StereoBM semantics)
   int uniqueness_ratio = 11;             ///< percent; second best outside +-1 must be this much worse (StereoBM rule)
   int lr_max_diff = 1;                   ///< reference-back consistency (px); < 0 disables
+  /// With both pairs: a pixel the reference-back check finds occluded in the horizontal view (a
+  /// nearer point wins its target pixel) keeps the depth the sum gave it, as a point seen by the
+  /// reference and vertical cameras; only mismatches (a farther point wins) are removed. One pair
+  /// (binocular, or near the borders): both are removed, as StereoBM / SGBM do.
+  bool lr_keep_occluded = true;
   int speckle_window_px = 100;           ///< cv::filterSpeckles region size; 0 disables
   double speckle_range_px = 2.0;         ///< max disparity step inside a speckle region
   /// A SAD window returns (to first order) the window average B d of the true disparity d, which
   /// is biased by (w^2 - 1)/24 times its Laplacian on curved surfaces (shells: convex, so too far).
   /// The correction is one Van Cittert deconvolution step, d += B d - B B d, computed from the
-  /// doubly smoothed result so that it adds little noise; only where both windows are all valid
-  /// (never across a silhouette or a hole) and the step is below half a pixel. Off by default in
+  /// doubly smoothed result so that it adds little noise, with averages over the valid pixels of
+  /// each window; only where the windows are all valid (never across a silhouette or a hole) and
+  /// the step is below half a pixel. Off by default in
   /// the matcher (comparable to StereoBM); on in the range image (StereoConfig).
   bool window_correction = false;
+  /// Smoothing window (odd, px) of the corrected result: the correction is computed so that the
+  /// smoothing adds no curvature bias (see correct_window_bias); 1 = the plain Van Cittert step.
+  int window_correction_smoothing_px = 7;
   int threads = 0;                       ///< OpenMP threads; 0 = runtime default
 };
 
