@@ -38,6 +38,7 @@ struct SegmentData {
   int label = 0;
   std::vector<Eigen::Vector3d> seg, around;
   std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
+  std::vector<Eigen::Vector3d> normal_wide;  ///< the same over a 3x wider baseline (less noise)
   std::vector<int> seg_block, around_block;  ///< per point, its block of the range error's correlation
   int n_blocks = 0;
   bool touches_border = false;
@@ -341,11 +342,12 @@ Eigen::Vector3d position_axis(const std::vector<Eigen::Vector3d>& X, const Eigen
 // axis, so the axis (c, cbar) in Pluecker coordinates minimises sum (c . (p x n) + cbar . n)^2
 // with |c| = 1, a 6x6 eigenproblem. It needs no direction hypothesis and no radius, so it works
 // at any inclination, including a nose seen end-on where no cylinder part is in view.
-bool line_complex_axis(const SegmentData& sd, Eigen::Vector3d& axis, Eigen::Vector3d& point) {
+bool line_complex_axis(const SegmentData& sd, const std::vector<Eigen::Vector3d>& normal, Eigen::Vector3d& axis,
+                       Eigen::Vector3d& point) {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   int n = 0;
   for (size_t i = 0; i < sd.seg.size(); ++i)
-    if (sd.normal[i].squaredNorm() > 0.5) {
+    if (normal[i].squaredNorm() > 0.5) {
       mean += sd.seg[i];
       ++n;
     }
@@ -353,7 +355,7 @@ bool line_complex_axis(const SegmentData& sd, Eigen::Vector3d& axis, Eigen::Vect
   mean /= n;
   Eigen::Matrix<double, 6, 6> M = Eigen::Matrix<double, 6, 6>::Zero();
   for (size_t i = 0; i < sd.seg.size(); ++i) {
-    const Eigen::Vector3d& nv = sd.normal[i];
+    const Eigen::Vector3d& nv = normal[i];
     if (nv.squaredNorm() < 0.5) continue;
     Eigen::Matrix<double, 6, 1> v;
     v << (sd.seg[i] - mean).cross(nv), nv;
@@ -487,9 +489,12 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
       starts.push_back(f);
     }
   }
-  {
+  // The line complex from the normals over +-k px, and over +-3k px: under stereo-like noise
+  // the short baseline's normals scatter by ~0.3 rad, which can move the axis of a shallow,
+  // partly exposed body into the wrong basin (random seed 59); the wide one needs a larger patch.
+  for (const auto* normal : {&sd.normal, &sd.normal_wide}) {
     Eigen::Vector3d a, q;
-    if (line_complex_axis(sd, a, q)) {
+    if (line_complex_axis(sd, *normal, a, q)) {
       TypeFit f;
       f.cyl.axis = a;
       f.cyl.point = q;
@@ -883,19 +888,24 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       return std::isnan(X.x()) ? nullptr : &X;
     };
     sd.normal.reserve(sd.seg.size());
+    sd.normal_wide.reserve(sd.seg.size());
+    auto normal_at = [&](int u, int v, int k) {
+      const Eigen::Vector3d *xl = at(u - k, v), *xr = at(u + k, v), *xu = at(u, v - k), *xd = at(u, v + k);
+      Eigen::Vector3d n = Eigen::Vector3d::Zero();
+      if (xl && xr && xu && xd) {
+        n = (*xr - *xl).cross(*xd - *xu);
+        const double nn = n.norm();
+        n = nn > 0 ? Eigen::Vector3d(n / nn) : Eigen::Vector3d::Zero();
+        const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
+        if (n.dot(C - X) < 0) n = -n;
+      }
+      return n;
+    };
     for (int v = wclip.y; v < wclip.br().y; ++v)
       for (int u = wclip.x; u < wclip.br().x; ++u) {
         if (labels.at<int>(v, u) != l || std::isnan(depth.at<float>(v, u))) continue;
-        const Eigen::Vector3d *xl = at(u - k, v), *xr = at(u + k, v), *xu = at(u, v - k), *xd = at(u, v + k);
-        Eigen::Vector3d n = Eigen::Vector3d::Zero();
-        if (xl && xr && xu && xd) {
-          n = (*xr - *xl).cross(*xd - *xu);
-          const double nn = n.norm();
-          n = nn > 0 ? Eigen::Vector3d(n / nn) : Eigen::Vector3d::Zero();
-          const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
-          if (n.dot(C - X) < 0) n = -n;
-        }
-        sd.normal.push_back(n);
+        sd.normal.push_back(normal_at(u, v, k));
+        sd.normal_wide.push_back(normal_at(u, v, 3 * k));
       }
     make_subsamples(sd);
     sd.eye = C;
