@@ -197,9 +197,10 @@ struct ProfileFunctor {
     if (z < 0.0) return -z;
     if (z > L) return z - L;
     if (!eye) return rho - m->at(z);
-    // Along the line of sight, as the slide scores it (slide_cost): fitting radial residuals
-    // but scoring ray residuals left the refined pose off the score's minimum, by most on a
-    // nose seen end-on, where the profile slope makes the two differ by 2-3x.
+    // Along the line of sight, as the slide scores it (slide_cost) and as the range noise acts.
+    // Over random scenes 0-199 (true labels) this took the median / 90th-percentile errors
+    // from 0.59 / 2.65 mm and 0.24 / 1.29 deg (radial residuals) to 0.51 / 2.19 mm and
+    // 0.19 / 1.08 deg; condition 6 is unchanged (axis RMS 3.63 vs 3.67 deg over 24 draws).
     const int k = static_cast<int>(z / m->step);
     const Eigen::Vector3d ray = (x - *eye).normalized();
     const double rr = rho > 1e-9 ? (v - s * a).dot(ray) / rho : 0.0;
@@ -798,6 +799,9 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
 // claims 0.05-0.4 mm. With the type-mixture covariance (the gross misses now carry their own
 // width) 0.7 mm / 1 deg puts 97 % / 95 % of random scenes 0-39 inside the 95 % ellipsoid
 // (position / position + axis); 1.5 mm gave 98 % / 97 %, 0.7 mm / 0.5 deg 97 % / 90 %.
+// Since the type posterior is floored by the Vuong test (more undecided types, wider
+// mixtures), over random scenes 0-199 (bench/calibration.py 200): 0.7 mm 98.9 % / 97.9 %,
+// 0.5 mm 98.1 % / 97.0 %, 0.3 mm 96.4 % / 96.4 %, 0.15 mm 93.5 % / 95.6 %.
 void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
   const double p2 = mc.model_floor_mm * mc.model_floor_mm;
   const double a = mc.model_floor_deg * M_PI / 180.0;

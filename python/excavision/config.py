@@ -91,7 +91,7 @@ class MatchConfig(_Section):
     axial_observable_mm: float = Field(10.0, gt=0.0)
     min_explained: float = Field(0.6, ge=0.0, le=1.0)
     min_protrusion_mm: float = 15.0
-    model_floor_mm: float = Field(0.7, ge=0.0)
+    model_floor_mm: float = Field(0.3, ge=0.0)
     model_floor_deg: float = Field(1.0, ge=0.0)
     normal_half_window_px: int = Field(4, ge=1, le=50)
 

@@ -87,7 +87,7 @@ struct MatchConfig {
   double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
   double min_explained = 0.6;        ///< fraction of a segment's points the model must explain
   double min_protrusion_mm = 15.0;   ///< a segment must stand this far out of its surroundings
-  double model_floor_mm = 0.7;       ///< model-error floor added to each position std (mm)
+  double model_floor_mm = 0.3;       ///< model-error floor added to each position std (mm)
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
   int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px
 };
