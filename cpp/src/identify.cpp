@@ -39,8 +39,6 @@ struct SegmentData {
   std::vector<Eigen::Vector3d> seg, around;
   std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
   std::vector<Eigen::Vector3d> normal_wide;  ///< the same over a 3x wider baseline (less noise)
-  std::vector<int> seg_block, around_block;  ///< per point, its block of the range error's correlation
-  int n_blocks = 0;
   bool touches_border = false;
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
   // Regular subsamples for the slide scans: `fine` (<= kFinePoints each) scores the minimum and
@@ -714,57 +712,6 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
                                                                : std::max(2.0 * mc.correlation_px / curv, 0.01);
 }
 
-// The slide cost of a fitted type over all the segment's and window's points (slide_cost's
-// terms, not subsampled), summed per block of the range error's correlation.
-std::vector<double> block_costs(const BodyOfRevolution& model, const SegmentData& sd, const TypeFit& f, double noise) {
-  const Profile m(model);
-  const double cap = 9.0, inv = 1.0 / noise, thr = 3.0 * noise;
-  const double rmax = *std::max_element(m.r.begin(), m.r.end());
-  std::vector<double> out(sd.n_blocks, 0.0);
-  const Cyl seg = cylindrical(sd.seg, f.cyl.point, f.cyl.axis, &sd.eye);
-  for (size_t i = 0; i < seg.s.size(); ++i) {
-    const double z = f.sign * (seg.s[i] - f.delta);
-    double c = cap;
-    if (z >= 0.0 && z <= m.L) {
-      const int k = static_cast<int>(z / m.step);
-      const double g = std::abs(seg.rr[i] - f.sign * m.slope[k] * seg.ar[i]);
-      const double e = (seg.rho[i] - m.at(z)) * inv / std::max(g, 0.3 * m.grad[k]);
-      c = std::min(e * e, cap);
-    }
-    out[sd.seg_block[i]] += c;
-  }
-  // Window points: cylindrical() drops those beyond rmax, so keep their blocks in step.
-  for (size_t j = 0; j < sd.around.size(); ++j) {
-    const Eigen::Vector3d v = sd.around[j] - f.cyl.point;
-    const double sa = v.dot(f.cyl.axis), rho = (v - sa * f.cyl.axis).norm();
-    if (rho > rmax) continue;
-    const double z = f.sign * (sa - f.delta);
-    if (z <= 0.0 || z >= m.L) continue;
-    if (rho < m.at(z) - thr) out[sd.around_block[j]] += cap;
-  }
-  return out;
-}
-
-// How many standard errors the runner-up's cost lies above the best's, with the standard error
-// from the spread of the per-block cost differences (Vuong's test for non-nested models, with
-// blocks of correlated range error as the independent units). The chi-square posterior assumes
-// the two types' residuals differ only by their model misfit; where the types are near-scaled
-// copies of each other in view (a nose seen end-on), noise shifts the two fits differently and
-// the cost difference spreads 10-20x wider than that assumes (issue 6 notes: random seed 103).
-double type_z(const std::vector<double>& best, const std::vector<double>& other, const std::vector<int>& seg_block) {
-  std::vector<double> n(best.size(), 0.0);
-  for (int b : seg_block) n[b] += 1.0;
-  const double N = std::max<double>(1.0, seg_block.size());
-  double D = 0.0;
-  for (size_t b = 0; b < best.size(); ++b) D += other[b] - best[b];
-  double var = 0.0;
-  for (size_t b = 0; b < best.size(); ++b) {
-    const double r = other[b] - best[b] - n[b] * D / N;
-    var += r * r;
-  }
-  return var > 0.0 ? D / std::sqrt(var) : INFINITY;
-}
-
 Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) {
   // Position of the model centre = axis point + shift + lever * tilt + slide * a.
   Eigen::Vector3d e1, e2;
@@ -799,9 +746,11 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
 // claims 0.05-0.4 mm. With the type-mixture covariance (the gross misses now carry their own
 // width) 0.7 mm / 1 deg puts 97 % / 95 % of random scenes 0-39 inside the 95 % ellipsoid
 // (position / position + axis); 1.5 mm gave 98 % / 97 %, 0.7 mm / 0.5 deg 97 % / 90 %.
-// Since the type posterior is floored by the Vuong test (more undecided types, wider
+// Since the type posterior is scaled by the line-of-sight RMS (more undecided types, wider
 // mixtures), over random scenes 0-199 (bench/calibration.py 200): 0.7 mm 98.9 % / 97.9 %,
-// 0.5 mm 98.1 % / 97.0 %, 0.3 mm 96.4 % / 96.4 %, 0.15 mm 93.5 % / 95.6 %.
+// 0.5 mm 98.1 % / 97.0 %, 0.3 mm 96.2 % / 96.4 %, 0.15 mm 93.5 % / 95.6 % (all but 0.3 mm
+// measured with a Vuong-test floor on the posterior since removed; at 0.3 mm it moved the
+// position figure by 0.2 points).
 void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
   const double p2 = mc.model_floor_mm * mc.model_floor_mm;
   const double a = mc.model_floor_deg * M_PI / 180.0;
@@ -869,9 +818,6 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     // The window's world points on its pixel grid (NaN = invalid), then the segment's surface
     // normals from central differences over +-k px within the segment (for the line-complex start).
     const int W = wclip.width, H = wclip.height;
-    const int block_px = std::max(1, static_cast<int>(std::lround(std::sqrt(mc.correlation_px))));
-    const int blocks_per_row = (W + block_px - 1) / block_px;
-    sd.n_blocks = blocks_per_row * ((H + block_px - 1) / block_px);
     std::vector<Eigen::Vector3d> grid(size_t(W) * H, Eigen::Vector3d::Constant(NAN));
     for (int v = wclip.y; v < wclip.br().y; ++v)
       for (int u = wclip.x; u < wclip.br().x; ++u) {
@@ -879,9 +825,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         if (std::isnan(z)) continue;
         const Eigen::Vector3d X = cam.camera_to_world(cam.backproject(u, v, z));
         grid[size_t(v - wclip.y) * W + (u - wclip.x)] = X;
-        const bool in_seg = labels.at<int>(v, u) == l;
-        (in_seg ? sd.seg : sd.around).push_back(X);
-        (in_seg ? sd.seg_block : sd.around_block).push_back(((v - wclip.y) / block_px) * blocks_per_row + (u - wclip.x) / block_px);
+        (labels.at<int>(v, u) == l ? sd.seg : sd.around).push_back(X);
       }
     const Eigen::Vector3d C = cam.center_world();
     const int k = mc.normal_half_window_px;
@@ -965,22 +909,16 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     // correlated pixels: one independent chi-square unit is correlation_px pixels, and the
     // residuals' own scale (the best fit's RMS) replaces the nominal noise, or a noisier sensor
     // than configured would make every type decision look certain.
-    // (Along the line of sight, the unit the costs are in; radial where it is not known.)
-    const double sigma = std::clamp(f.ray_rms_mm > 0.0 ? f.ray_rms_mm : f.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
+    // (Along the line of sight, the unit the costs are in; radial where it is not known. The
+    // radial RMS is smaller wherever the view is oblique to the surface, most on a nose seen
+    // end-on, and made those type decisions look certain: random seed 103, 0.99 -> 0.86.)
+    const double sigma =
+        std::clamp(f.ray_rms_mm > 0.0 ? f.ray_rms_mm : f.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
     const double chi2_per_cost = (mc.noise_mm * mc.noise_mm) / (sigma * sigma) / mc.correlation_px;
-    // The weight of a runner-up is also at least the odds that its cost is not really higher
-    // (type_z): this lowers the confidence only where the data cannot decide.
     std::vector<double> w(fits.size(), 0.0);
     double wsum = 0.0;
-    std::vector<double> best_blocks;
     for (size_t k = 0; k < fits.size(); ++k) {
       w[k] = fits[k].ok ? std::exp(-0.5 * (fits[k].cost - f.cost) * chi2_per_cost) : 0.0;
-      if (fits[k].ok && static_cast<int>(k) != best) {
-        if (best_blocks.empty()) best_blocks = block_costs(catalog[best], sd, f, mc.noise_mm);
-        const double z = std::max(0.0, type_z(best_blocks, block_costs(catalog[k], sd, fits[k], mc.noise_mm), sd.seg_block));
-        const double p_other = 0.5 * std::erfc(z / std::sqrt(2.0));
-        w[k] = std::max(w[k], p_other / (1.0 - p_other));
-      }
       wsum += w[k];
     }
     Detection d;
