@@ -39,6 +39,7 @@ struct SegmentData {
   int label = 0;
   std::vector<Eigen::Vector3d> seg, around;
   std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
+  std::vector<Eigen::Vector3d> normal_wide;  ///< the same over a 3x wider baseline (less noise)
   bool touches_border = false;
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
   // Regular subsamples for the slide scans: `fine` (<= kFinePoints each) scores the minimum and
@@ -298,6 +299,7 @@ struct ProfileFunctor {
   enum { InputsAtCompileTime = Eigen::Dynamic, ValuesAtCompileTime = Eigen::Dynamic };
   const Profile* m;
   const std::vector<Eigen::Vector3d>* X;
+  const Eigen::Vector3d* eye = nullptr;  ///< camera centre: residuals along the line of sight
   std::vector<double> w;
   Eigen::Vector3d a0, p0, e1, e2;
   int sign = 1;
@@ -315,7 +317,16 @@ struct ProfileFunctor {
     const double z = sign * (s - delta), L = m->L;
     if (z < 0.0) return -z;
     if (z > L) return z - L;
-    return rho - m->at(z);
+    if (!eye) return rho - m->at(z);
+    // Along the line of sight, as the slide scores it (slide_cost) and as the range noise acts.
+    // Over random scenes 0-199 (true labels) this took the median / 90th-percentile errors
+    // from 0.59 / 2.65 mm and 0.24 / 1.29 deg (radial residuals) to 0.51 / 2.19 mm and
+    // 0.19 / 1.08 deg; condition 6 is unchanged (axis RMS 3.63 vs 3.67 deg over 24 draws).
+    const int k = static_cast<int>(z / m->step);
+    const Eigen::Vector3d ray = (x - *eye).normalized();
+    const double rr = rho > 1e-9 ? (v - s * a).dot(ray) / rho : 0.0;
+    const double g = std::abs(rr - sign * m->slope[k] * a.dot(ray));
+    return (rho - m->at(z)) / std::max(g, 0.3 * m->grad[k]);
   }
   int operator()(const Eigen::VectorXd& x, Eigen::VectorXd& f) const {
     Eigen::Vector3d a, p;
@@ -354,7 +365,34 @@ struct ProfileFunctor {
         cr = 0.0;
         cz = 1.0;
       } else {
-        cz = -m->slope[static_cast<int>(z * m->inv_step)];
+        const int k = static_cast<int>(z * m->inv_step);
+        cz = -m->slope[k];
+        if (eye && rho > 1e-9) {
+          // Along the line of sight: r = N / G with N = rho - r(z) and the obliquity
+          // G = |rr - sign r'(z) a.ray|, rr = radial.ray / rho (floored at 0.3 grad: then fixed).
+          // dr = dN / G - N dG / G^2, d radial = dv - ds a - s da, d rr = (d radial.ray - rr d rho) / rho.
+          const Eigen::Vector3d ray = ((*X)[i] - *eye).normalized();
+          const double rr = radial.dot(ray) / rho, ar = a.dot(ray);
+          const double inner = rr - sign * m->slope[k] * ar;
+          const bool floored = std::abs(inner) < 0.3 * m->grad[k];
+          const double G = floored ? 0.3 * m->grad[k] : std::abs(inner), sg = inner < 0 ? -1.0 : 1.0;
+          const double N = rho - m->at(z);
+          const Eigen::Vector3d gg = radial / rho;
+          const Eigen::Vector3d dav[5] = {da0, da1, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(),
+                                          Eigen::Vector3d::Zero()};
+          const Eigen::Vector3d dvv[5] = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), -e1, -e2,
+                                          Eigen::Vector3d::Zero()};
+          for (int j = 0; j < 5; ++j) {
+            const double dsj = v.dot(dav[j]) + dvv[j].dot(a);
+            const Eigen::Vector3d drad = dvv[j] - dsj * a - s * dav[j];
+            const double drho = gg.dot(drad);
+            const double dz = sign * (dsj - (j == 4 ? 1.0 : 0.0));
+            const double dN = drho + cz * dz;
+            const double dG = floored ? 0.0 : sg * ((drad.dot(ray) - rr * drho) / rho - sign * m->slope[k] * dav[j].dot(ray));
+            J(static_cast<Eigen::Index>(i), j) = w[i] * (dN / G - N * dG / (G * G));
+          }
+          continue;
+        }
       }
       const Eigen::Vector3d g = rho > 1e-12 ? Eigen::Vector3d(radial / rho) : Eigen::Vector3d::Zero();
       const double ds[5] = {v.dot(da0), v.dot(da1), -ae1, -ae2, 0.0};
@@ -377,6 +415,7 @@ struct TypeFit {
   double other_sign_cost = INFINITY, other_sign_delta = 0.0;
   double lo = 0.0, hi = 0.0;  // admissible delta interval for the best sign
   double axial_var = 0.0;
+  double ray_rms_mm = 0.0;  // RMS of the inliers' residuals along the line of sight (0 = unknown)
   Eigen::Matrix4d cov4 = Eigen::Matrix4d::Identity();  // tilt (2), shift (2) in the fit's basis
 };
 
@@ -494,11 +533,12 @@ Eigen::Vector3d position_axis(const std::vector<Eigen::Vector3d>& X, const Eigen
 // axis, so the axis (c, cbar) in Pluecker coordinates minimises sum (c . (p x n) + cbar . n)^2
 // with |c| = 1, a 6x6 eigenproblem. It needs no direction hypothesis and no radius, so it works
 // at any inclination, including a nose seen end-on where no cylinder part is in view.
-bool line_complex_axis(const SegmentData& sd, Eigen::Vector3d& axis, Eigen::Vector3d& point) {
+bool line_complex_axis(const SegmentData& sd, const std::vector<Eigen::Vector3d>& normal, Eigen::Vector3d& axis,
+                       Eigen::Vector3d& point) {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   int n = 0;
   for (size_t i = 0; i < sd.seg.size(); ++i)
-    if (sd.normal[i].squaredNorm() > 0.5) {
+    if (normal[i].squaredNorm() > 0.5) {
       mean += sd.seg[i];
       ++n;
     }
@@ -506,7 +546,7 @@ bool line_complex_axis(const SegmentData& sd, Eigen::Vector3d& axis, Eigen::Vect
   mean /= n;
   Eigen::Matrix<double, 6, 6> M = Eigen::Matrix<double, 6, 6>::Zero();
   for (size_t i = 0; i < sd.seg.size(); ++i) {
-    const Eigen::Vector3d& nv = sd.normal[i];
+    const Eigen::Vector3d& nv = normal[i];
     if (nv.squaredNorm() < 0.5) continue;
     Eigen::Matrix<double, 6, 1> v;
     v << (sd.seg[i] - mean).cross(nv), nv;
@@ -640,9 +680,12 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
       starts.push_back(f);
     }
   }
-  {
+  // The line complex from the normals over +-k px, and over +-3k px: under stereo-like noise
+  // the short baseline's normals scatter by ~0.3 rad, which can move the axis of a shallow,
+  // partly exposed body into the wrong basin (random seed 59); the wide one needs a larger patch.
+  for (const auto* normal : {&sd.normal, &sd.normal_wide}) {
     Eigen::Vector3d a, q;
-    if (line_complex_axis(sd, a, q)) {
+    if (line_complex_axis(sd, *normal, a, q)) {
       TypeFit f;
       f.cyl.axis = a;
       f.cyl.point = q;
@@ -719,6 +762,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   pf.p0 = f.cyl.point;
   axis_tangent_basis(pf.a0, pf.e1, pf.e2);
   pf.sign = f.sign;
+  pf.eye = &sd.eye;
   Eigen::VectorXd x = Eigen::VectorXd::Zero(5);
   x[4] = f.delta;
   const double c = std::max(1.0, 2.5 * mc.noise_mm);
@@ -750,18 +794,25 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   f.cyl.axis = a;
   f.cyl.point = p + a * a.dot(f.cyl.point - p);
   f.delta = delta + (sign_dot(a, p, f.cyl.point));
-  double ss = 0.0;
+  // Inliers and RMS of the radial residuals (the covariance's model), and the RMS along the
+  // line of sight over the same inliers (the scale of the slide's costs, for the type posterior).
+  double ss = 0.0, ss_ray = 0.0;
   std::vector<int> in;
   for (size_t i = 0; i < sd.seg.size(); ++i) {
+    pf.eye = nullptr;
     const double e = pf.residual(sd.seg[i], a, p, delta);
     if (std::abs(e) < c) {
       in.push_back(static_cast<int>(i));
       ss += e * e;
+      pf.eye = &sd.eye;
+      const double er = pf.residual(sd.seg[i], a, p, delta);
+      ss_ray += std::min(er * er, 9.0 * c * c);
     }
   }
   if (in.size() >= 6) {
     f.cyl.inliers = in;
     f.cyl.rms_mm = std::sqrt(ss / in.size());
+    f.ray_rms_mm = std::sqrt(ss_ray / in.size());
   }
 }
 
@@ -948,6 +999,11 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
 // claims 0.05-0.4 mm. With the type-mixture covariance (the gross misses now carry their own
 // width) 0.7 mm / 1 deg puts 97 % / 95 % of random scenes 0-39 inside the 95 % ellipsoid
 // (position / position + axis); 1.5 mm gave 98 % / 97 %, 0.7 mm / 0.5 deg 97 % / 90 %.
+// Since the type posterior is scaled by the line-of-sight RMS (more undecided types, wider
+// mixtures), over random scenes 0-199 (bench/calibration.py 200): 0.7 mm 98.9 % / 97.9 %,
+// 0.5 mm 98.1 % / 97.0 %, 0.3 mm 96.2 % / 96.4 %, 0.15 mm 93.5 % / 95.6 % (all but 0.3 mm
+// measured with a Vuong-test floor on the posterior since removed; at 0.3 mm it moved the
+// position figure by 0.2 points).
 void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
   const double p2 = mc.model_floor_mm * mc.model_floor_mm;
   const double a = mc.model_floor_deg * M_PI / 180.0;
@@ -1038,19 +1094,24 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       return std::isnan(X.x()) ? nullptr : &X;
     };
     sd.normal.reserve(sd.seg.size());
+    sd.normal_wide.reserve(sd.seg.size());
+    auto normal_at = [&](int u, int v, int k) {
+      const Eigen::Vector3d *xl = at(u - k, v), *xr = at(u + k, v), *xu = at(u, v - k), *xd = at(u, v + k);
+      Eigen::Vector3d n = Eigen::Vector3d::Zero();
+      if (xl && xr && xu && xd) {
+        n = (*xr - *xl).cross(*xd - *xu);
+        const double nn = n.norm();
+        n = nn > 0 ? Eigen::Vector3d(n / nn) : Eigen::Vector3d::Zero();
+        const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
+        if (n.dot(C - X) < 0) n = -n;
+      }
+      return n;
+    };
     for (int v = wclip.y; v < wclip.br().y; ++v)
       for (int u = wclip.x; u < wclip.br().x; ++u) {
         if (labels.at<int>(v, u) != l || std::isnan(depth.at<float>(v, u))) continue;
-        const Eigen::Vector3d *xl = at(u - k, v), *xr = at(u + k, v), *xu = at(u, v - k), *xd = at(u, v + k);
-        Eigen::Vector3d n = Eigen::Vector3d::Zero();
-        if (xl && xr && xu && xd) {
-          n = (*xr - *xl).cross(*xd - *xu);
-          const double nn = n.norm();
-          n = nn > 0 ? Eigen::Vector3d(n / nn) : Eigen::Vector3d::Zero();
-          const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
-          if (n.dot(C - X) < 0) n = -n;
-        }
-        sd.normal.push_back(n);
+        sd.normal.push_back(normal_at(u, v, k));
+        sd.normal_wide.push_back(normal_at(u, v, 3 * k));
       }
     make_subsamples(sd);
     sd.eye = C;
@@ -1136,7 +1197,11 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     // correlated pixels: one independent chi-square unit is correlation_px pixels, and the
     // residuals' own scale (the best fit's RMS) replaces the nominal noise, or a noisier sensor
     // than configured would make every type decision look certain.
-    const double sigma = std::clamp(f.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
+    // (Along the line of sight, the unit the costs are in; radial where it is not known. The
+    // radial RMS is smaller wherever the view is oblique to the surface, most on a nose seen
+    // end-on, and made those type decisions look certain: random seed 103, 0.99 -> 0.86.)
+    const double sigma =
+        std::clamp(f.ray_rms_mm > 0.0 ? f.ray_rms_mm : f.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
     const double chi2_per_cost = (mc.noise_mm * mc.noise_mm) / (sigma * sigma) / mc.correlation_px;
     std::vector<double> w(fits.size(), 0.0);
     double wsum = 0.0;
