@@ -21,6 +21,7 @@ namespace {
 constexpr int kRingInnerPx = 5;   // the soil ring starts this far from the segment (its own edge blur)
 constexpr int kRingOuterPx = 25;  // ... and ends here (about 35 mm at 700 mm: the soil next to it)
 constexpr int kMinRingPx = 30;    // fewer soil pixels: no soil plane
+constexpr int kMinResidualPx = 1000;  // smallest unexplained part fitted again
 constexpr int kNearPx = 20;       // bodies are rendered this far around their segment (28 mm at 700 mm)
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 
@@ -307,7 +308,10 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         stats.at<int>(c, cv::CC_STAT_TOP) += sb.y;
       }
       for (int c = 1; c < nc; ++c) {
-        if (stats.at<int>(c, cv::CC_STAT_AREA) < config.match.min_segment_px) continue;
+        // A shell's second view must be a sizeable piece: the smallest view of a shell with 20 %
+        // exposure at 700 mm (an upright one's top) is about 2,400 px; fragments along the
+        // first body's edge are not (one of 253 px fitted a shell 82 mm under the soil).
+        if (stats.at<int>(c, cv::CC_STAT_AREA) < std::max(config.match.min_segment_px, kMinResidualPx)) continue;
         // It must stand out of the soil as an object does (segment.min_object_height_mm, or
         // min_elongated_height_mm when shell-shaped).
         const cv::Rect b(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
@@ -346,26 +350,32 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     if (!partial.empty() && !second.empty()) {
       std::vector<Detection> trial(first);
       for (const auto& d : second) trial.push_back(d);
-      const VisibleLabels tv = visible_labels(depth, cam, out.labels, trial, catalog);
+      cv::Mat trial_labels = out.labels.clone();  // the second fits' segments are the residual parts
+      residual_labels.copyTo(trial_labels, residual_labels > 0);
+      const VisibleLabels tv = visible_labels(depth, cam, trial_labels, trial, catalog);
       for (size_t p = 0; p < partial.size(); ++p) {
         const size_t k = n_ok + p;
         std::vector<int32_t> mine{static_cast<int32_t>(k) + 1};  // visible labels of k and its second fits
         for (size_t j = 0; j < second.size(); ++j)
-          if (source[second[j].segment_label - max_label - 1] == k) mine.push_back(static_cast<int32_t>(first.size() + j) + 1);
-        if (mine.size() < 2) continue;
+          if (source[second[j].segment_label - max_label - 1] == k && second[j].rms_mm < config.match.noise_mm)
+            mine.push_back(static_cast<int32_t>(first.size() + j) + 1);
+        if (mine.size() < 2 || !(first[k].rms_mm < config.match.noise_mm)) continue;
         if (covered_fraction(depth, cam, out.labels, first[k].segment_label, tv.labels, mine, vis.soil_plane[k],
                              config.segment.min_seed_height_mm) < config.match.min_explained)
           continue;
         partial_ok[p] = 1;
         for (size_t j = 0; j < second.size(); ++j)
-          if (source[second[j].segment_label - max_label - 1] == k) keep_second[j] = 1;
+          if (source[second[j].segment_label - max_label - 1] == k && second[j].rms_mm < config.match.noise_mm)
+            keep_second[j] = 1;
       }
     }
     // A partial fit with no second body: it stands when it explains min_explained of the part
     // of its segment that stands out of the soil (a blurred range image widens a segment's
-    // foot onto the soil around it, which no body explains).
+    // foot onto the soil around it, which no body explains), and its residuals are at the
+    // noise level (match.noise_mm): a wide foot of exact soil pulls a wrong type's fit to
+    // 1.5 mm RMS where the right one has 0.1 mm (measured on a synthetic 70 px foot).
     for (size_t p = 0; p < partial.size(); ++p) {
-      if (partial_ok[p]) continue;
+      if (partial_ok[p] || !(partial[p].detection.rms_mm < config.match.noise_mm)) continue;
       const size_t k = n_ok + p;
       const std::vector<int32_t> mine{static_cast<int32_t>(k) + 1};
       if (covered_fraction(depth, cam, out.labels, first[k].segment_label, vis.labels, mine, vis.soil_plane[k],

@@ -189,3 +189,25 @@ def test_barely_proud_shell_is_fitted_with_slide_and_nose_unobservable():
     cfg.match.min_elongated_protrusion_mm = 0.0
     res = ev.identify(render.depth_mm, scene.camera, CAT, cfg, labels=render.labels)
     assert not res.detections and "stands only" in res.notes[0]
+
+
+def test_two_equal_shells_in_one_segment_are_both_found():
+    """One segment over two touching 90 mm shells of equal size: the first fit explains only
+    half of it (below match.min_explained), so alone it is rejected; the second fit of the rest
+    finds the other shell, and together they explain the segment."""
+    sc = ev.sim.Scene()
+    a = sc.add_object("shell-90", 0, 0, phi=0.3, exposed_ratio=0.9)
+    sc.add_neighbour(a, "shell-90", distance_mm=100, exposed_ratio=0.9)
+    r = sc.render_depth()
+    merged = (r.labels > 0).astype(np.int32)
+    cfg = ev.Config()
+    cfg.match.refit_residual = False
+    alone = ev.identify(r.depth_mm, sc.camera, CAT, cfg, labels=merged)
+    assert not alone.detections and "explains" in alone.notes[0]
+    res = ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=merged)
+    assert [d.name for d in res.detections] == ["shell-90", "shell-90"]
+    for k, g in enumerate(sc.ground_truth(r), start=1):
+        p = np.asarray(g["info"]["position_mm"])
+        err = min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections)
+        assert err < 3.0, err
+        assert _best_iou(r.labels == k, res.object_labels) > 0.95
