@@ -113,19 +113,25 @@ def test_bad_input():
     assert empty.max() == 0 and np.isnan(zm).all()
 
 
-def test_second_fit_explains_the_rest_of_a_merged_segment():
-    """One segment over two touching shells (a segmentation that merged them): the first fit
-    explains the larger shell; match.refit_residual fits what it leaves and finds the other."""
+def _merged_pair(neighbour: str, distance_mm: float, exposed: float):
+    """A 90 mm shell and a touching neighbour, exact depth, both in one segment: the scene, its
+    render, and identify without and with match.refit_residual."""
     sc = ev.sim.Scene()
     a = sc.add_object("shell-90", 0, 0, phi=0.3, exposed_ratio=0.9)
-    sc.add_neighbour(a, "shell-75", distance_mm=88, exposed_ratio=0.8)
+    sc.add_neighbour(a, neighbour, distance_mm=distance_mm, exposed_ratio=exposed)
     r = sc.render_depth()
     merged = (r.labels > 0).astype(np.int32)
     cfg = ev.Config()
     cfg.match.refit_residual = False
-    single = ev.identify(r.depth_mm, sc.camera, CAT, cfg, labels=merged)
+    without = ev.identify(r.depth_mm, sc.camera, CAT, cfg, labels=merged)
+    return sc, r, without, ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=merged)
+
+
+def test_second_fit_explains_the_rest_of_a_merged_segment():
+    """One segment over two touching shells (a segmentation that merged them): the first fit
+    explains the larger shell; match.refit_residual fits what it leaves and finds the other."""
+    sc, r, single, res = _merged_pair("shell-75", 88, 0.8)
     assert [d.name for d in single.detections] == ["shell-90"]
-    res = ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=merged)
     assert sorted(d.name for d in res.detections) == ["shell-75", "shell-90"]
     gt = sc.ground_truth(r)
     for k, g in enumerate(gt, start=1):
@@ -195,16 +201,8 @@ def test_two_equal_shells_in_one_segment_are_both_found():
     """One segment over two touching 90 mm shells of equal size: the first fit explains only
     half of it (below match.min_explained), so alone it is rejected; the second fit of the rest
     finds the other shell, and together they explain the segment."""
-    sc = ev.sim.Scene()
-    a = sc.add_object("shell-90", 0, 0, phi=0.3, exposed_ratio=0.9)
-    sc.add_neighbour(a, "shell-90", distance_mm=100, exposed_ratio=0.9)
-    r = sc.render_depth()
-    merged = (r.labels > 0).astype(np.int32)
-    cfg = ev.Config()
-    cfg.match.refit_residual = False
-    alone = ev.identify(r.depth_mm, sc.camera, CAT, cfg, labels=merged)
+    sc, r, alone, res = _merged_pair("shell-90", 100, 0.9)
     assert not alone.detections and "explains" in alone.notes[0]
-    res = ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=merged)
     assert [d.name for d in res.detections] == ["shell-90", "shell-90"]
     for k, g in enumerate(sc.ground_truth(r), start=1):
         p = np.asarray(g["info"]["position_mm"])
