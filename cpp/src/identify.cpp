@@ -7,7 +7,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <sstream>
+#include <string>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -1022,6 +1024,67 @@ void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Ve
   e2 = u.cross(e1);
 }
 
+namespace detail {
+
+bool compact_labels(const cv::Mat& labels, cv::Mat& compact, std::vector<int>& ids) {
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(labels, &lo, &hi);
+  if (lo < 0) throw InvalidInput("labels must be >= 0");
+  if (hi <= static_cast<double>(labels.total())) return false;
+  std::vector<int> all(labels.begin<int>(), labels.end<int>());
+  std::sort(all.begin(), all.end());
+  all.erase(std::unique(all.begin(), all.end()), all.end());
+  ids.clear();
+  for (int l : all)
+    if (l > 0) ids.push_back(l);
+  compact = cv::Mat(labels.size(), CV_32S);
+  for (int v = 0; v < labels.rows; ++v)
+    for (int u = 0; u < labels.cols; ++u) {
+      const int l = labels.at<int>(v, u);
+      compact.at<int>(v, u) = l == 0 ? 0 : static_cast<int>(std::lower_bound(ids.begin(), ids.end(), l) - ids.begin()) + 1;
+    }
+  return true;
+}
+
+void restore_label_ids(IdentifyResult& r, const std::vector<int>& ids, const cv::Mat&) {
+  // Compact k <= K is ids[k - 1]; a label above K (a part relabelled by identify_segments) goes
+  // above the largest original id.
+  const int K = static_cast<int>(ids.size());
+  // Ids for labels above K: above the largest original id while they fit in int32, else the
+  // smallest unused ones.
+  int max_k = K;
+  for (const auto& d : r.detections) max_k = std::max(max_k, d.segment_label);
+  if (!r.labels.empty()) {
+    double hi = 0;
+    cv::minMaxLoc(r.labels, nullptr, &hi);
+    max_k = std::max(max_k, static_cast<int>(hi));
+  }
+  std::vector<int> extra;
+  for (int64_t c = int64_t(ids.back()) + 1; c <= INT32_MAX && static_cast<int>(extra.size()) < max_k - K; ++c)
+    extra.push_back(static_cast<int>(c));
+  for (int c = 1; static_cast<int>(extra.size()) < max_k - K; ++c)
+    if (!std::binary_search(ids.begin(), ids.end(), c)) extra.push_back(c);
+  auto back = [&](int k) { return k <= 0 ? k : k <= K ? ids[k - 1] : extra[k - K - 1]; };
+  for (auto& d : r.detections) d.segment_label = back(d.segment_label);
+  for (auto& n : r.notes) {
+    const std::string head = "segment ";
+    const size_t at = n.rfind("unexplained part: ", 0) == 0 ? 18 : 0;
+    if (n.compare(at, head.size(), head) != 0) continue;
+    const size_t colon = n.find(':', at + head.size());
+    if (colon == std::string::npos) continue;
+    const int k = std::atoi(n.substr(at + head.size(), colon - at - head.size()).c_str());
+    n = n.substr(0, at) + head + std::to_string(back(k)) + n.substr(colon);
+  }
+  if (!r.labels.empty()) {
+    cv::Mat out(r.labels.size(), CV_32S);
+    for (int v = 0; v < out.rows; ++v)
+      for (int u = 0; u < out.cols; ++u) out.at<int>(v, u) = back(r.labels.at<int>(v, u));
+    r.labels = out;
+  }
+}
+
+}  // namespace detail
+
 IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
                             const Config& config, const cv::Mat& labels, std::vector<PartialFit>* partial) {
   const auto t0 = Clock::now();
@@ -1041,6 +1104,25 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
   IdentifyResult out;
   out.labels = labels;
   // Gather each segment's points and its window's other points (world frame).
+  {
+    cv::Mat compact;
+    std::vector<int> ids;
+    if (detail::compact_labels(labels, compact, ids)) {
+      const size_t n_partial = partial ? partial->size() : 0;
+      IdentifyResult r = fit_segments(depth, cam, catalog, config, compact, partial);
+      detail::restore_label_ids(r, ids, labels);
+      if (partial)
+        for (size_t i = n_partial; i < partial->size(); ++i) {
+          Detection& d = (*partial)[i].detection;
+          d.segment_label = ids[d.segment_label - 1];
+          IdentifyResult tmp;
+          tmp.notes.push_back((*partial)[i].note);
+          detail::restore_label_ids(tmp, ids, labels);
+          (*partial)[i].note = tmp.notes[0];
+        }
+      return r;
+    }
+  }
   int max_label = 0;
   for (int v = 0; v < labels.rows; ++v)
     for (int u = 0; u < labels.cols; ++u) max_label = std::max(max_label, labels.at<int>(v, u));

@@ -263,6 +263,15 @@ VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::
 // shell, the rest is the other one), and label the visible pixels of every body.
 IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const std::vector<BodyOfRevolution>& catalog,
                                  const Config& config, const cv::Mat& labels) {
+  {
+    cv::Mat compact;
+    std::vector<int> ids;
+    if (labels.type() == CV_32SC1 && detail::compact_labels(labels, compact, ids)) {
+      IdentifyResult r = identify_segments(depth, cam, catalog, config, compact);
+      detail::restore_label_ids(r, ids, labels);
+      return r;
+    }
+  }
   const bool refit = config.match.refit_residual;
   std::vector<PartialFit> partial;
   IdentifyResult out = fit_segments(depth, cam, catalog, config, labels, refit ? &partial : nullptr);

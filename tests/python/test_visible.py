@@ -209,3 +209,23 @@ def test_two_equal_shells_in_one_segment_are_both_found():
         err = min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections)
         assert err < 3.0, err
         assert _best_iou(r.labels == k, res.object_labels) > 0.95
+
+
+@pytest.mark.parametrize("big", [2**31 - 1, 10**9])
+def test_label_ids_are_ids_not_counts(big):
+    """Labels up to int32's maximum (ids from another program) are fitted without per-label
+    tables of that size, and every id comes back as given; a part relabelled by the second fit
+    gets an unused id."""
+    sc, r, _, res_small = _merged_pair("shell-75", 88, 0.8)
+    merged = np.where(r.labels > 0, big, 0).astype(np.int32)
+    res = ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=merged)
+    assert sorted(d.name for d in res.detections) == sorted(d.name for d in res_small.detections)
+    first = next(d for d in res.detections if d.name == "shell-90")
+    second = next(d for d in res.detections if d.name == "shell-75")
+    assert first.segment_label == big and second.segment_label not in (0, big)
+    assert set(np.unique(res.labels)) == {0, big, second.segment_label}
+    assert (res.labels == second.segment_label).sum() == second.pixels
+    for a, b in zip(sorted(res.detections, key=lambda d: d.name), sorted(res_small.detections, key=lambda d: d.name)):
+        np.testing.assert_allclose(a.position_mm, b.position_mm, atol=1e-9)
+    with pytest.raises(ev.InvalidInputError, match=">= 0"):
+        ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=np.where(r.labels > 0, -big, 0).astype(np.int32))

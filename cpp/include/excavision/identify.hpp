@@ -64,6 +64,14 @@ namespace detail {
 /// the two-ended interval scan (same result exactly); bit 2: the profile refinement with forward
 /// differences instead of the analytic Jacobian (same within the LM tolerance). 0 = fast.
 void set_identify_reference(int flags);
+/// Labels are ids, not counts: when the largest label exceeds the pixel count (per-label tables
+/// would not fit), `compact` gets them renumbered 1..K in increasing order and `ids[k - 1]` the
+/// original of k; returns false (nothing done) otherwise. Throws InvalidInput on a negative label.
+bool compact_labels(const cv::Mat& labels, cv::Mat& compact, std::vector<int>& ids);
+/// Back to the original ids after a fit on compact labels: each detection's segment_label, the
+/// "segment k:" of each note and r.labels (labels above K, parts relabelled by
+/// identify_segments, go above the largest original id, or to unused ids when int32 ends).
+void restore_label_ids(IdentifyResult& r, const std::vector<int>& ids, const cv::Mat& labels);
 }  // namespace detail
 
 }  // namespace excavision
