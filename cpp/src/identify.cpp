@@ -28,6 +28,13 @@ namespace {
 using Clock = std::chrono::steady_clock;
 constexpr int kRefinedStarts = 2;  // starts refined on the full profile after the slide screening
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+// Adds the ms of its lifetime to `total` (a stage timer of g_timers).
+struct AddElapsed {
+  double& total;
+  Clock::time_point t0 = Clock::now();
+  explicit AddElapsed(double& t) : total(t) {}
+  ~AddElapsed() { total += ms_since(t0); }
+};
 
 // Time spent in the fit's parts, per call of identify_segments (reported in stage_ms).
 struct FitTimers {
@@ -749,10 +756,7 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
 
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
                     int max_fev) {
-  struct Tick {
-    Clock::time_point t0 = Clock::now();
-    ~Tick() { g_timers.refine += ms_since(t0); }
-  } tick;
+  const AddElapsed tick(g_timers.refine);
   // The refinement runs on at most ~n_points points (a regular subsample); inliers use all.
   std::vector<Eigen::Vector3d> sub;
   const size_t stride = std::max<size_t>(1, sd.seg.size() / n_points);
@@ -820,10 +824,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
                   bool coarse_only) {
-  struct Tick {
-    Clock::time_point t0 = Clock::now();
-    ~Tick() { g_timers.slide += ms_since(t0); }
-  } tick;
+  const AddElapsed tick(g_timers.slide);
   const double rmax = *std::max_element(m.r.begin(), m.r.end());
   const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
   // (The fine window points are not needed by a coarse-only search.)
@@ -1221,20 +1222,10 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         protrusion >= mc.min_elongated_protrusion_mm && !sd.seg.empty()) {
       // The shape of its upper half (a range sensor's blur widens the foot of a segment).
       const double z_half = soil_ref_z + 0.5 * protrusion;
-      double n = 0, mx = 0, my = 0, sxx = 0, sxy = 0, syy = 0;
+      PlanarMoments mom;
       for (const auto& x : sd.seg)
-        if (x.z() >= z_half) { n += 1; mx += x.x(); my += x.y(); }
-      if (n > 0) {
-        mx /= n;
-        my /= n;
-        for (const auto& x : sd.seg) {
-          if (x.z() < z_half) continue;
-          sxx += (x.x() - mx) * (x.x() - mx);
-          sxy += (x.x() - mx) * (x.y() - my);
-          syy += (x.y() - my) * (x.y() - my);
-        }
-        low_ok = is_elongated(sxx / n, sxy / n, syy / n, kElongatedMinLengthMm);
-      }
+        if (x.z() >= z_half) mom.add(x.x(), x.y());
+      low_ok = mom.elongated(kElongatedMinLengthMm);
     }
     if (protrusion < mc.min_protrusion_mm && !low_ok) {
       std::ostringstream s;

@@ -89,7 +89,7 @@ cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height
   if (k == 0) return labels;
   std::vector<uint8_t> high(k + 1, 0), inner(k + 1, border_px <= 0 ? 1 : 0);
   std::vector<float> top(k + 1, -INFINITY);
-  std::vector<cv::Vec6d> mom(k + 1, cv::Vec6d::all(0));  // n, x, y, xx, xy, yy
+  std::vector<PlanarMoments> mom(k + 1);
   for (int y = 0; y < labels.rows; ++y) {
     const int32_t* l = labels.ptr<int32_t>(y);
     const float* h = height.ptr<float>(y);
@@ -97,18 +97,15 @@ cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height
     for (int x = 0; x < labels.cols; ++x) {
       if (l[x] <= 0) continue;
       top[l[x]] = std::max(top[l[x]], h[x]);  // NaN compares false: kept as is
-      cv::Vec6d& m = mom[l[x]];
-      m[0] += 1; m[1] += x; m[2] += y; m[3] += double(x) * x; m[4] += double(x) * y; m[5] += double(y) * y;
+      mom[l[x]].add(x, y);
       if (row_inner && x >= border_px && x < labels.cols - border_px) inner[l[x]] = 1;
     }
   }
   for (int i = 1; i <= k; ++i) {
     if (top[i] > min_height_mm) {
       high[i] = 1;
-    } else if (min_elongated_mm > 0 && top[i] > min_elongated_mm && mom[i][0] > 0) {
-      const cv::Vec6d& m = mom[i];
-      const double n = m[0], mx = m[1] / n, my = m[2] / n;
-      high[i] = is_elongated(m[3] / n - mx * mx, m[4] / n - mx * my, m[5] / n - my * my, kElongatedMinLengthPx);
+    } else if (min_elongated_mm > 0 && top[i] > min_elongated_mm) {
+      high[i] = mom[i].elongated(kElongatedMinLengthPx);
     }
   }
   std::vector<int32_t> to(k + 1, 0);

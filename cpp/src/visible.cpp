@@ -325,19 +325,19 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         // min_elongated_height_mm when shell-shaped).
         const cv::Rect b(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
                          stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
-        double top = -INFINITY, n = 0, mx = 0, my = 0, mxx = 0, mxy = 0, myy = 0;
+        double top = -INFINITY;
+        PlanarMoments mom;
         for (int v = b.y; v < b.y + b.height; ++v)
           for (int u = b.x; u < b.x + b.width; ++u) {
             if (cc.at<int32_t>(v, u) != c) continue;
             const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
             if (inv > 0) top = std::max(top, 1.0 / inv - depth.at<float>(v, u));
-            n += 1; mx += u; my += v; mxx += double(u) * u; mxy += double(u) * v; myy += double(v) * v;
+            mom.add(u, v);
           }
         const SegmentConfig& sc = config.segment;
         const bool tall = top >= sc.min_object_height_mm;
         const bool shell_like = sc.min_elongated_height_mm > 0 && top >= sc.min_elongated_height_mm &&
-                                is_elongated(mxx / n - (mx / n) * (mx / n), mxy / n - (mx / n) * (my / n),
-                                             myy / n - (my / n) * (my / n), kElongatedMinLengthPx);
+                                mom.elongated(kElongatedMinLengthPx);
         if (!tall && !shell_like) continue;
         residual_labels(sb).setTo(++next, cc_box == c);
         source.push_back(k);

@@ -4,6 +4,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <string>
+
 #include "excavision/errors.hpp"
 #include "excavision/identify.hpp"
 #include "excavision/visible.hpp"
@@ -11,6 +13,21 @@
 
 namespace py = pybind11;
 using namespace excavision;
+
+namespace {
+
+// An integer (H, W) label array of the depth's shape as CV_32SC1 (int32 copy kept in `keep`).
+cv::Mat labels_view(const py::array& a, const cv::Mat& depth, py::array& keep, const char* what) {
+  if (a.ndim() != 2 || a.shape(0) != depth.rows || a.shape(1) != depth.cols)
+    throw InvalidInput(std::string(what) + " must be a 2-D array of the depth image's shape");
+  if (a.dtype().kind() != 'i' && a.dtype().kind() != 'u') throw InvalidInput(std::string(what) + " must be an integer array");
+  auto lab = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(a);
+  if (!lab) throw InvalidInput(std::string(what) + " must be an integer array");
+  keep = lab;
+  return cv::Mat(depth.rows, depth.cols, CV_32SC1, const_cast<int32_t*>(lab.data()));
+}
+
+}  // namespace
 
 void bind_identify(py::module_& m) {
   py::class_<IdentifyResult>(m, "IdentifyResult")
@@ -25,11 +42,8 @@ void bind_identify(py::module_& m) {
                                 const Config& config, const py::array& labels) {
         py::array keep;
         const cv::Mat d = py_conv::depth_view(depth, keep);
-        if (labels.ndim() != 2 || labels.shape(0) != d.rows || labels.shape(1) != d.cols)
-          throw InvalidInput("labels must be a 2-D array of the depth image's shape");
-        auto lab = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(labels);
-        if (!lab || labels.dtype().kind() == 'f') throw InvalidInput("labels must be an integer array");
-        const cv::Mat l(d.rows, d.cols, CV_32SC1, const_cast<int32_t*>(lab.data()));
+        py::array keep_labels;
+        const cv::Mat l = labels_view(labels, d, keep_labels, "labels");
         py::gil_scoped_release release;
         return identify_segments(d, camera, catalog, config, l);
       }, py::arg("depth_mm"), py::arg("camera"), py::arg("catalog"), py::arg("config"), py::arg("labels"));
@@ -37,12 +51,8 @@ void bind_identify(py::module_& m) {
                              const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog) {
         py::array keep;
         const cv::Mat d = py_conv::depth_view(depth, keep);
-        if (segments.ndim() != 2 || segments.shape(0) != d.rows || segments.shape(1) != d.cols)
-          throw InvalidInput("segments must be a 2-D array of the depth image's shape");
-        if (segments.dtype().kind() != 'i' && segments.dtype().kind() != 'u')
-          throw InvalidInput("segments must be an integer array");
-        auto seg = py::array_t<int32_t, py::array::c_style | py::array::forcecast>::ensure(segments);
-        const cv::Mat s(d.rows, d.cols, CV_32SC1, const_cast<int32_t*>(seg.data()));
+        py::array keep_segments;
+        const cv::Mat s = labels_view(segments, d, keep_segments, "segments");
         VisibleLabels v;
         {
           py::gil_scoped_release release;

@@ -36,6 +36,19 @@ cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfi
 /// aspect sqrt(l1 / l2) >= 2.5. A partly buried shell shows a strip (285-335 mm long, <= 90 mm
 /// wide: aspect >= 3); a clod (<= 36 mm) or a soil bump (round) does not.
 bool is_elongated(double sxx, double sxy, double syy, double min_length);
+/// Running first and second moments of 2-D points, for is_elongated.
+struct PlanarMoments {
+  double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0;
+  void add(double x, double y) {
+    n += 1; sx += x; sy += y; sxx += x * x; sxy += x * y; syy += y * y;
+  }
+  /// is_elongated of the central moments; false without points.
+  bool elongated(double min_length) const {
+    if (n <= 0) return false;
+    const double mx = sx / n, my = sy / n;
+    return is_elongated(sxx / n - mx * mx, sxy / n - mx * my, syy / n - my * my, min_length);
+  }
+};
 /// Lengths of is_elongated: a shell's exposed strip is at least this long (mm), and in pixels at
 /// the paper rig's scale (1.36 mm/px at 700 mm).
 constexpr double kElongatedMinLengthMm = 100.0;
