@@ -64,6 +64,8 @@ void Config::validate() const {
           "must be > 0");
   require(match.min_explained >= 0.0 && match.min_explained <= 1.0, "match.min_explained", "must be in [0, 1]");
   require(std::isfinite(match.min_protrusion_mm), "match.min_protrusion_mm", "must be finite");
+  require(std::isfinite(match.type_candidate_min) && match.type_candidate_min >= 0.0 && match.type_candidate_min <= 1.0,
+          "match.type_candidate_min", "must be in [0, 1]");
   require(std::isfinite(match.min_elongated_protrusion_mm) && match.min_elongated_protrusion_mm >= 0.0,
           "match.min_elongated_protrusion_mm", "must be finite and >= 0");
   require(std::isfinite(match.model_floor_mm) && match.model_floor_mm >= 0.0, "match.model_floor_mm", "must be >= 0");

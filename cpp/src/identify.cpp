@@ -1329,25 +1329,54 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     if (d.axial_min_mm > d.axial_max_mm) std::swap(d.axial_min_mm, d.axial_max_mm);
     d.observable.axial = (f.hi - f.lo) <= mc.axial_observable_mm;
     if (d.observable.axial) d.axial_min_mm = d.axial_max_mm = 0.0;
-    const double nose_chi2 = (f.other_sign_cost - f.cost) * chi2_per_cost;
-    d.observable.nose_sign = nose_chi2 > 4.0;
-    const double p_other = d.observable.nose_sign ? 0.0 : 1.0 / (1.0 + std::exp(0.5 * nose_chi2));
-    const double p_this = 1.0 - p_other;
-    auto add = [&](double delta, int sign, double weight) {
-      PoseCandidate c;
-      c.position_mm = centre_of(delta, sign);
-      c.axis = sign * a;
-      c.weight = weight;
-      d.candidates.push_back(c);
+    d.observable.nose_sign = (f.other_sign_cost - f.cost) * chi2_per_cost > 4.0;
+    // The candidates of every type the data leave possible (posterior >= match.type_candidate_min),
+    // each with the slide and nose alternatives its own fit leaves open, weighted by the type's
+    // posterior: the metal finder settles the type where the camera cannot (a nose seen alone,
+    // a low strip), as it settles the slide and the nose.
+    auto add_type_candidates = [&](size_t k, double w_type) {
+      const TypeFit& g = fits[k];
+      const BodyOfRevolution& mk = catalog[k];
+      const Eigen::Vector3d ga = g.cyl.axis;
+      auto add = [&](double delta, int sign, double weight) {
+        PoseCandidate c;
+        c.position_mm = g.cyl.point + delta * ga + 0.5 * mk.length_mm() * sign * ga;
+        c.axis = sign * ga;
+        c.weight = w_type * weight;
+        c.obj_id = mk.id;
+        d.candidates.push_back(c);
+      };
+      const double nose_chi2 = (g.other_sign_cost - g.cost) * chi2_per_cost;
+      const bool nose_obs = nose_chi2 > 4.0;
+      const double p_other = nose_obs ? 0.0 : 1.0 / (1.0 + std::exp(0.5 * nose_chi2));
+      const double p_this = 1.0 - p_other;
+      if (low_ok) {
+        // Barely proud (see below): both ends and the middle of the body's length each way, for
+        // both nose directions.
+        // The centres are those of the fitted nose direction; the other direction flips the axis.
+        const double half = 0.5 * mk.length_mm();
+        const double lo = std::min(g.lo - g.delta, -half), hi = std::max(g.hi - g.delta, half);
+        const Eigen::Vector3d centre = g.cyl.point + g.delta * ga + 0.5 * mk.length_mm() * g.sign * ga;
+        for (int sign : {g.sign, -g.sign})
+          for (double rel : {lo, 0.5 * (lo + hi), hi}) {
+            PoseCandidate c;
+            c.position_mm = centre + rel * ga;
+            c.axis = sign * ga;
+            c.weight = w_type / 6.0;
+            c.obj_id = mk.id;
+            d.candidates.push_back(c);
+          }
+        return;
+      }
+      if ((g.hi - g.lo) <= mc.axial_observable_mm) {
+        add(g.delta, g.sign, p_this);
+      } else {
+        add(g.lo, g.sign, p_this / 3.0);
+        add(0.5 * (g.lo + g.hi), g.sign, p_this / 3.0);
+        add(g.hi, g.sign, p_this / 3.0);
+      }
+      if (!nose_obs) add(g.other_sign_delta, -g.sign, p_other);
     };
-    if (d.observable.axial) {
-      add(f.delta, f.sign, p_this);
-    } else {
-      add(f.lo, f.sign, p_this / 3.0);
-      add(0.5 * (f.lo + f.hi), f.sign, p_this / 3.0);
-      add(f.hi, f.sign, p_this / 3.0);
-    }
-    if (!d.observable.nose_sign) add(f.other_sign_delta, -f.sign, p_other);
     d.score = d.type_confidence * std::exp(-f.cost / std::max<double>(1.0, 9.0 * sd.seg.size()));
     if (!(d.position_mm.allFinite() && d.axis.allFinite() && d.covariance.allFinite())) {
       out.notes.push_back("segment " + std::to_string(l) + ": fit produced non-finite values; not reported");
@@ -1369,15 +1398,6 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       d.observable.nose_sign = false;
       d.axial_min_mm = std::min(d.axial_min_mm, -half);
       d.axial_max_mm = std::max(d.axial_max_mm, half);
-      d.candidates.clear();
-      for (int sign : {1, -1})
-        for (double delta : {d.axial_min_mm, 0.5 * (d.axial_min_mm + d.axial_max_mm), d.axial_max_mm}) {
-          PoseCandidate c;
-          c.position_mm = d.position_mm + delta * d.axis;
-          c.axis = sign * d.axis;
-          c.weight = 1.0 / 6.0;
-          d.candidates.push_back(c);
-        }
       const double w = d.axial_max_mm - d.axial_min_mm;
       d.covariance.topLeftCorner<3, 3>() += d.axis * d.axis.transpose() * (w * w / 12.0);
       // Nor is the type settled by a strip this low (measured: a 75 mm shell on the stereo path
@@ -1388,6 +1408,29 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         d.type_confidence = kLowTypeCap;
         d.runner_up_confidence = std::max(d.runner_up_confidence, 1.0 - kLowTypeCap);
       }
+    }
+    {
+      // Type weights: the posterior (capped above for a low strip), the runner-up types keep the
+      // rest in proportion; types below match.type_candidate_min are left out.
+      std::vector<double> wt(fits.size(), 0.0);
+      double rest = 0.0;
+      for (size_t k = 0; k < fits.size(); ++k)
+        if (static_cast<int>(k) != best && fits[k].ok) rest += w[k] / wsum;
+      double total = 0.0;
+      for (size_t k = 0; k < fits.size(); ++k) {
+        const TypeFit& g = fits[k];
+        if (!g.ok || (static_cast<int>(k) != best &&
+                      !(g.cyl.point.allFinite() && g.cyl.axis.allFinite() && std::isfinite(g.delta) &&
+                        std::isfinite(g.lo) && std::isfinite(g.hi) && std::isfinite(g.other_sign_delta))))
+          continue;
+        wt[k] = static_cast<int>(k) == best ? d.type_confidence
+                                            : (rest > 0 ? (w[k] / wsum) / rest * (1.0 - d.type_confidence) : 0.0);
+        if (static_cast<int>(k) != best && (wt[k] < mc.type_candidate_min || wt[k] <= 0.0)) wt[k] = 0.0;
+        total += wt[k];
+      }
+      add_type_candidates(static_cast<size_t>(best), wt[best] / total);
+      for (size_t k = 0; k < fits.size(); ++k)
+        if (static_cast<int>(k) != best && wt[k] > 0.0) add_type_candidates(k, wt[k] / total);
     }
     if (!partial_note.empty()) {
       partial->push_back({std::move(d), partial_note});

@@ -176,7 +176,8 @@ void bind_types(py::module_& m) {
   py::class_<PoseCandidate>(m, "PoseCandidate")
       .def_readonly("position_mm", &PoseCandidate::position_mm)
       .def_readonly("axis", &PoseCandidate::axis)
-      .def_readonly("weight", &PoseCandidate::weight);
+      .def_readonly("weight", &PoseCandidate::weight)
+      .def_readonly("obj_id", &PoseCandidate::obj_id);
   py::class_<Observability>(m, "Observability")
       .def_readonly("axial", &Observability::axial)
       .def_readonly("nose_sign", &Observability::nose_sign);
@@ -259,6 +260,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("min_explained", &MatchConfig::min_explained)
       .def_readwrite("min_protrusion_mm", &MatchConfig::min_protrusion_mm)
       .def_readwrite("min_elongated_protrusion_mm", &MatchConfig::min_elongated_protrusion_mm)
+      .def_readwrite("type_candidate_min", &MatchConfig::type_candidate_min)
       .def_readwrite("model_floor_mm", &MatchConfig::model_floor_mm)
       .def_readwrite("model_floor_deg", &MatchConfig::model_floor_deg)
       .def_readwrite("normal_half_window_px", &MatchConfig::normal_half_window_px)

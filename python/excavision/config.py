@@ -99,6 +99,9 @@ class MatchConfig(_Section):
     model_floor_deg: float = Field(1.0, ge=0.0)
     normal_half_window_px: int = Field(4, ge=1, le=50)
     refit_residual: bool = True  # fit again what the fitted bodies leave of a segment (stacks)
+    # A runner-up type with at least this posterior gets candidates of its own, tagged with its
+    # obj_id, for the metal finder to settle the type; 1 keeps only the detection's type.
+    type_candidate_min: float = Field(0.02, ge=0.0, le=1.0, allow_inf_nan=False)
 
 
 class Config(_Section):

@@ -57,7 +57,7 @@ def detection_to_json(d: Detection, det_id: str, camera: Camera) -> dict:
         "runner_up": {"obj_id": int(d.runner_up_obj_id), "confidence": float(d.runner_up_confidence)},
         "rms_mm": float(d.rms_mm), "pixels": int(d.pixels),
         "candidates": [{"position_mm": [float(x) for x in c.position_mm], "axis": [float(x) for x in c.axis],
-                        "weight": float(c.weight)} for c in d.candidates],
+                        "weight": float(c.weight), "obj_id": int(c.obj_id)} for c in d.candidates],
     }
 
 

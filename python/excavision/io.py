@@ -617,6 +617,9 @@ def _check_detection(path: Path, where: str, det: dict) -> None:
         _numbers(path, f"{w}.position_mm", c["position_mm"], 3)
         _numbers(path, f"{w}.axis", c["axis"], 3)
         _numbers(path, f"{w}.weight", [c["weight"]], 1)
+        if "obj_id" in c and (not isinstance(c["obj_id"], int) or isinstance(c["obj_id"], bool)):
+            raise FileFormatError(f"{path}: {w}.obj_id must be an integer (the candidate's catalog type), "
+                                  f"got {c['obj_id']!r}")
 
 
 def _check_report(path: Path, data: Any) -> None:

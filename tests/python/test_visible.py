@@ -189,7 +189,11 @@ def test_barely_proud_shell_is_fitted_with_slide_and_nose_unobservable():
     along = float(e @ a)
     assert d.axial_min_mm <= along <= d.axial_max_mm
     assert np.linalg.norm(e - along * a) < 3.0  # across the axis it is accurate
-    assert len(d.candidates) == 6 and abs(sum(c.weight for c in d.candidates) - 1) < 1e-9
+    own = [c for c in d.candidates if c.obj_id == d.obj_id]
+    runner = [c for c in d.candidates if c.obj_id == d.runner_up_obj_id]
+    assert len(own) == 6 and len(runner) == 6 and len(d.candidates) == 12  # both types, 3 slides x 2 noses
+    assert abs(sum(c.weight for c in d.candidates) - 1) < 1e-9
+    assert abs(sum(c.weight for c in own) - d.type_confidence) < 1e-9
     assert d.type_confidence <= 0.7 and d.runner_up_confidence >= 0.3 - 1e-12
     cfg = ev.Config()
     cfg.match.min_elongated_protrusion_mm = 0.0

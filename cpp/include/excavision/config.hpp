@@ -92,6 +92,9 @@ struct MatchConfig {
   double axial_observable_mm = 10.0; ///< an admissible slide wider than this = not observable
   double min_explained = 0.6;        ///< fraction of a segment's points the model must explain
   double min_protrusion_mm = 15.0;   ///< a segment must stand this far out of its surroundings
+  /// A runner-up type with at least this posterior gets its own candidates (for the metal finder
+  /// to settle the type); 1 = only the detection's type.
+  double type_candidate_min = 0.02;
   double min_elongated_protrusion_mm = 10.0;  ///< ... or this far when elongated (is_elongated); 0 = off
   double model_floor_mm = 0.3;       ///< model-error floor added to each position std (mm)
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)

@@ -32,6 +32,7 @@ struct PoseCandidate {
   Eigen::Vector3d position_mm = Eigen::Vector3d::Zero();  ///< world, model centre
   Eigen::Vector3d axis = Eigen::Vector3d::UnitX();       ///< world, unit, base -> nose
   double weight = 0.0;
+  int obj_id = 0;  ///< catalog type of this candidate (the detection's, or a runner-up type's)
 };
 
 struct Observability {
