@@ -22,7 +22,7 @@ class ObjectRecord:
     nees5: float = float("nan")
 
 
-def records(first: int, last: int, stats: dict | None = None):
+def records(first: int, last: int, stats: dict | None = None, type_candidate_min: float | None = None):
     """Yield ObjectRecords for random scenes first..last-1; `stats` gets images and seconds."""
     for seed in range(first, last):
         try:
@@ -33,6 +33,8 @@ def records(first: int, last: int, stats: dict | None = None):
         depth = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(seed))
         cfg = ev.Config()
         cfg.match.min_protrusion_mm = 5.0  # true labels: the soil-clod gate is segmentation's job
+        if type_candidate_min is not None:
+            cfg.match.type_candidate_min = type_candidate_min
         t0 = time.perf_counter()
         res = ev.identify(depth, scene.camera, config=cfg, labels=r.labels)
         if stats is not None:

@@ -65,7 +65,9 @@ def run_demo(out: str | Path, seed: int = 0, force: bool = False, log=print) -> 
     known = None
     for d in others:
         m = catalog[d["obj_id"]]
-        t = mf.TargetModel.shell(d["position_mm"], d["axis"], m.length_mm, m.alpha_axial_m3, m.alpha_transverse_m3)
+        n = mf.dipole_count(m.length_mm)
+        t = mf.TargetModel.shell(d["position_mm"], d["axis"], m.length_mm, m.alpha_axial_m3, m.alpha_transverse_m3,
+                                 n, weights=mf.volume_weights(m.profile, n))
         known = t if known is None else known + t
     outcome = mf.scan_loop(hyps, lambda line, j: mf.simulate_readings([line], metal, detector, rng), detector,
                            max_lines=3, known=known, known_bodies=known_bodies)

@@ -128,6 +128,58 @@ def confident_wrong(t) -> bool:
     return t["best"] not in (t["truth"], "other") and t["p_best"] >= 0.95
 
 
+def two_type_detection(z_mm: float = -60.0) -> dict:
+    """A buried horizontal shell whose type the camera could not decide: one candidate per type
+    at the same pose (identify's runner-up type candidates, match.type_candidate_min)."""
+    cands = [{"position_mm": [0.0, 0.0, z_mm], "axis": [1.0, 0, 0], "weight": w, "obj_id": i}
+             for i, w in ((1, 0.6), (2, 0.4))]
+    return {"obj_id": 1, "position_mm": [0, 0, z_mm], "axis": [1.0, 0, 0], "covariance": COV.tolist(),
+            "candidates": cands}
+
+
+def test_candidates_carry_their_own_type():
+    hyps = mf.hypotheses_from_detection(two_type_detection(), CAT)
+    assert [h.obj_id for h in hyps] == [1, 2]
+    assert [h.length_mm for h in hyps] == [CAT[1].length_mm, CAT[2].length_mm]
+    assert hyps[1].alpha_axial_m3 == CAT[2].alpha_axial_m3 and hyps[1].radius_mm == CAT[2].max_radius_mm
+    bad = two_type_detection()
+    bad["candidates"][1]["obj_id"] = 7
+    with pytest.raises(ev.InvalidInputError, match="not in the catalog"):
+        mf.hypotheses_from_detection(bad, CAT)
+
+
+def test_upright_shell_gets_lines_outside_its_keep_out():
+    """A 75 mm shell standing nose up, 57 mm of it out of the soil: its keep-out capsule (175 mm
+    around the nose) covered every line of the candidates' own region, and planning raised "no
+    scan line fits" (12 of 41 undecided detections of bench/type_settle.py). The lines now reach
+    past the zone."""
+    det = {"obj_id": 1, "position_mm": [0.0, 0.0, 57.0 - 142.5], "axis": [0.0, 0.0, 1.0], "covariance": COV.tolist(),
+           "candidates": [{"position_mm": [0.0, 0.0, 57.0 - 142.5], "axis": [0.0, 0.0, 1.0], "weight": 0.7, "obj_id": 1},
+                          {"position_mm": [0.0, 0.0, 57.0 - 167.5], "axis": [0.0, 0.0, 1.0], "weight": 0.3, "obj_id": 2}]}
+    hyps = mf.hypotheses_from_detection(det, CAT)
+    zones = mf.keep_out(hyps, DET)
+    assert zones  # the exposed nose is in the coil's way
+    lines = mf.candidate_lines(hyps, DET)
+    assert lines
+    from excavision.metalfinder.planning import _outside
+    for line in lines:
+        assert _outside(line[:, :2], zones).all()
+    rng = np.random.default_rng(3)
+    out = mf.scan_loop(hyps, lambda line, j: mf.simulate_readings([line], mf.shell_target(hyps[0]), DET, rng), DET,
+                       max_lines=3)
+    assert out.result.decision in ("accept", "escalate", "scan_again") and len(out.lines) >= 1
+
+
+@pytest.mark.slow
+def test_metal_finder_settles_the_type_the_camera_left_open():
+    """Same pose, two types (75 / 90 mm: length 285 / 335 mm, polarizability 1.75x, gain known
+    only to +-50 %). Measured: 36 of 40 accepted right, 4 escalated, none wrong. Without the
+    candidates' own types both hypotheses would predict the same readings (never accepted)."""
+    trials = run_trials(two_type_detection(), 60, seed=5, max_lines=3)
+    assert rate(trials, correct) >= 0.75, rate(trials, correct)
+    assert rate(trials, confident_wrong) <= 0.05
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name, detection", [("heading 45 deg", pivot_detection(45.0)),
                                              ("hidden end 10 cm", slide_detection(100.0))])
@@ -320,9 +372,47 @@ def test_cli_plan_and_fuse(tmp_path):
     fused = json.loads((tmp_path / "fused.json").read_text())
     assert fused["best"] == "1" and fused["decision"] == "accept"
     assert set(fused["posterior"]) == {"0", "1", "other"}
-    assert set(fused["pose"]) == {"hypothesis", "position_mm", "axis"} and fused["audit"]
+    assert set(fused["pose"]) == {"hypothesis", "position_mm", "axis", "obj_id"} and fused["audit"]
+    assert fused["pose"]["obj_id"] == 1  # candidates without obj_id are the detection's type
     assert fused["pose"]["hypothesis"] == fused["best"]
     assert (fused["pose"]["axis"] is None) == (fused["best"] == "other")
     r = subprocess.run([exe, "metalfinder", "fuse", str(tmp_path / "report.json"), str(tmp_path / "r.csv"),
                         "--detection", "9/9/9"], capture_output=True, text=True)
     assert r.returncode != 0 and "9/9/9" in r.stderr + r.stdout
+
+
+@pytest.mark.parametrize("name, theta_deg", [("shell-75", 0.0), ("shell-90", 30.0)])
+def test_fused_pose_agrees_with_the_simulators_metal(name, theta_deg):
+    """The simulator's metal (sim.geometry.dipoles: slices weighted by their steel volume) against
+    the finder's model of a hypothesis (volume_weights of the catalog profile). With the vision
+    pose exact and a loose prior (10 mm), the fused centre stays within 6 mm of the truth
+    (measured 1.9 / 2.6 mm median). Dipoles split evenly put the weight centre 10-20 mm
+    nose-wards, and the fit moved a lying 75 mm shell 30 mm off (bench/type_settle.py had fused
+    poses 10-25 mm off where vision was within 5 mm)."""
+    import math
+
+    from excavision.sim import Scene, SoilSpec
+
+    scene = Scene(soil=SoilSpec(), seed=3)
+    scene.add_object(name, 0.0, 0.0, phi=0.3, theta=math.radians(theta_deg), exposed_ratio=0.3)
+    r = scene.render_depth()
+    g = scene.ground_truth(r)[0]
+    info = g["info"]
+    det = {"obj_id": g["obj_id"], "position_mm": list(info["position_mm"]), "axis": list(info["axis"]),
+           "covariance": np.diag([100.0, 100.0, 100.0, 4e-4, 4e-4]).tolist(),
+           "candidates": [{"position_mm": list(info["position_mm"]), "axis": list(info["axis"]), "weight": 1.0}]}
+    metal = mf.target_from_truth([info], [g["obj_id"]], CAT)
+    hyps = mf.hypotheses_from_detection(det, CAT)
+    w = mf.volume_weights(CAT[g["obj_id"]].profile, 7)
+    assert w.sum() == pytest.approx(1.0) and w[0] > w[-1]  # the cylinder carries more than the nose
+    rng = np.random.default_rng(4)
+    errs = []
+    for _ in range(6):
+        lines = [np.asarray(x) for x in mf.plan(hyps, DET, n_lines=2)["lines"]]
+        fused = mf.fuse(hyps, mf.simulate_readings(lines, metal, DET, rng, position_error_mm=2.0), DET, lines_left=0)
+        errs.append(np.linalg.norm(np.asarray(fused.pose["position_mm"]) - info["position_mm"]))
+    assert max(errs) <= 6.0, errs
+    with pytest.raises(ev.InvalidInputError):
+        mf.volume_weights([[0.0, 1.0]], 7)
+    with pytest.raises(ev.InvalidInputError):
+        mf.TargetModel.shell([0, 0, 0], [1, 0, 0], 100.0, 1e-3, 1e-3, 7, weights=np.ones(3))

@@ -100,8 +100,8 @@ class FusionResult:
                 "audit": self.audit}
 
 
-def shell_target_of(h: Hypothesis, n_dipoles: int) -> TargetModel:
-    return TargetModel.shell(h.centre_mm, h.axis, h.length_mm, h.alpha_axial_m3, h.alpha_transverse_m3, n_dipoles)
+def shell_target_of(h: Hypothesis, n_dipoles: int | None) -> TargetModel:
+    return h.target(n_dipoles=n_dipoles)
 
 
 def _sigma_for(target: TargetModel, readings: Readings, detector: Detector) -> np.ndarray:
@@ -111,11 +111,18 @@ def _sigma_for(target: TargetModel, readings: Readings, detector: Detector) -> n
     carries its normalisation (-sum log sigma)."""
     V, coil = readings.value, readings.coil_mm
     u0 = detector.unit_response(coil, target)
-    grad2 = np.zeros(len(V))
+    # The spread of the response under the position error: sigma points at +-sqrt(3) sigma_pos
+    # on each axis (exact for a quadratic response, so the curvature counts as well as the
+    # gradient: 18 % change per 5 mm at 170 mm from a dipole is not linear). As a squared
+    # gradient per mm^2, so that the scale below applies unchanged.
+    sp = np.sqrt(3.0) * max(detector.position_sigma_mm, 1e-3)
+    pts = []
     for k in range(3):
         d = np.zeros(3)
-        d[k] = 1.0
-        grad2 += ((detector.unit_response(coil + d, target) - detector.unit_response(coil - d, target)) / 2.0) ** 2
+        d[k] = sp
+        pts += [detector.unit_response(coil + d, target), detector.unit_response(coil - d, target)]
+    pts = np.array(pts)
+    grad2 = np.mean((pts - pts.mean(axis=0)) ** 2, axis=0) / max(detector.position_sigma_mm, 1e-3) ** 2
     # Gain and offset of this hypothesis by plain least squares, to scale the gradient term.
     A = np.column_stack([u0, np.ones_like(u0)])
     scale = np.linalg.lstsq(A, V, rcond=None)[0][0] if np.ptp(u0) > 0 else detector.gain
@@ -153,7 +160,7 @@ def _quality(label, V, pred, sigma, n_par, ev: Evidence, centre, axis, gain, n_e
                n_eval, ev)
 
 
-def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipoles: int = 7,
+def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipoles: int | None = None,
                    known: TargetModel | None = None) -> Fit:
     """Fit one shell hypothesis (pose within its vision prior, gain, offsets) and its evidence.
     `known`: metal already identified elsewhere in the scan (other detections), added to the
@@ -172,8 +179,7 @@ def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipo
 
     def unit(theta):
         c, a = pose(theta)
-        return detector.unit_response(coil, TargetModel.shell(c, a, h.length_mm, h.alpha_axial_m3,
-                                                                h.alpha_transverse_m3, n_dipoles)) + u_known
+        return detector.unit_response(coil, h.target(c, a, n_dipoles)) + u_known
 
     def residual(theta):
         U = unit(theta)
@@ -345,7 +351,8 @@ def fuse(hypotheses: list[Hypothesis], readings: Readings, detector: Detector, p
         reasons.append("no scan line left and no hypothesis reached the acceptance level")
     # The pose of the best hypothesis; "other" is a compact clutter source: a position, no axis.
     pose = {"hypothesis": best.label, "position_mm": [float(x) for x in best.centre_mm],
-            "axis": None if best.label == "other" else [float(x) for x in best.axis]}
+            "axis": None if best.label == "other" else [float(x) for x in best.axis],
+            "obj_id": None if best.label == "other" else int(hypotheses[ib].obj_id)}
     audit = list(previous_audit or [])
     audit.append({"n_readings": int(len(readings.value)), "n_lines": readings.n_lines, "noise_scale": noise_scale,
                   "posterior": post, "decision": decision, "flags": list(flags),

@@ -38,6 +38,18 @@ class Hypothesis:
     radius_mm: float
     prior: float                  # prior probability
     covariance: np.ndarray        # 5x5: position (mm) + axis tangent (rad)
+    obj_id: int = 0               # catalog type (0: not given)
+    profile: np.ndarray | None = None  # catalog [[z, r], ...]: dipoles weighted by volume (None: evenly)
+
+    def target(self, centre=None, axis=None, n_dipoles: int | None = None):
+        """The metal of this hypothesis (optionally at another pose) as the finder sees it:
+        `n_dipoles` (default: dipole_count of its length) weighted by the profile's volume."""
+        from .physics import TargetModel, dipole_count, volume_weights
+
+        n_dipoles = dipole_count(self.length_mm) if n_dipoles is None else n_dipoles
+        w = None if self.profile is None else volume_weights(self.profile, n_dipoles)
+        return TargetModel.shell(self.centre_mm if centre is None else centre, self.axis if axis is None else axis,
+                                 self.length_mm, self.alpha_axial_m3, self.alpha_transverse_m3, n_dipoles, w)
 
     def __post_init__(self) -> None:
         self.centre_mm = np.asarray(self.centre_mm, float).reshape(3)
@@ -60,12 +72,18 @@ class Hypothesis:
 
 def hypotheses_from_detection(detection: dict, catalog: Catalog | None = None, p_other: float = 0.1) -> list[Hypothesis]:
     """From a report detection (CONTRACT §5): one hypothesis per candidate (weight = prior) with
-    the detection's covariance; `other` is added by the fusion itself."""
+    the detection's covariance; `other` is added by the fusion itself. A candidate's `obj_id`
+    (a runner-up type the camera could not rule out) selects its body: length, polarizabilities
+    and radius; without one it is the detection's type."""
     catalog = catalog or Catalog.builtin()
-    try:
-        model = catalog[int(detection["obj_id"])]
-    except KeyError:
-        raise InvalidInputError(f"detection obj_id {detection.get('obj_id')!r} is not in the catalog") from None
+
+    def model_of(obj_id):
+        try:
+            return catalog[int(obj_id)]
+        except (KeyError, TypeError, ValueError):
+            raise InvalidInputError(f"detection obj_id {obj_id!r} is not in the catalog") from None
+
+    model_of(detection.get("obj_id"))
     cands = detection.get("candidates") or [
         {"position_mm": detection["position_mm"], "axis": detection["axis"], "weight": 1.0}
     ]
@@ -74,7 +92,12 @@ def hypotheses_from_detection(detection: dict, catalog: Catalog | None = None, p
         raise InvalidInputError("candidate weights must be finite, >= 0 and not all 0")
     weights = weights / weights.sum() * (1.0 - p_other)
     cov = np.asarray(detection.get("covariance", np.diag([25.0, 25.0, 25.0, 1e-3, 1e-3])), float)
-    alpha_ax = model.alpha_axial_m3 or 1e-4 * model.length_mm * model.calibre_mm**2 / 1e3
-    alpha_tr = model.alpha_transverse_m3 or 0.25 * alpha_ax
-    return [Hypothesis(str(i), c["position_mm"], c["axis"], model.length_mm, alpha_ax, alpha_tr,
-                       model.max_radius_mm, float(w), cov) for i, (c, w) in enumerate(zip(cands, weights))]
+    out = []
+    for i, (c, w) in enumerate(zip(cands, weights)):
+        oid = int(c.get("obj_id") or detection["obj_id"])
+        model = model_of(oid)
+        alpha_ax = model.alpha_axial_m3 or 1e-4 * model.length_mm * model.calibre_mm**2 / 1e3
+        alpha_tr = model.alpha_transverse_m3 or 0.25 * alpha_ax
+        out.append(Hypothesis(str(i), c["position_mm"], c["axis"], model.length_mm, alpha_ax, alpha_tr,
+                              model.max_radius_mm, float(w), cov, oid, np.asarray(model.profile, float)))
+    return out

@@ -17,7 +17,8 @@ from scipy.special import ellipe, ellipk
 
 from ..errors import InvalidInputError
 
-__all__ = ["Detector", "TargetModel", "loop_field", "dipoles_for_shell", "polarizability"]
+__all__ = ["Detector", "TargetModel", "loop_field", "dipole_count", "dipoles_for_shell", "polarizability",
+           "volume_weights"]
 
 
 def loop_field(coil_centres_m: np.ndarray, points_m: np.ndarray, radius_m: float, segments: int = 0) -> np.ndarray:
@@ -73,6 +74,34 @@ def dipoles_for_shell(centre_mm: np.ndarray, axis: np.ndarray, length_mm: float,
     return np.asarray(centre_mm, float)[None, :] + (s * length_mm)[:, None] * u[None, :]
 
 
+def dipole_count(length_mm: float) -> int:
+    """Dipoles of a shell model: one per 40 mm of length, 5 to 9 (the simulator's rule)."""
+    return int(np.clip(round(float(length_mm) / 40.0), 5, 9))
+
+
+def volume_weights(profile: np.ndarray, n: int) -> np.ndarray:
+    """Share of the steel volume (integral of r^2) in each of n equal axial slices of a body of
+    revolution, base to nose; `profile` is the catalog's [[z, r], ...] (z from the base). The
+    induced moment follows the metal, so a shell's cylinder carries more of it than its nose: the
+    weight centre lies 10-20 mm base-wards of the length centre (the simulator's truth rule,
+    sim.geometry.dipoles)."""
+    prof = np.asarray(profile, float)
+    if prof.ndim != 2 or prof.shape[1] != 2 or len(prof) < 2 or not np.all(np.isfinite(prof)):
+        raise InvalidInputError("profile must be a finite [[z, r], ...] list of at least two points")
+    z0, z1 = prof[0, 0], prof[-1, 0]
+    if not z1 > z0:
+        raise InvalidInputError("profile must have a positive length")
+    edges = np.linspace(z0, z1, n + 1)
+    w = np.empty(n)
+    for i in range(n):
+        zz = np.linspace(edges[i], edges[i + 1], 41)
+        f = np.interp(zz, prof[:, 0], prof[:, 1]) ** 2
+        w[i] = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(zz)))
+    if not w.sum() > 0:
+        raise InvalidInputError("profile has no volume")
+    return w / w.sum()
+
+
 @dataclass
 class TargetModel:
     """One metal object as the finder sees it: dipoles (mm, world) each with a 3x3 polarizability (m^3)."""
@@ -82,9 +111,10 @@ class TargetModel:
 
     @classmethod
     def shell(cls, centre_mm, axis, length_mm: float, alpha_axial_m3: float, alpha_transverse_m3: float,
-              n_dipoles: int = 7) -> "TargetModel":
-        """A shell of the catalog: the tensor of the whole body split evenly over n dipoles (5-9
-        for a 0.3 m shell at near range)."""
+              n_dipoles: int = 7, weights: np.ndarray | None = None) -> "TargetModel":
+        """A shell of the catalog: the tensor of the whole body split over n dipoles (5-9 for a
+        0.3 m shell at near range) at the centres of n equal axial slices, base to nose along
+        `axis`; evenly, or by `weights` (n, e.g. volume_weights of the catalog profile)."""
         if not 1 <= n_dipoles <= 50:
             raise InvalidInputError("n_dipoles must be in 1..50")
         if not (np.all(np.isfinite(centre_mm)) and np.all(np.isfinite(axis)) and np.linalg.norm(axis) > 0):
@@ -92,8 +122,13 @@ class TargetModel:
         if not (alpha_axial_m3 >= 0 and alpha_transverse_m3 >= 0 and length_mm > 0):
             raise InvalidInputError("polarizabilities must be >= 0 and length > 0")
         pos = dipoles_for_shell(centre_mm, axis, length_mm, n_dipoles)
-        a = polarizability(axis, alpha_axial_m3, alpha_transverse_m3) / n_dipoles
-        return cls(pos, np.repeat(a[None], n_dipoles, axis=0))
+        a = polarizability(axis, alpha_axial_m3, alpha_transverse_m3)
+        if weights is None:
+            return cls(pos, np.repeat((a / n_dipoles)[None], n_dipoles, axis=0))
+        w = np.asarray(weights, float).reshape(-1)
+        if len(w) != n_dipoles or not np.all(np.isfinite(w)) or np.any(w < 0) or not w.sum() > 0:
+            raise InvalidInputError(f"weights must be {n_dipoles} finite values >= 0, not all 0")
+        return cls(pos, (w / w.sum())[:, None, None] * a[None])
 
     @classmethod
     def sphere(cls, centre_mm, alpha_m3: float) -> "TargetModel":

@@ -13,9 +13,8 @@ __all__ = ["band_width_mm", "candidate_lines", "keep_out", "line_score", "next_l
            "shell_target"]
 
 
-def shell_target(h: Hypothesis, centre=None, axis=None, n_dipoles: int = 7) -> TargetModel:
-    return TargetModel.shell(h.centre_mm if centre is None else centre, h.axis if axis is None else axis,
-                             h.length_mm, h.alpha_axial_m3, h.alpha_transverse_m3, n_dipoles)
+def shell_target(h: Hypothesis, centre=None, axis=None, n_dipoles: int | None = None) -> TargetModel:
+    return h.target(centre, axis, n_dipoles)
 
 
 def band_width_mm(hypotheses: list[Hypothesis], detector: Detector, confidence_k: float = 2.0) -> float:
@@ -62,7 +61,9 @@ def candidate_lines(hypotheses: list[Hypothesis], detector: Detector, soil_z_mm:
                     angles_deg=(0, 45, 90, 135), zones: list[dict] | None = None,
                     known: list[Hypothesis] = ()) -> list[np.ndarray]:
     """Straight lines at the coil height over the region the candidates span: four headings
-    relative to the mean axis, offsets a footprint apart, samples inside keep-out zones dropped."""
+    relative to the mean axis, offsets a footprint apart, samples inside keep-out zones dropped.
+    When no line leaves the keep-out zones (a near-vertical shell: its hidden body lies under its
+    own exposed part), the region grows until the lines reach past the zones."""
     zones = keep_out(list(hypotheses) + list(known), detector, soil_z_mm) if zones is None else zones
     ends = np.concatenate([[h.centre_mm - 0.5 * h.length_mm * h.axis, h.centre_mm + 0.5 * h.length_mm * h.axis]
                            for h in hypotheses])[:, :2]
@@ -71,17 +72,26 @@ def candidate_lines(hypotheses: list[Hypothesis], detector: Detector, soil_z_mm:
     mean_axis = np.mean([h.axis[:2] * np.sign(h.axis[:2] @ hypotheses[0].axis[:2] or 1) for h in hypotheses], axis=0)
     heading = np.arctan2(mean_axis[1], mean_axis[0]) if np.linalg.norm(mean_axis) > 1e-6 else 0.0
     step = max(detector.footprint_mm(detector.height_mm + 50.0), 2 * detector.sample_spacing_mm)
-    n = max(2, int(np.ceil(2 * half / detector.sample_spacing_mm)))
-    s = np.linspace(-half, half, n)
-    out = []
-    for ang in angles_deg:
-        a = heading + np.radians(ang)
-        d, nrm = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
-        for off in np.arange(-half, half + 1e-9, step):
-            xy = centre[None] + off * nrm[None] + s[:, None] * d[None]
-            xy = xy[_outside(xy, zones)]
-            if len(xy) >= 8:
-                out.append(np.column_stack([xy, np.full(len(xy), soil_z_mm + detector.height_mm)]))
+
+    def lines_over(half: float) -> list[np.ndarray]:
+        n = max(2, int(np.ceil(2 * half / detector.sample_spacing_mm)))
+        s = np.linspace(-half, half, n)
+        out = []
+        for ang in angles_deg:
+            a = heading + np.radians(ang)
+            d, nrm = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+            for off in np.arange(-half, half + 1e-9, step):
+                xy = centre[None] + off * nrm[None] + s[:, None] * d[None]
+                xy = xy[_outside(xy, zones)]
+                if len(xy) >= 8:
+                    out.append(np.column_stack([xy, np.full(len(xy), soil_z_mm + detector.height_mm)]))
+        return out
+
+    out = lines_over(half)
+    if not out and zones:
+        reach = max(max(np.linalg.norm(np.array(z[k]) - centre) for k in ("from_mm", "to_mm")) + z["radius_mm"]
+                    for z in zones)
+        out = lines_over(max(half, reach + 2.0 * step))
     if not out:
         raise InvalidInputError("no scan line fits outside the keep-out zones")
     return out
