@@ -195,14 +195,20 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
 /// averages the matching noise over S x S; S = 1 is the plain Van Cittert step y + B y - B B y.
 /// Applied only where the B and the S windows are (all but a percent) valid, so never across a
 /// silhouette with missing pixels, and where the step is below half a pixel.
-void correct_window_bias(cv::Mat& disp, int block, int smooth) {
+void correct_window_bias(cv::Mat& disp, int block, int smooth, int threads) {
   const cv::Size kb(block, block), ks(smooth, smooth);
   // (y, valid) interleaved: one box filter gives both the sum and the count of a window. Buffers
   // kept between calls (no page faults on every image; box filters reuse a destination of the
   // right size and type).
-  thread_local cv::Mat yv, b1, bs, by, s2;
+  thread_local cv::Mat yv_t, b1_t, bs_t, by_t, s2_t;
+  // Plain references: inside the parallel loops below the name of a thread_local would be each
+  // worker's own (empty) buffer.
+  cv::Mat &yv = yv_t, &b1 = b1_t, &bs = bs_t, &by = by_t, &s2 = s2_t;
   yv.create(disp.size(), CV_32FC2);
   by.create(disp.size(), CV_32FC1);
+  // The per-pixel passes run over row blocks in parallel (serial, they were most of the
+  // correction's time and limited the two-thread scaling of the range image).
+#pragma omp parallel for num_threads(threads) schedule(static)
   for (int y = 0; y < disp.rows; ++y) {  // NaN -> 0 for the running sums, and the validity mask
     const float* d = disp.ptr<float>(y);
     float* p = yv.ptr<float>(y);
@@ -213,6 +219,7 @@ void correct_window_bias(cv::Mat& disp, int block, int smooth) {
     }
   }
   cv::boxFilter(yv, b1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+#pragma omp parallel for num_threads(threads) schedule(static)
   for (int y = 0; y < disp.rows; ++y) {  // B y on the valid pixels (0 elsewhere: the next sum skips them)
     const float *p = b1.ptr<float>(y), *v = yv.ptr<float>(y);
     float* b = by.ptr<float>(y);
@@ -222,6 +229,7 @@ void correct_window_bias(cv::Mat& disp, int block, int smooth) {
   if (smooth > 1) cv::boxFilter(yv, bs, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
   const float gain = 1.f + static_cast<float>(smooth * smooth - 1) / static_cast<float>(block * block - 1);
   constexpr float kMinValid = 0.99f;
+#pragma omp parallel for num_threads(threads) schedule(static)
   for (int y = 0; y < disp.rows; ++y) {
     float* d = disp.ptr<float>(y);
     const float *p1 = by.ptr<float>(y), *p2 = s2.ptr<float>(y), *w = b1.ptr<float>(y);
@@ -393,7 +401,11 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   tidy(xs, r, W - r);
   tidy(ys, r, H - r);
 
-  cv::Mat out(H, W, CV_32FC1, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  // NaN outside the kernel's cells; filled over row blocks in parallel (a serial fill was ~1 % of
+  // the matcher's instructions, all on the main thread).
+  cv::Mat out(H, W, CV_32FC1);
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int y = 0; y < H; ++y) std::fill_n(out.ptr<float>(y), W, std::numeric_limits<float>::quiet_NaN());
   std::vector<KernelBand> tasks;
   for (std::size_t iy = 0; iy + 1 < ys.size(); ++iy) {
     for (std::size_t ix = 0; ix + 1 < xs.size(); ++ix) {
@@ -453,6 +465,12 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
 #else
       false;
 #endif
+  // Largest tasks first (pixels x (pairs + 1), a rough cost): with dynamic scheduling the small
+  // cells along the image sides then fill the gaps at the end instead of starting a big band last.
+  std::stable_sort(tasks.begin(), tasks.end(), [](const KernelBand& a, const KernelBand& b) {
+    auto cost = [](const KernelBand& t) { return static_cast<long long>(t.x1 - t.x0) * (t.y1 - t.y0) * (t.np + 1); };
+    return cost(a) > cost(b);
+  });
   const int ntasks = static_cast<int>(tasks.size());
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
   for (int i = 0; i < ntasks; ++i) {
@@ -471,7 +489,10 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     // cv::filterSpeckles on 1/16-px fixed point, as StereoBM's output; removed pixels -> NaN.
     // One pass to fixed point (NaN -> the "bad" value) and one back, without temporaries.
     const short bad = std::numeric_limits<short>::min();
+    // Both passes over row blocks in parallel (serial, they were ~6 % of the matcher's
+    // instructions, all on the main thread).
     cv::Mat fixed(H, W, CV_16SC1);
+#pragma omp parallel for num_threads(threads) schedule(static)
     for (int y = 0; y < H; ++y) {
       const float* d = out.ptr<float>(y);
       short* f = fixed.ptr<short>(y);
@@ -479,6 +500,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         f[x] = d[x] == d[x] ? static_cast<short>(std::clamp(cvRound(16.0f * d[x]), -32767, 32767)) : bad;
     }
     filter_speckles(fixed, bad, o.speckle_window_px, static_cast<int>(std::lround(o.speckle_range_px * 16.0)), threads);
+#pragma omp parallel for num_threads(threads) schedule(static)
     for (int y = 0; y < H; ++y) {
       float* d = out.ptr<float>(y);
       const short* f = fixed.ptr<short>(y);
@@ -486,7 +508,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
   }
-  if (o.window_correction) correct_window_bias(out, o.block_size, o.window_correction_smoothing_px);
+  if (o.window_correction) correct_window_bias(out, o.block_size, o.window_correction_smoothing_px, threads);
   return out;
 }
 
