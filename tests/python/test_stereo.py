@@ -360,6 +360,19 @@ def test_speckle_filter_equals_opencv_filterspeckles(cones, threads):
     np.testing.assert_array_equal(np.isfinite(ours), expected)
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+def test_range_image_does_not_depend_on_the_thread_count(textured_scene, threads):
+    # Every stage runs over row blocks in parallel (kernel bands, speckle filter and its fixed-point
+    # passes, the window correction's passes): the range image must be bit-identical to one thread,
+    # trinocular and binocular, with the default validation, speckle filter and correction on.
+    cams, images, depth, label = textured_scene
+    for n in (3, 2):
+        one, _ = ev.stereo.range_from_trinocular(images[:n], cams[:n], threads=1)
+        many, _ = ev.stereo.range_from_trinocular(images[:n], cams[:n], threads=threads)
+        assert np.isfinite(one).mean() > 0.5
+        np.testing.assert_array_equal(many, one)
+
+
 def test_unpickled_images_are_accepted():
     # pickle gives arrays whose uint8 dtype is equal to, but not the same object as, numpy's.
     import pickle
