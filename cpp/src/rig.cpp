@@ -8,6 +8,9 @@
 #include <Eigen/LU>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include "excavision/errors.hpp"
 
@@ -293,6 +296,11 @@ RangeImage range_from_rig(const std::vector<cv::Mat>& images, const Rig& rig, co
   RangeImage out;
   out.disparity = match_multibaseline(rect[0], pairs, dmin, nd, opt);
   cv::Mat z_rect(out.disparity.size(), CV_32F);
+  int nt = std::max(threads, 1);
+#ifdef _OPENMP
+  if (threads == 0) nt = omp_get_max_threads();
+#endif
+#pragma omp parallel for num_threads(nt) schedule(static)
   for (int v = 0; v < z_rect.rows; ++v) {
     const float* d = out.disparity.ptr<float>(v);
     float* z = z_rect.ptr<float>(v);

@@ -195,6 +195,29 @@ void filter_speckles(cv::Mat& fixed, short bad, int max_size, int max_diff, int 
 /// averages the matching noise over S x S; S = 1 is the plain Van Cittert step y + B y - B B y.
 /// Applied only where the B and the S windows are (all but a percent) valid, so never across a
 /// silhouette with missing pixels, and where the step is below half a pixel.
+/// cv::boxFilter (normalised, BORDER_CONSTANT) of src into dst, over row blocks in parallel when
+/// threads > 1 (OpenCV runs this filter on one thread; serial, the three filters of the correction
+/// were a quarter of the range image's instructions, all on the main thread). A block of a Mat is a
+/// view into it, so its windows still read the rows above and below (OpenCV filters an ROI with its
+/// real neighbours) and the image edges keep the constant border. OpenCV sums float images in
+/// double: for disparities and 0/1 counts the running sums are exact, so the result does not
+/// depend on where a block starts (checked bit-identical against one whole-image call).
+void box_filter_rows(const cv::Mat& src, cv::Mat& dst, int ddepth, cv::Size k, int threads) {
+  const int nb = threads > 1 ? std::max(1, std::min(4 * threads, src.rows / std::max(4 * k.height, 1))) : 1;
+  if (nb == 1) {
+    cv::boxFilter(src, dst, ddepth, k, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+    return;
+  }
+  dst.create(src.size(), CV_MAKETYPE(ddepth, src.channels()));
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int b = 0; b < nb; ++b) {
+    const int y0 = static_cast<int>(static_cast<long long>(src.rows) * b / nb);
+    const int y1 = static_cast<int>(static_cast<long long>(src.rows) * (b + 1) / nb);
+    cv::Mat out = dst.rowRange(y0, y1);
+    cv::boxFilter(src.rowRange(y0, y1), out, ddepth, k, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  }
+}
+
 void correct_window_bias(cv::Mat& disp, int block, int smooth, int threads) {
   const cv::Size kb(block, block), ks(smooth, smooth);
   // (y, valid) interleaved: one box filter gives both the sum and the count of a window. Buffers
@@ -218,15 +241,15 @@ void correct_window_bias(cv::Mat& disp, int block, int smooth, int threads) {
       p[2 * x + 1] = ok ? 1.f : 0.f;
     }
   }
-  cv::boxFilter(yv, b1, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  box_filter_rows(yv, b1, CV_32F, kb, threads);
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int y = 0; y < disp.rows; ++y) {  // B y on the valid pixels (0 elsewhere: the next sum skips them)
     const float *p = b1.ptr<float>(y), *v = yv.ptr<float>(y);
     float* b = by.ptr<float>(y);
     for (int x = 0; x < disp.cols; ++x) b[x] = v[2 * x + 1] > 0.f ? p[2 * x] / p[2 * x + 1] : 0.f;
   }
-  cv::boxFilter(by, s2, CV_32F, kb, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);  // B B y (/ count)
-  if (smooth > 1) cv::boxFilter(yv, bs, CV_32F, ks, cv::Point(-1, -1), true, cv::BORDER_CONSTANT);
+  box_filter_rows(by, s2, CV_32F, kb, threads);  // B B y (/ count)
+  if (smooth > 1) box_filter_rows(yv, bs, CV_32F, ks, threads);
   const float gain = 1.f + static_cast<float>(smooth * smooth - 1) / static_cast<float>(block * block - 1);
   constexpr float kMinValid = 0.99f;
 #pragma omp parallel for num_threads(threads) schedule(static)
