@@ -593,9 +593,15 @@ struct SharedCylinder {
   std::string why;
 };
 
-TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const MatchConfig& mc, const Camera& cam,
-                 SharedCylinder& shared) {
-  const Profile m(model);
+// One catalog type's starts after the screening (slide, quick refinement, slide), by ascending
+// cost; `why` says what failed when a start could not be made.
+struct TypeScreen {
+  std::vector<TypeFit> starts;
+  std::string why;
+};
+
+TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const SegmentData& sd, const MatchConfig& mc,
+                       const Camera& cam, SharedCylinder& shared) {
   const double radius = model.max_radius_mm();
   std::vector<TypeFit> starts;
   std::string why;
@@ -736,11 +742,20 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
   std::vector<int> order(starts.size());
   for (size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);
   std::sort(order.begin(), order.end(), [&](int i, int j) { return starts[i].cost < starts[j].cost; });
+  TypeScreen out;
+  out.why = why;
+  for (int k : order) out.starts.push_back(std::move(starts[k]));
+  return out;
+}
+
+// The best few screened starts of a type refined on the full profile and slid again; the lowest
+// cost wins, and gets its admissible interval and axial variance.
+TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeScreen& ts) {
   TypeFit best;
-  best.why = why;
-  const int refined = std::min<int>(kRefinedStarts, static_cast<int>(order.size()));
+  best.why = ts.why;
+  const int refined = std::min<int>(kRefinedStarts, static_cast<int>(ts.starts.size()));
   for (int r = 0; r < refined; ++r) {
-    TypeFit& f = starts[order[r]];
+    TypeFit& f = ts.starts[r];
     if (!std::isfinite(f.cost)) continue;
     refine_profile(m, sd, mc, f);
     slide_search(m, sd, mc, f, false);
@@ -752,6 +767,52 @@ TypeFit fit_type(const BodyOfRevolution& model, const SegmentData& sd, const Mat
   if (!best.ok && best.why.empty()) best.why = "no start converged";
   if (best.ok) slide_search(m, sd, mc, best, true);  // admissible interval, axial variance
   return best;
+}
+
+// A type left at its screening (see types_to_finish): its best screened start as it is, with
+// its covariance; no interval (the type carries no weight in the posterior).
+TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScreen& ts) {
+  TypeFit f;
+  f.why = ts.why;
+  if (ts.starts.empty() || !std::isfinite(ts.starts[0].cost)) {
+    if (f.why.empty()) f.why = "no start converged";
+    return f;
+  }
+  f = ts.starts[0];
+  f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
+  f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
+  if (!f.ok) f.why = "no start converged";
+  return f;
+}
+
+// Type screening: the full refinement (the costly part) is only worth running for the types that
+// can carry weight in the type posterior. A type whose screened cost is more than
+// kScreenGapCost above the best screened type, and whose gap also means chi2 > kScreenChi2 at
+// a quarter of its size, keeps its screened fit. Measured over random scenes 0-199 (498
+// segments, true labels): where the screened gap exceeded 1000, the final gap was at least
+// 0.76 of it (min 978); below that it fell to 0.1-0.4 of it (279 -> 28, a live runner-up);
+// the screened and the final best type differed twice, at gaps of 8 and 24.
+constexpr double kScreenGapCost = 1000.0, kScreenChi2 = 20.0;
+
+std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const MatchConfig& mc) {
+  std::vector<char> finish(screens.size(), 1);
+  if (g_reference & 4) return finish;  // the reference: every type refined
+  int best = -1;
+  for (size_t k = 0; k < screens.size(); ++k)
+    if (!screens[k].starts.empty() && std::isfinite(screens[k].starts[0].cost) &&
+        (best < 0 || screens[k].starts[0].cost < screens[best].starts[0].cost))
+      best = static_cast<int>(k);
+  if (best < 0) return finish;
+  const TypeFit& b = screens[best].starts[0];
+  // The posterior's scale (fit_segments), from the best screened start.
+  const double sigma = std::clamp(b.ray_rms_mm > 0.0 ? b.ray_rms_mm : b.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
+  const double chi2_per_cost = (mc.noise_mm * mc.noise_mm) / (sigma * sigma) / mc.correlation_px;
+  for (size_t k = 0; k < screens.size(); ++k) {
+    if (static_cast<int>(k) == best || screens[k].starts.empty()) continue;
+    const double gap = screens[k].starts[0].cost - b.cost;
+    if (gap > kScreenGapCost && 0.25 * gap * chi2_per_cost > kScreenChi2) finish[k] = 0;
+  }
+  return finish;
 }
 
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
@@ -1236,10 +1297,30 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     }
     const auto tf = Clock::now();
     std::vector<TypeFit> fits;
-    SharedCylinder shared;
-    for (const auto& m : catalog)
-      fits.push_back(config.axis.method == "paper" ? fit_type_paper(m, sd, mc, config.axis, cam)
-                                                   : fit_type(m, sd, mc, cam, shared));
+    if (config.axis.method == "paper") {
+      for (const auto& m : catalog) fits.push_back(fit_type_paper(m, sd, mc, config.axis, cam));
+    } else {
+      // Every type screened, then refined where it can matter (types_to_finish); should no
+      // refined type come out usable, the others are refined too.
+      SharedCylinder shared;
+      std::vector<Profile> profiles;
+      std::vector<TypeScreen> screens;
+      profiles.reserve(catalog.size());
+      for (const auto& m : catalog) {
+        profiles.emplace_back(m);
+        screens.push_back(screen_type(m, profiles.back(), sd, mc, cam, shared));
+      }
+      std::vector<char> finish = types_to_finish(screens, mc);
+      fits.resize(catalog.size());
+      bool any_ok = false;
+      for (size_t k = 0; k < catalog.size(); ++k)
+        if (finish[k]) {
+          fits[k] = finish_type(profiles[k], sd, mc, screens[k]);
+          any_ok = any_ok || fits[k].ok;
+        }
+      for (size_t k = 0; k < catalog.size(); ++k)
+        if (!finish[k]) fits[k] = any_ok ? screened_fit(sd, mc, screens[k]) : finish_type(profiles[k], sd, mc, screens[k]);
+    }
     t_fit += ms_since(tf);
     int best = -1;
     for (size_t k = 0; k < fits.size(); ++k)

@@ -62,7 +62,8 @@ void bind_identify(py::module_& m) {
       }, py::arg("depth_mm"), py::arg("camera"), py::arg("segments"), py::arg("detections"), py::arg("catalog"),
       "Visible pixels of fitted detections (see Result.object_labels): (labels, model depth mm).");
   m.def("_set_identify_reference", &detail::set_identify_reference, py::arg("flags"),
-        "Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian); 0 = fast.");
+        "Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian, "
+        "bit 4 every type refined); 0 = fast.");
   m.def("axis_tangent_basis", [](const Eigen::Vector3d& u) {
         Eigen::Vector3d e1, e2;
         axis_tangent_basis(u, e1, e2);

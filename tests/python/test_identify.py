@@ -284,11 +284,23 @@ def test_fast_slide_search_and_analytic_jacobian_match_the_reference(cond, model
     # Bit 1: the slide search's early rejection, hint ordering and two-ended interval scan are
     # exact, and the coarse scan by point classes (prefix sums over the flat part) differs from the
     # plain sum only in the order of the sum. Bit 2: the analytic Jacobian of the profile refinement
-    # agrees with the forward differences it replaced well within the pose's uncertainty.
+    # agrees with the forward differences it replaced well within the pose's uncertainty. Bit 4:
+    # a catalog type far behind after the screening keeps its screened fit instead of the full
+    # refinement; it carries no weight in the posterior, so the pose is the same and the
+    # confidence and covariance agree to ~1e-9 (three of these four scenes leave a type screened).
     fast = _detections_with_reference(0, cond, model, seed)
     slide_ref = _detections_with_reference(1, cond, model, seed)
     jac_ref = _detections_with_reference(2, cond, model, seed)
-    assert fast and len(fast) == len(slide_ref) == len(jac_ref)
+    type_ref = _detections_with_reference(4, cond, model, seed)
+    assert fast and len(fast) == len(slide_ref) == len(jac_ref) == len(type_ref)
+    for d, t in zip(fast, type_ref):
+        assert d.obj_id == t.obj_id and d.runner_up_obj_id == t.runner_up_obj_id
+        np.testing.assert_array_equal(d.position_mm, t.position_mm)
+        np.testing.assert_array_equal(d.axis, t.axis)
+        assert (d.axial_min_mm, d.axial_max_mm) == (t.axial_min_mm, t.axial_max_mm)
+        np.testing.assert_allclose(d.covariance, t.covariance, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose([d.type_confidence, d.runner_up_confidence],
+                                   [t.type_confidence, t.runner_up_confidence], rtol=0, atol=1e-6)
     for d, s, j in zip(fast, slide_ref, jac_ref):
         assert d.obj_id == s.obj_id == j.obj_id
         np.testing.assert_allclose(d.position_mm, s.position_mm, rtol=0, atol=1e-6)

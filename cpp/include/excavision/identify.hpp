@@ -62,7 +62,9 @@ namespace detail {
 /// Tests only (this thread): run identify's reference implementations instead of the fast ones,
 /// to check that both agree. Bit 1: the slide search without early rejection, hint ordering or
 /// the two-ended interval scan (same result exactly); bit 2: the profile refinement with forward
-/// differences instead of the analytic Jacobian (same within the LM tolerance). 0 = fast.
+/// differences instead of the analytic Jacobian (same within the LM tolerance); bit 4: every
+/// catalog type refined in full, none left at its screening (the same pose; the posterior and
+/// covariance the same to ~1e-9). 0 = fast.
 void set_identify_reference(int flags);
 /// Labels are ids, not counts: when the largest label exceeds the pixel count (per-label tables
 /// would not fit), `compact` gets them renumbered 1..K in increasing order and `ids[k - 1]` the
