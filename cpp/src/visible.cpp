@@ -294,11 +294,11 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     // 3 px from them (the edge of a fit).
     cv::Mat explained;
     cv::dilate(vis.labels > 0, explained, cv::Mat::ones(7, 7, CV_8U));
-    double max_label = 0;
-    cv::minMaxLoc(out.labels, nullptr, &max_label);
     cv::Mat residual_labels(depth.size(), CV_32S, cv::Scalar(0));
     std::vector<size_t> source;  // residual label - max_label - 1 -> index in `first`
     const std::vector<cv::Rect> seg_boxes = label_boxes(out.labels);
+    // The largest label (labels are >= 0: fit_segments checked): the last box's, from the same pass.
+    const double max_label = seg_boxes.empty() ? 0.0 : double(seg_boxes.size() - 1);
     int32_t next = static_cast<int32_t>(max_label);
     for (size_t k = 0; k < first.size(); ++k) {
       const int l = first[k].segment_label;
