@@ -49,6 +49,7 @@ struct SegmentData {
   std::vector<Eigen::Vector3d> seg, around;
   std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
   std::vector<Eigen::Vector3d> normal_wide;  ///< the same over a 3x wider baseline (less noise)
+  std::vector<Eigen::Vector3d> seg_ray;  ///< unit line of sight of each seg point (set_rays)
   bool touches_border = false;
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
   // Regular subsamples for the slide scans: `fine` (<= kFinePoints each) scores the minimum and
@@ -56,6 +57,7 @@ struct SegmentData {
   // so that costs stay on the scale of the whole segment.
   struct Sub {
     std::vector<Eigen::Vector3d> seg, around;
+    std::vector<Eigen::Vector3d> seg_ray;  ///< unit line of sight of each seg point (set_rays)
     double seg_scale = 1.0, around_scale = 1.0;
   } fine, coarse;
 };
@@ -74,6 +76,21 @@ void make_subsamples(SegmentData& sd) {
   subsample(sd.around, kFinePoints, sd.fine.around, sd.fine.around_scale);
   subsample(sd.seg, kCoarsePoints, sd.coarse.seg, sd.coarse.seg_scale);
   subsample(sd.around, kCoarsePoints, sd.coarse.around, sd.coarse.around_scale);
+}
+
+// Unit lines of sight from `eye` to each point, computed once: the slide scans and the profile
+// refinement used to normalise them again at every evaluation (the same expression, so the
+// same values).
+std::vector<Eigen::Vector3d> rays_to(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& eye) {
+  std::vector<Eigen::Vector3d> r(X.size());
+  for (size_t i = 0; i < X.size(); ++i) r[i] = (X[i] - eye).normalized();
+  return r;
+}
+
+void set_rays(SegmentData& sd) {
+  sd.seg_ray = rays_to(sd.seg, sd.eye);
+  sd.fine.seg_ray = rays_to(sd.fine.seg, sd.eye);
+  sd.coarse.seg_ray = rays_to(sd.coarse.seg, sd.eye);
 }
 
 // The profile sampled every 0.25 mm: the slide search evaluates r(z) millions of times.
@@ -123,8 +140,10 @@ struct Cyl {
 
 // Points farther than max_rho from the axis are left out (window points that far can never lie
 // inside the model).
+// `rays` (with eye): the points' unit lines of sight, precomputed (rays_to).
 Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
-                const Eigen::Vector3d* eye = nullptr, double max_rho = INFINITY) {
+                const Eigen::Vector3d* eye = nullptr, double max_rho = INFINITY,
+                const std::vector<Eigen::Vector3d>* rays = nullptr) {
   Cyl c;
   c.s.reserve(X.size());
   c.rho.reserve(X.size());
@@ -132,7 +151,8 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
     c.rr.reserve(X.size());
     c.ar.reserve(X.size());
   }
-  for (const auto& x : X) {
+  for (size_t i = 0; i < X.size(); ++i) {
+    const Eigen::Vector3d& x = X[i];
     const Eigen::Vector3d v = x - p;
     const double s = v.dot(a);
     const Eigen::Vector3d radial = v - s * a;
@@ -141,7 +161,7 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
     c.s.push_back(s);
     c.rho.push_back(rho);
     if (eye) {
-      const Eigen::Vector3d ray = (x - *eye).normalized();
+      const Eigen::Vector3d ray = rays ? (*rays)[i] : Eigen::Vector3d((x - *eye).normalized());
       c.rr.push_back(rho > 1e-9 ? radial.dot(ray) / rho : 0.0);
       c.ar.push_back(a.dot(ray));
     }
@@ -309,6 +329,7 @@ struct ProfileFunctor {
   const Profile* m;
   const std::vector<Eigen::Vector3d>* X;
   const Eigen::Vector3d* eye = nullptr;  ///< camera centre: residuals along the line of sight
+  const std::vector<Eigen::Vector3d>* rays = nullptr;  ///< with eye: X's unit lines of sight (rays_to)
   std::vector<double> w;
   Eigen::Vector3d a0, p0, e1, e2;
   int sign = 1;
@@ -319,7 +340,9 @@ struct ProfileFunctor {
     p = p0 + x[2] * e1 + x[3] * e2;
     delta = x[4];
   }
-  double residual(const Eigen::Vector3d& x, const Eigen::Vector3d& a, const Eigen::Vector3d& p, double delta) const {
+  // `ray`: x's unit line of sight if known (else computed from eye).
+  double residual(const Eigen::Vector3d& x, const Eigen::Vector3d& a, const Eigen::Vector3d& p, double delta,
+                  const Eigen::Vector3d* ray_in = nullptr) const {
     const Eigen::Vector3d v = x - p;
     const double s = v.dot(a);
     const double rho = (v - s * a).norm();
@@ -332,7 +355,7 @@ struct ProfileFunctor {
     // from 0.59 / 2.65 mm and 0.24 / 1.29 deg (radial residuals) to 0.51 / 2.19 mm and
     // 0.19 / 1.08 deg; condition 6 is unchanged (axis RMS 3.63 vs 3.67 deg over 24 draws).
     const int k = static_cast<int>(z / m->step);
-    const Eigen::Vector3d ray = (x - *eye).normalized();
+    const Eigen::Vector3d ray = ray_in ? *ray_in : Eigen::Vector3d((x - *eye).normalized());
     const double rr = rho > 1e-9 ? (v - s * a).dot(ray) / rho : 0.0;
     const double g = std::abs(rr - sign * m->slope[k] * a.dot(ray));
     return (rho - m->at(z)) / std::max(g, 0.3 * m->grad[k]);
@@ -341,7 +364,7 @@ struct ProfileFunctor {
     Eigen::Vector3d a, p;
     double delta;
     unpack(x, a, p, delta);
-    for (size_t i = 0; i < X->size(); ++i) f[i] = w[i] * residual((*X)[i], a, p, delta);
+    for (size_t i = 0; i < X->size(); ++i) f[i] = w[i] * residual((*X)[i], a, p, delta, rays ? &(*rays)[i] : nullptr);
     return 0;
   }
   // Analytic Jacobian of the residuals above (it replaced forward differences, which cost six
@@ -380,7 +403,7 @@ struct ProfileFunctor {
           // Along the line of sight: r = N / G with N = rho - r(z) and the obliquity
           // G = |rr - sign r'(z) a.ray|, rr = radial.ray / rho (floored at 0.3 grad: then fixed).
           // dr = dN / G - N dG / G^2, d radial = dv - ds a - s da, d rr = (d radial.ray - rr d rho) / rho.
-          const Eigen::Vector3d ray = ((*X)[i] - *eye).normalized();
+          const Eigen::Vector3d ray = rays ? (*rays)[i] : Eigen::Vector3d(((*X)[i] - *eye).normalized());
           const double rr = radial.dot(ray) / rho, ar = a.dot(ray);
           const double inner = rr - sign * m->slope[k] * ar;
           const bool floored = std::abs(inner) < 0.3 * m->grad[k];
@@ -819,9 +842,12 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
                     int max_fev) {
   const AddElapsed tick(g_timers.refine);
   // The refinement runs on at most ~n_points points (a regular subsample); inliers use all.
-  std::vector<Eigen::Vector3d> sub;
+  std::vector<Eigen::Vector3d> sub, sub_ray;
   const size_t stride = std::max<size_t>(1, sd.seg.size() / n_points);
-  for (size_t i = 0; i < sd.seg.size(); i += stride) sub.push_back(sd.seg[i]);
+  for (size_t i = 0; i < sd.seg.size(); i += stride) {
+    sub.push_back(sd.seg[i]);
+    sub_ray.push_back(sd.seg_ray[i]);
+  }
   ProfileFunctor pf;
   pf.m = &m;
   pf.X = &sub;
@@ -830,6 +856,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   axis_tangent_basis(pf.a0, pf.e1, pf.e2);
   pf.sign = f.sign;
   pf.eye = &sd.eye;
+  pf.rays = &sub_ray;
   Eigen::VectorXd x = Eigen::VectorXd::Zero(5);
   x[4] = f.delta;
   const double c = std::max(1.0, 2.5 * mc.noise_mm);
@@ -839,7 +866,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
     pf.unpack(x, a, p, delta);
     pf.w.resize(sub.size());
     for (size_t i = 0; i < sub.size(); ++i) {
-      const double e = pf.residual(sub[i], a, p, delta) / c;
+      const double e = pf.residual(sub[i], a, p, delta, &sub_ray[i]) / c;
       pf.w[i] = 1.0 / std::sqrt(1.0 + e * e);
     }
     if (g_reference & 2) {  // the reference: forward differences
@@ -872,7 +899,7 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
       in.push_back(static_cast<int>(i));
       ss += e * e;
       pf.eye = &sd.eye;
-      const double er = pf.residual(sd.seg[i], a, p, delta);
+      const double er = pf.residual(sd.seg[i], a, p, delta, &sd.seg_ray[i]);
       ss_ray += std::min(er * er, 9.0 * c * c);
     }
   }
@@ -887,10 +914,10 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
                   bool coarse_only) {
   const AddElapsed tick(g_timers.slide);
   const double rmax = *std::max_element(m.r.begin(), m.r.end());
-  const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye);
+  const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye, INFINITY, &sd.fine.seg_ray);
   // (The fine window points are not needed by a coarse-only search.)
   const Cyl around = coarse_only ? Cyl() : cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
-  const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye);
+  const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye, INFINITY, &sd.coarse.seg_ray);
   const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
   const double L = m.L, cap = 9.0;
   const bool fast = !(g_reference & 1);
@@ -1259,6 +1286,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       }
     make_subsamples(sd);
     sd.eye = C;
+    set_rays(sd);
     out.stage_ms["backproject"] += ms_since(tb);
     // A shell stands out of its surroundings (soil bumps under range noise would be fitted by
     // a deeply buried shell otherwise); checked before any fit, it also saves their cost: 95th percentile height of the segment above the
