@@ -399,12 +399,20 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     minimum[k] = p;
     base = std::min(base, grid_level(z[p], inv_step));
   }
+  // The storage of a flooded level's FIFO is handed on to the next level opened (instead of
+  // being freed, and grown again from nothing by push_back).
+  std::vector<std::vector<Entry>> spare;
   auto push = [&](int64_t level, Entry e) {
     const int64_t b = level - base;
     if (b >= kMaxLevels)
       throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
     if (b >= static_cast<int64_t>(bucket.size())) bucket.resize(static_cast<size_t>(b) + 1);
-    bucket[b].push_back(e);
+    std::vector<Entry>& q = bucket[b];
+    if (q.capacity() == 0 && !spare.empty()) {
+      q.swap(spare.back());
+      spare.pop_back();
+    }
+    q.push_back(e);
   };
   for (int k = 0; k < K; ++k)
     if (minimum[k] >= 0)
@@ -499,7 +507,12 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         }
       }
     }
-    std::vector<Entry>().swap(bucket[b]);
+    if (spare.size() < 4) {
+      bucket[b].clear();
+      spare.emplace_back().swap(bucket[b]);
+    } else {
+      std::vector<Entry>().swap(bucket[b]);
+    }
     for (int k = 0; k < K; ++k) {
       area[k] += static_cast<int32_t>(added[k].size());
       added[k].clear();

@@ -235,7 +235,8 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
 
   SeedResult r;
   r.bin_width_mm = cfg.level_step_mm;
-  r.binary = cv::Mat(depth.size(), CV_8U, cv::Scalar(0));
+  // Written whole by the comparison below (or zeroed where there is none): no memset here.
+  r.binary.create(depth.size(), CV_8U);
   // Plain local loop bounds and accumulators: the histogram stores would otherwise make the
   // compiler reload them every pixel.
   const int rows = depth.rows, cols = depth.cols;
@@ -246,6 +247,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   if (bad) validate_depth(depth);  // throws, naming the first bad pixel
   const float dmin = lo, dmax = hi;
   if (n_valid == 0) {
+    r.binary.setTo(0);
     r.histogram = cv::Mat(1, 0, CV_32S);
     r.histogram_origin_mm = r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
     r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
@@ -300,6 +302,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     const double median_mm = dmin + std::min(mid, bins - 1) * step;
     r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
     no_contrast = !fit_soil_plane(depth, median_mm, step, r);
+    if (no_contrast) r.binary.setTo(0);
     if (!no_contrast) {
       follow_local_soil(r.height_mm, cfg.soil_window_px);
       r.height_smooth_mm = smooth_valid(r.height_mm, 3.0);
@@ -317,7 +320,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     }
     r.kept_fraction = static_cast<double>(cv::countNonZero(r.binary)) / static_cast<double>(n_valid);
   } else if (last == bins - 1) {
-    r.binary.setTo(255, depth == depth);  // every valid pixel
+    cv::compare(depth, depth, r.binary, cv::CMP_EQ);  // every valid pixel (NaN compares false)
   } else {
     // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
     // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
@@ -336,10 +339,17 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   } else {
     box = cv::Rect(0, 0, std::min(2, cols), std::min(2, rows));
   }
-  cv::Mat stats, centroids, cc;
+  // The labels are written straight into the box of the components image; only the rest of it
+  // is zeroed (no full-image memset, no copy).
+  r.components.create(depth.size(), CV_32S);
+  const cv::Rect above(0, 0, cols, box.y), below(0, box.y + box.height, cols, rows - box.y - box.height),
+      left(0, box.y, box.x, box.height), right(box.x + box.width, box.y, cols - box.x - box.width, box.height);
+  for (const cv::Rect& outside : {above, below, left, right})
+    if (outside.area() > 0) r.components(outside).setTo(0);
+  cv::Mat stats, centroids, cc = r.components(box);
+  const uchar* const cc_data = cc.data;
   const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
-  r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
-  cc.copyTo(r.components(box));
+  if (cc.data != cc_data) cc.copyTo(r.components(box));  // (OpenCV reallocated: never seen, kept safe)
   for (int c = 0; c < nc; ++c) {
     stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
     stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
