@@ -88,8 +88,15 @@ void check_seeds(const cv::Mat& depth, const std::vector<cv::Point>& seeds) {
   }
 }
 
-void init_result(DynamicWatershedResult& res, cv::Size size, const std::vector<cv::Point>& seeds) {
-  res.grown = cv::Mat(size, CV_32S, cv::Scalar(0));
+void init_result(DynamicWatershedResult& res, cv::Size size, const std::vector<cv::Point>& seeds,
+                 cv::Mat* grown_buffer = nullptr) {
+  if (grown_buffer) {
+    grown_buffer->create(size, CV_32S);  // kept when the size matches
+    grown_buffer->setTo(0);
+    res.grown = *grown_buffer;
+  } else {
+    res.grown = cv::Mat(size, CV_32S, cv::Scalar(0));
+  }
   res.minima = seeds;
   res.kept.assign(seeds.size(), false);
   res.level_mm.assign(seeds.size(), std::numeric_limits<double>::quiet_NaN());
@@ -358,6 +365,11 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
 
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg) {
+  return dynamic_watershed(depth_in, seeds, cfg, nullptr);
+}
+
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg, cv::Mat* grown_buffer) {
   if (depth_in.empty() || depth_in.type() != CV_32FC1)
     throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   check_config(cfg);
@@ -366,7 +378,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   const cv::Mat depth = depth_in.isContinuous() ? depth_in : depth_in.clone();
   check_seeds(depth, seeds);
   DynamicWatershedResult res;
-  init_result(res, depth.size(), seeds);
+  init_result(res, depth.size(), seeds, grown_buffer);
   const int rows = depth.rows, cols = depth.cols;
   const float* z = depth.ptr<float>(0);
   const double inv_step = 1.0 / cfg.level_step_mm;

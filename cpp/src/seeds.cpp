@@ -219,7 +219,9 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
   return true;
 }
 
-SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) { return find_seeds(depth, cfg, nullptr); }
+
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
@@ -234,6 +236,16 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     throw InvalidInput("segment.min_seed_height_mm must be finite and > 0");
 
   SeedResult r;
+  if (ws) {  // create() below keeps these buffers when the size matches
+    r.binary = ws->binary;
+    r.components = ws->components;
+  }
+  auto keep = [&r, ws]() {
+    if (ws) {
+      ws->binary = r.binary;
+      ws->components = r.components;
+    }
+  };
   r.bin_width_mm = cfg.level_step_mm;
   // Written whole by the comparison below (or zeroed where there is none): no memset here.
   r.binary.create(depth.size(), CV_8U);
@@ -250,8 +262,10 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     r.binary.setTo(0);
     r.histogram = cv::Mat(1, 0, CV_32S);
     r.histogram_origin_mm = r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
-    r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+    r.components.create(depth.size(), CV_32S);
+    r.components.setTo(0);
     r.component_area_px = {static_cast<int>(depth.total())};
+    keep();
     return r;
   }
   const double step = cfg.level_step_mm;
@@ -388,6 +402,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     r.centroids.push_back(g);
     r.seeds.push_back(s);
   }
+  keep();
   return r;
 }
 

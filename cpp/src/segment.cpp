@@ -228,7 +228,11 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   all.segment = cfg;
   all.validate();
   const cv::Mat depth = roi.kind == Roi::Kind::None ? depth_in : apply_roi(depth_in, roi);
-  const SeedResult seeds = find_seeds(depth, cfg);
+  // The full-image buffers that do not leave this call (seed binary and components, the grown
+  // regions) are kept per thread: allocating them anew page-faults some 2.7 MB per 640 x 480 call.
+  thread_local SeedWorkspace seed_buffers;
+  thread_local cv::Mat grown_buffer;
+  const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   // The markers flood the smoothed height (its background marker is a height threshold); the
@@ -250,13 +254,13 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
     if (cfg.jump_mm > 0) merge_enclosed(out);
     return out;
   }
-  if (!soil) return dynamic_watershed(relief, seeds.seeds, cfg).labels;
+  if (!soil) return dynamic_watershed(relief, seeds.seeds, cfg, &grown_buffer).labels;
   // seed_rule "soil_height": the regions grow on the pixels above the background height only
   // (the soil is no part of any region; the paper's rule stops a region there anyway).
   cv::Mat grown_on = relief.clone();
   grown_on.setTo(std::numeric_limits<float>::quiet_NaN(), seeds.height_fine_mm < cfg.background_height_mm);
   for (const cv::Point& p : seeds.seeds) grown_on.at<float>(p) = relief.at<float>(p);
-  cv::Mat out = dynamic_watershed(grown_on, seeds.seeds, cfg).labels;
+  cv::Mat out = dynamic_watershed(grown_on, seeds.seeds, cfg, &grown_buffer).labels;
   out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
                           cfg.border_band_px);
   fill_invalid(out, depth == depth, cfg.fill_invalid_px);

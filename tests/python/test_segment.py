@@ -201,6 +201,26 @@ def test_segment_roi_and_config_forms():
         ev.segment(depth, "paper")
 
 
+def test_segment_keeps_no_state_between_calls():
+    """segment() keeps its full-image scratch buffers per thread: a call must not see the previous
+    one. Oracle: the same pipeline from the stateless parts (seeds, then the dynamic watershed),
+    on scenes of changing sizes, methods and seed rules, each segmented again after the others."""
+    depth, _ = cylinders_scene()
+    other = np.ascontiguousarray(depth[::-1, :].T[:, :200])  # another size, objects elsewhere
+    holes = depth.copy()
+    holes[::7, ::5] = np.nan
+    paper = SegmentConfig(nearest_fraction=0.1, seed_rule="nearest_fraction", method="paper")
+    scenes = [depth, other, holes, np.full((30, 40), np.nan, np.float32), np.full((60, 50), 700.0, np.float32)]
+    expected = [dynamic_watershed(d, seeds(d, paper).points, paper)["labels"] for d in scenes]
+    assert expected[0].max() == 2 and expected[1].max() >= 1 and expected[2].max() == 2
+    first = {m: ev.segment(depth, SegmentConfig(method=m)) for m in ("paper", "markers")}
+    for _ in range(2):
+        for d, want in zip(scenes, expected):
+            np.testing.assert_array_equal(ev.segment(d, paper), want)
+            for m, labels in first.items():
+                np.testing.assert_array_equal(ev.segment(depth, SegmentConfig(method=m)), labels)
+
+
 def test_degenerate_depth_gives_defined_results():
     assert ev.segment(np.full((40, 50), np.nan, np.float32)).max() == 0
     assert ev.segment(np.full((40, 50), 700.0, np.float32)).max() == 0

@@ -41,6 +41,11 @@ struct DynamicWatershedResult {
 /// span more than 2^20 levels. level_mm is +inf for a region that never stopped.
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg);
+/// The same, with the region image `grown` kept in `*grown_buffer` between calls (reused when the
+/// size matches; segment() keeps one per thread): the result's `grown` shares it and is valid
+/// until the buffer is used again. `labels` is always a new image.
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg, cv::Mat* grown_buffer);
 
 /// The same rule as a component tree (max-tree on distance, DESIGN.md): each seed climbs the tree
 /// of lower level sets from its minimum's node until one step adds >= max_area_step_px or the next

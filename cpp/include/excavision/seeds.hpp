@@ -68,4 +68,13 @@ cv::Mat depth_jumps(const cv::Mat& depth_mm, double jump_mm);
 /// Throws InvalidInput on a non-float image or on inf, negative or zero depth (validate_depth).
 SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg);
 
+/// Full-image buffers of find_seeds that a caller may keep between calls (segment() keeps one per
+/// thread) so that they are not allocated, page-faulted and freed on every image. The result of
+/// find_seeds(depth, cfg, &ws) shares `binary` and `components` with `ws`: it is valid until
+/// `ws` is used again.
+struct SeedWorkspace {
+  cv::Mat binary, components;
+};
+SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg, SeedWorkspace* ws);
+
 }  // namespace excavision
