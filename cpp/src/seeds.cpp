@@ -2,6 +2,7 @@
 // OpenCV does the labelling (connectedComponentsWithStats): it is exactly the paper's step.
 #include "excavision/seeds.hpp"
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -25,6 +26,29 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   int64_t count = 0;
   bool any_bad = false;
   int i = 0;
+#if CV_SIMD128
+  {
+    // OpenCV's universal intrinsics, four pixels a step: the same comparisons lane by lane, the
+    // non-finite lanes replaced by -/+inf before min/max (exact: min and max do not round).
+    const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), ninf = cv::v_setall_f32(-INFINITY),
+                          zero = cv::v_setzero_f32();
+    cv::v_float32x4 vlo = cv::v_setall_f32(lo_out), vhi = cv::v_setall_f32(hi_out);
+    cv::v_int32x4 vcount = cv::v_setzero_s32(), vbad = cv::v_setzero_s32();
+    for (; i + 4 <= n; i += 4) {
+      const cv::v_float32x4 v = cv::v_load(z + i);
+      const cv::v_float32x4 ok = cv::v_abs(v) < inf;  // NaN compares false
+      const cv::v_float32x4 good = ok & (v > zero);    // good implies not NaN
+      vbad = vbad | cv::v_reinterpret_as_s32((v == v) ^ good);
+      vcount = vcount - cv::v_reinterpret_as_s32(ok);  // a true lane is -1
+      vlo = cv::v_min(vlo, cv::v_select(ok, v, inf));
+      vhi = cv::v_max(vhi, cv::v_select(ok, v, ninf));
+    }
+    count += cv::v_reduce_sum(vcount);
+    any_bad = cv::v_check_any(vbad);
+    cv::v_store(lo, vlo);
+    cv::v_store(hi, vhi);
+  }
+#endif
   for (; i + 4 <= n; i += 4)
     for (int j = 0; j < 4; ++j) {
       const float v = z[i + j];
@@ -284,11 +308,38 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   {
     // Neighbouring pixels fall in the same bin: four interleaved sub-histograms keep the
     // increments from waiting on each other.
+    // Bin `bins` takes the non-finite pixels of the vectorised loop and is not counted.
     const int lanes = bins <= (1 << 16) ? 4 : 1;
-    std::vector<int32_t> sub(static_cast<size_t>(bins) * lanes, 0);
+    std::vector<int32_t> sub(static_cast<size_t>(bins + 1) * lanes, 0);
     for (int y = 0; y < rows; ++y) {
       const float* row = depth.ptr<float>(y);
-      for (int x = 0; x < cols; ++x)
+      int x = 0;
+#if CV_SIMD128
+      // bin_of four pixels at a time: the same float subtraction and multiplication, truncation
+      // (v_trunc) and clamp, lane by lane.
+      const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vdmin = cv::v_setall_f32(dmin),
+                            vinv = cv::v_setall_f32(inv_step);
+      const cv::v_int32x4 vlast = cv::v_setall_s32(last_bin), vnone = cv::v_setall_s32(bins);
+      alignas(16) int32_t b4[4];
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 v = cv::v_load(row + x);
+        const cv::v_int32x4 ok = cv::v_reinterpret_as_s32(cv::v_abs(v) < inf);
+        const cv::v_int32x4 b = cv::v_min(cv::v_trunc((v - vdmin) * vinv), vlast);
+        cv::v_store_aligned(b4, cv::v_select(ok, b, vnone));
+        if (lanes == 4) {
+          ++sub[static_cast<size_t>(b4[0]) * 4 + 0];
+          ++sub[static_cast<size_t>(b4[1]) * 4 + 1];
+          ++sub[static_cast<size_t>(b4[2]) * 4 + 2];
+          ++sub[static_cast<size_t>(b4[3]) * 4 + 3];
+        } else {
+          ++sub[b4[0]];
+          ++sub[b4[1]];
+          ++sub[b4[2]];
+          ++sub[b4[3]];
+        }
+      }
+#endif
+      for (; x < cols; ++x)
         if (std::isfinite(row[x])) ++sub[static_cast<size_t>(bin_of(row[x])) * lanes + (x & (lanes - 1))];
     }
     for (int b = 0; b < bins; ++b)
