@@ -238,11 +238,17 @@ cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConf
       }
     }
     // Labelling and the area filter: each connected piece of a region is its own label.
-    cv::Mat cc, stats, centroids;
-    const int nc = cv::connectedComponentsWithStats(m, cc, stats, centroids, conn, CV_32S);
-    std::vector<int32_t> new_label(nc, 0);
+    // OpenCV labels (the same labelling without its statistics: only the areas are needed, and
+    // counting them here is one cheap pass instead of per-pixel bounding boxes and centroids).
+    cv::Mat cc;
+    const int nc = cv::connectedComponents(m, cc, conn, CV_32S);
+    std::vector<int32_t> new_label(nc, 0), piece_area(nc, 0);
+    for (int y = 0; y < box.height; ++y) {
+      const int32_t* cr = cc.ptr<int32_t>(y);
+      for (int x = 0; x < box.width; ++x) ++piece_area[cr[x]];
+    }
     for (int c = 1; c < nc; ++c)
-      if (stats.at<int>(c, cv::CC_STAT_AREA) >= cfg.min_region_area_px) new_label[c] = ++next;
+      if (piece_area[c] >= cfg.min_region_area_px) new_label[c] = ++next;
     for (int y = 0; y < box.height; ++y) {
       const int32_t* cr = cc.ptr<int32_t>(y);
       int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
@@ -506,9 +512,15 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
       if (x > 0 && y > 0 && x + 1 < cols && y + 1 < rows) {  // interior: no bounds checks
-        for (int j = 0; j < nn; ++j) {
+        // Constant trip counts (the same neighbour order), so that the loop is unrolled.
+        auto visit = [&](int j) {
           const int32_t q = e.pixel + offset[j];
           if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, x + kDx[j], y + kDy[j]);  // no merging
+        };
+        if (nn == 8) {
+          for (int j = 0; j < 8; ++j) visit(j);
+        } else {
+          for (int j = 0; j < 4; ++j) visit(j);
         }
       } else {
         for (int j = 0; j < nn; ++j) {
