@@ -201,6 +201,26 @@ def test_segment_roi_and_config_forms():
         ev.segment(depth, "paper")
 
 
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_seed_components_match_opencv_on_the_whole_image(connectivity):
+    """find_seeds labels only bands of the near pixels; the labels, their order and the areas must
+    be those of one connectedComponentsWithStats call on the whole binary image (opencv-python,
+    an independent build, as the oracle)."""
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(connectivity)
+    for _ in range(60):
+        h, w = rng.integers(3, 120, 2)
+        depth = (700 - 50 * ndi.gaussian_filter(rng.normal(size=(h, w)), rng.uniform(0.5, 4))).astype(np.float32)
+        if rng.random() < 0.3:
+            depth[rng.random(depth.shape) < 0.1] = np.nan
+        cfg = SegmentConfig(seed_rule="nearest_fraction", connectivity=connectivity,
+                            nearest_fraction=float(rng.uniform(0.05, 0.6)))
+        s = seeds(depth, cfg)
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(s.binary, connectivity=connectivity, ltype=cv2.CV_32S)
+        np.testing.assert_array_equal(s.components, labels)
+        np.testing.assert_array_equal(s.component_area_px, stats[:, cv2.CC_STAT_AREA])
+
+
 def test_segment_keeps_no_state_between_calls():
     """segment() keeps its full-image scratch buffers per thread: a call must not see the previous
     one. Oracle: the same pipeline from the stateless parts (seeds, then the dynamic watershed),
