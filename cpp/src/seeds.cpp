@@ -8,7 +8,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <cstring>
 #include <limits>
 #include <string>
 #include <vector>
@@ -396,123 +395,47 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     cv::compare(depth, t, r.binary, cv::CMP_LT);
   }
 
-  // Label only where the near pixels (the objects) are: bands of 2-row blocks starting on even
-  // rows, each a run of blocks that hold a near pixel, each labelled in its own bounding box
-  // starting on an even column. A component never crosses an empty block row, and OpenCV numbers
-  // the components in the order of their first 2 x 2 block, so band after band with running label
-  // offsets gives the labels (and statistics) of one call on the whole image. The labels are
-  // written straight into the components image; only the rest of it is zeroed.
-  std::vector<int> first_col(rows, cols), last_col(rows, -1);
-  for (int y = 0; y < rows; ++y) {
-    const uchar* b = r.binary.ptr<uchar>(y);
-    int x = 0;
-    for (uint64_t w = 0; x + 8 <= cols; x += 8) {  // eight pixels a step through the empty part
-      std::memcpy(&w, b + x, 8);
-      if (w) break;
-    }
-    while (x < cols && !b[x]) ++x;
-    if (x == cols) continue;
-    first_col[y] = x;
-    int x1 = cols;
-    for (uint64_t w = 0; x1 - 8 > x; x1 -= 8) {
-      std::memcpy(&w, b + x1 - 8, 8);
-      if (w) break;
-    }
-    --x1;
-    while (!b[x1]) --x1;
-    last_col[y] = x1;
+  // Label only the bounding box of the near pixels (the objects), on even coordinates so that
+  // OpenCV's 2 x 2 block scan, and with it the label order, is the same as on the whole image.
+  cv::Rect box = cv::boundingRect(r.binary);
+  if (box.area() > 0) {
+    const int x0 = box.x & ~1, y0 = box.y & ~1;
+    box = cv::Rect(x0, y0, box.x + box.width - x0, box.y + box.height - y0);
+  } else {
+    box = cv::Rect(0, 0, std::min(2, cols), std::min(2, rows));
   }
-  cv::Rect box(cols, rows, 0, 0);  // bounding box of the near pixels, on even coordinates
-  {
-    int x0 = cols, x1 = -1, y0 = -1, y1 = -1;
-    for (int y = 0; y < rows; ++y) {
-      if (last_col[y] < 0) continue;
-      if (y0 < 0) y0 = y;
-      y1 = y;
-      x0 = std::min(x0, first_col[y]);
-      x1 = std::max(x1, last_col[y]);
-    }
-    if (y0 >= 0) box = cv::Rect(x0 & ~1, y0 & ~1, x1 + 1 - (x0 & ~1), y1 + 1 - (y0 & ~1));
-  }
-  std::vector<cv::Rect> bands;
-  for (int y = 0; y < rows; y += 2) {
-    const int y1 = std::min(y + 2, rows);
-    int lo_x = cols, hi_x = -1;
-    for (int yy = y; yy < y1; ++yy) {
-      lo_x = std::min(lo_x, first_col[yy]);
-      hi_x = std::max(hi_x, last_col[yy]);
-    }
-    if (hi_x < 0) continue;
-    if (!bands.empty() && bands.back().y + bands.back().height == y) {  // extends the band above
-      cv::Rect& band = bands.back();
-      const int x0 = std::min(band.x, lo_x & ~1), x1 = std::max(band.x + band.width, hi_x + 1);
-      band = cv::Rect(x0, band.y, x1 - x0, y1 - band.y);
-    } else {
-      const int x0 = lo_x & ~1;
-      bands.emplace_back(x0, y, hi_x + 1 - x0, y1 - y);
-    }
-  }
+  // The labels are written straight into the box of the components image; only the rest of it
+  // is zeroed (no full-image memset, no copy).
   r.components.create(depth.size(), CV_32S);
-  {
-    size_t next_band = 0;
-    for (int y = 0; y < rows; ++y) {
-      int32_t* c = r.components.ptr<int32_t>(y);
-      while (next_band < bands.size() && bands[next_band].y + bands[next_band].height <= y) ++next_band;
-      if (next_band < bands.size() && bands[next_band].y <= y) {
-        const cv::Rect& band = bands[next_band];
-        std::fill(c, c + band.x, 0);
-        std::fill(c + band.x + band.width, c + cols, 0);
-      } else {
-        std::fill(c, c + cols, 0);
-      }
-    }
+  const cv::Rect above(0, 0, cols, box.y), below(0, box.y + box.height, cols, rows - box.y - box.height),
+      left(0, box.y, box.x, box.height), right(box.x + box.width, box.y, cols - box.x - box.width, box.height);
+  for (const cv::Rect& outside : {above, below, left, right})
+    if (outside.area() > 0) r.components(outside).setTo(0);
+  cv::Mat stats, centroids, cc = r.components(box);
+  const uchar* const cc_data = cc.data;
+  const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
+  if (cc.data != cc_data) cc.copyTo(r.components(box));  // (OpenCV reallocated: never seen, kept safe)
+  for (int c = 0; c < nc; ++c) {
+    stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
+    stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
+    centroids.at<double>(c, 0) += box.x;
+    centroids.at<double>(c, 1) += box.y;
   }
-  struct ComponentBox {
-    int left, top, width, height;
-  };
-  std::vector<ComponentBox> comp_box(1, ComponentBox{0, 0, 0, 0});
-  std::vector<cv::Point2d> comp_centroid(1);
-  r.component_area_px.assign(1, 0);
-  int64_t labelled = 0;
-  for (const cv::Rect& band : bands) {
-    cv::Mat stats, centroids, cc = r.components(band);
-    const uchar* const cc_data = cc.data;
-    const int nb = cv::connectedComponentsWithStats(r.binary(band), cc, stats, centroids, cfg.connectivity, CV_32S);
-    if (cc.data != cc_data) cc.copyTo(r.components(band));  // (OpenCV reallocated: never seen, kept safe)
-    const int32_t offset = static_cast<int32_t>(r.component_area_px.size()) - 1;
-    if (offset > 0)
-      for (int y = band.y; y < band.y + band.height; ++y) {
-        int32_t* c = r.components.ptr<int32_t>(y) + band.x;
-        for (int x = 0; x < band.width; ++x) c[x] += c[x] ? offset : 0;
-      }
-    for (int c = 1; c < nb; ++c) {
-      r.component_area_px.push_back(stats.at<int>(c, cv::CC_STAT_AREA));
-      labelled += stats.at<int>(c, cv::CC_STAT_AREA);
-      comp_box.push_back({stats.at<int>(c, cv::CC_STAT_LEFT) + band.x, stats.at<int>(c, cv::CC_STAT_TOP) + band.y,
-                          stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT)});
-      // The centroid as one call on `box` (the even-aligned bounding box of all near pixels)
-      // computes it: double(sum of x - box.x) / area + box.x. OpenCV's band centroid is
-      // double(sum of x - band.x) / area, whose integer sum is recovered exactly (< 2^52).
-      const int64_t a = stats.at<int>(c, cv::CC_STAT_AREA);
-      const double ad = static_cast<double>(a);
-      const int64_t sx = std::llround(centroids.at<double>(c, 0) * ad) + a * (band.x - box.x);
-      const int64_t sy = std::llround(centroids.at<double>(c, 1) * ad) + a * (band.y - box.y);
-      comp_centroid.emplace_back(static_cast<double>(sx) / ad + box.x, static_cast<double>(sy) / ad + box.y);
-    }
-  }
-  r.component_area_px[0] = static_cast<int>(static_cast<int64_t>(depth.total()) - labelled);  // background
-  const int nc = static_cast<int>(r.component_area_px.size());
+  stats.at<int>(0, cv::CC_STAT_AREA) += static_cast<int>(depth.total()) - box.area();  // background outside
+  r.component_area_px.resize(nc);
+  for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
   // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
   // nothing stands out of the rest: no seeds.
   for (int c = 1; c < nc && !no_contrast; ++c) {
     if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
-    const cv::Point2d g = comp_centroid[c];
+    const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));
     cv::Point s(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));
     s.x = std::clamp(s.x, 0, depth.cols - 1);
     s.y = std::clamp(s.y, 0, depth.rows - 1);
     if (r.components.at<int32_t>(s) != c) {
       // The centre of gravity is off the component: take its nearest pixel (raster order on ties).
-      const cv::Rect box(comp_box[c].left, comp_box[c].top, comp_box[c].width, comp_box[c].height);
+      const cv::Rect box(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
+                         stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
       double best = INFINITY;
       for (int y = box.y; y < box.y + box.height; ++y) {
         const int32_t* cr = r.components.ptr<int32_t>(y);
