@@ -88,8 +88,15 @@ void check_seeds(const cv::Mat& depth, const std::vector<cv::Point>& seeds) {
   }
 }
 
-void init_result(DynamicWatershedResult& res, cv::Size size, const std::vector<cv::Point>& seeds) {
-  res.grown = cv::Mat(size, CV_32S, cv::Scalar(0));
+void init_result(DynamicWatershedResult& res, cv::Size size, const std::vector<cv::Point>& seeds,
+                 cv::Mat* grown_buffer = nullptr) {
+  if (grown_buffer) {
+    grown_buffer->create(size, CV_32S);  // kept when the size matches
+    grown_buffer->setTo(0);
+    res.grown = *grown_buffer;
+  } else {
+    res.grown = cv::Mat(size, CV_32S, cv::Scalar(0));
+  }
   res.minima = seeds;
   res.kept.assign(seeds.size(), false);
   res.level_mm.assign(seeds.size(), std::numeric_limits<double>::quiet_NaN());
@@ -231,11 +238,17 @@ cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConf
       }
     }
     // Labelling and the area filter: each connected piece of a region is its own label.
-    cv::Mat cc, stats, centroids;
-    const int nc = cv::connectedComponentsWithStats(m, cc, stats, centroids, conn, CV_32S);
-    std::vector<int32_t> new_label(nc, 0);
+    // OpenCV labels (the same labelling without its statistics: only the areas are needed, and
+    // counting them here is one cheap pass instead of per-pixel bounding boxes and centroids).
+    cv::Mat cc;
+    const int nc = cv::connectedComponents(m, cc, conn, CV_32S);
+    std::vector<int32_t> new_label(nc, 0), piece_area(nc, 0);
+    for (int y = 0; y < box.height; ++y) {
+      const int32_t* cr = cc.ptr<int32_t>(y);
+      for (int x = 0; x < box.width; ++x) ++piece_area[cr[x]];
+    }
     for (int c = 1; c < nc; ++c)
-      if (stats.at<int>(c, cv::CC_STAT_AREA) >= cfg.min_region_area_px) new_label[c] = ++next;
+      if (piece_area[c] >= cfg.min_region_area_px) new_label[c] = ++next;
     for (int y = 0; y < box.height; ++y) {
       const int32_t* cr = cc.ptr<int32_t>(y);
       int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
@@ -358,6 +371,11 @@ DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::v
 
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg) {
+  return dynamic_watershed(depth_in, seeds, cfg, nullptr);
+}
+
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg, cv::Mat* grown_buffer) {
   if (depth_in.empty() || depth_in.type() != CV_32FC1)
     throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   check_config(cfg);
@@ -366,7 +384,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   const cv::Mat depth = depth_in.isContinuous() ? depth_in : depth_in.clone();
   check_seeds(depth, seeds);
   DynamicWatershedResult res;
-  init_result(res, depth.size(), seeds);
+  init_result(res, depth.size(), seeds, grown_buffer);
   const int rows = depth.rows, cols = depth.cols;
   const float* z = depth.ptr<float>(0);
   const double inv_step = 1.0 / cfg.level_step_mm;
@@ -399,12 +417,20 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     minimum[k] = p;
     base = std::min(base, grid_level(z[p], inv_step));
   }
+  // The storage of a flooded level's FIFO is handed on to the next level opened (instead of
+  // being freed, and grown again from nothing by push_back).
+  std::vector<std::vector<Entry>> spare;
   auto push = [&](int64_t level, Entry e) {
     const int64_t b = level - base;
     if (b >= kMaxLevels)
       throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
     if (b >= static_cast<int64_t>(bucket.size())) bucket.resize(static_cast<size_t>(b) + 1);
-    bucket[b].push_back(e);
+    std::vector<Entry>& q = bucket[b];
+    if (q.capacity() == 0 && !spare.empty()) {
+      q.swap(spare.back());
+      spare.pop_back();
+    }
+    q.push_back(e);
   };
   for (int k = 0; k < K; ++k)
     if (minimum[k] >= 0)
@@ -486,9 +512,15 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
       if (x > 0 && y > 0 && x + 1 < cols && y + 1 < rows) {  // interior: no bounds checks
-        for (int j = 0; j < nn; ++j) {
+        // Constant trip counts (the same neighbour order), so that the loop is unrolled.
+        auto visit = [&](int j) {
           const int32_t q = e.pixel + offset[j];
           if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, x + kDx[j], y + kDy[j]);  // no merging
+        };
+        if (nn == 8) {
+          for (int j = 0; j < 8; ++j) visit(j);
+        } else {
+          for (int j = 0; j < 4; ++j) visit(j);
         }
       } else {
         for (int j = 0; j < nn; ++j) {
@@ -499,7 +531,12 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         }
       }
     }
-    std::vector<Entry>().swap(bucket[b]);
+    if (spare.size() < 4) {
+      bucket[b].clear();
+      spare.emplace_back().swap(bucket[b]);
+    } else {
+      std::vector<Entry>().swap(bucket[b]);
+    }
     for (int k = 0; k < K; ++k) {
       area[k] += static_cast<int32_t>(added[k].size());
       added[k].clear();

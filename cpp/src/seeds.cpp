@@ -2,6 +2,7 @@
 // OpenCV does the labelling (connectedComponentsWithStats): it is exactly the paper's step.
 #include "excavision/seeds.hpp"
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -25,6 +26,29 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   int64_t count = 0;
   bool any_bad = false;
   int i = 0;
+#if CV_SIMD128
+  {
+    // OpenCV's universal intrinsics, four pixels a step: the same comparisons lane by lane, the
+    // non-finite lanes replaced by -/+inf before min/max (exact: min and max do not round).
+    const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), ninf = cv::v_setall_f32(-INFINITY),
+                          zero = cv::v_setzero_f32();
+    cv::v_float32x4 vlo = cv::v_setall_f32(lo_out), vhi = cv::v_setall_f32(hi_out);
+    cv::v_int32x4 vcount = cv::v_setzero_s32(), vbad = cv::v_setzero_s32();
+    for (; i + 4 <= n; i += 4) {
+      const cv::v_float32x4 v = cv::v_load(z + i);
+      const cv::v_float32x4 ok = cv::v_abs(v) < inf;  // NaN compares false
+      const cv::v_float32x4 good = ok & (v > zero);    // good implies not NaN
+      vbad = vbad | cv::v_reinterpret_as_s32((v == v) ^ good);
+      vcount = vcount - cv::v_reinterpret_as_s32(ok);  // a true lane is -1
+      vlo = cv::v_min(vlo, cv::v_select(ok, v, inf));
+      vhi = cv::v_max(vhi, cv::v_select(ok, v, ninf));
+    }
+    count += cv::v_reduce_sum(vcount);
+    any_bad = cv::v_check_any(vbad);
+    cv::v_store(lo, vlo);
+    cv::v_store(hi, vhi);
+  }
+#endif
   for (; i + 4 <= n; i += 4)
     for (int j = 0; j < 4; ++j) {
       const float v = z[i + j];
@@ -219,7 +243,9 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
   return true;
 }
 
-SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) { return find_seeds(depth, cfg, nullptr); }
+
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
@@ -234,8 +260,19 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     throw InvalidInput("segment.min_seed_height_mm must be finite and > 0");
 
   SeedResult r;
+  if (ws) {  // create() below keeps these buffers when the size matches
+    r.binary = ws->binary;
+    r.components = ws->components;
+  }
+  auto keep = [&r, ws]() {
+    if (ws) {
+      ws->binary = r.binary;
+      ws->components = r.components;
+    }
+  };
   r.bin_width_mm = cfg.level_step_mm;
-  r.binary = cv::Mat(depth.size(), CV_8U, cv::Scalar(0));
+  // Written whole by the comparison below (or zeroed where there is none): no memset here.
+  r.binary.create(depth.size(), CV_8U);
   // Plain local loop bounds and accumulators: the histogram stores would otherwise make the
   // compiler reload them every pixel.
   const int rows = depth.rows, cols = depth.cols;
@@ -246,10 +283,13 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   if (bad) validate_depth(depth);  // throws, naming the first bad pixel
   const float dmin = lo, dmax = hi;
   if (n_valid == 0) {
+    r.binary.setTo(0);
     r.histogram = cv::Mat(1, 0, CV_32S);
     r.histogram_origin_mm = r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
-    r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+    r.components.create(depth.size(), CV_32S);
+    r.components.setTo(0);
     r.component_area_px = {static_cast<int>(depth.total())};
+    keep();
     return r;
   }
   const double step = cfg.level_step_mm;
@@ -268,11 +308,38 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   {
     // Neighbouring pixels fall in the same bin: four interleaved sub-histograms keep the
     // increments from waiting on each other.
+    // Bin `bins` takes the non-finite pixels of the vectorised loop and is not counted.
     const int lanes = bins <= (1 << 16) ? 4 : 1;
-    std::vector<int32_t> sub(static_cast<size_t>(bins) * lanes, 0);
+    std::vector<int32_t> sub(static_cast<size_t>(bins + 1) * lanes, 0);
     for (int y = 0; y < rows; ++y) {
       const float* row = depth.ptr<float>(y);
-      for (int x = 0; x < cols; ++x)
+      int x = 0;
+#if CV_SIMD128
+      // bin_of four pixels at a time: the same float subtraction and multiplication, truncation
+      // (v_trunc) and clamp, lane by lane.
+      const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vdmin = cv::v_setall_f32(dmin),
+                            vinv = cv::v_setall_f32(inv_step);
+      const cv::v_int32x4 vlast = cv::v_setall_s32(last_bin), vnone = cv::v_setall_s32(bins);
+      alignas(16) int32_t b4[4];
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 v = cv::v_load(row + x);
+        const cv::v_int32x4 ok = cv::v_reinterpret_as_s32(cv::v_abs(v) < inf);
+        const cv::v_int32x4 b = cv::v_min(cv::v_trunc((v - vdmin) * vinv), vlast);
+        cv::v_store_aligned(b4, cv::v_select(ok, b, vnone));
+        if (lanes == 4) {
+          ++sub[static_cast<size_t>(b4[0]) * 4 + 0];
+          ++sub[static_cast<size_t>(b4[1]) * 4 + 1];
+          ++sub[static_cast<size_t>(b4[2]) * 4 + 2];
+          ++sub[static_cast<size_t>(b4[3]) * 4 + 3];
+        } else {
+          ++sub[b4[0]];
+          ++sub[b4[1]];
+          ++sub[b4[2]];
+          ++sub[b4[3]];
+        }
+      }
+#endif
+      for (; x < cols; ++x)
         if (std::isfinite(row[x])) ++sub[static_cast<size_t>(bin_of(row[x])) * lanes + (x & (lanes - 1))];
     }
     for (int b = 0; b < bins; ++b)
@@ -300,6 +367,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     const double median_mm = dmin + std::min(mid, bins - 1) * step;
     r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
     no_contrast = !fit_soil_plane(depth, median_mm, step, r);
+    if (no_contrast) r.binary.setTo(0);
     if (!no_contrast) {
       follow_local_soil(r.height_mm, cfg.soil_window_px);
       r.height_smooth_mm = smooth_valid(r.height_mm, 3.0);
@@ -317,7 +385,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     }
     r.kept_fraction = static_cast<double>(cv::countNonZero(r.binary)) / static_cast<double>(n_valid);
   } else if (last == bins - 1) {
-    r.binary.setTo(255, depth == depth);  // every valid pixel
+    cv::compare(depth, depth, r.binary, cv::CMP_EQ);  // every valid pixel (NaN compares false)
   } else {
     // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
     // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
@@ -336,10 +404,17 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
   } else {
     box = cv::Rect(0, 0, std::min(2, cols), std::min(2, rows));
   }
-  cv::Mat stats, centroids, cc;
+  // The labels are written straight into the box of the components image; only the rest of it
+  // is zeroed (no full-image memset, no copy).
+  r.components.create(depth.size(), CV_32S);
+  const cv::Rect above(0, 0, cols, box.y), below(0, box.y + box.height, cols, rows - box.y - box.height),
+      left(0, box.y, box.x, box.height), right(box.x + box.width, box.y, cols - box.x - box.width, box.height);
+  for (const cv::Rect& outside : {above, below, left, right})
+    if (outside.area() > 0) r.components(outside).setTo(0);
+  cv::Mat stats, centroids, cc = r.components(box);
+  const uchar* const cc_data = cc.data;
   const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
-  r.components = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
-  cc.copyTo(r.components(box));
+  if (cc.data != cc_data) cc.copyTo(r.components(box));  // (OpenCV reallocated: never seen, kept safe)
   for (int c = 0; c < nc; ++c) {
     stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
     stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
@@ -378,6 +453,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) {
     r.centroids.push_back(g);
     r.seeds.push_back(s);
   }
+  keep();
   return r;
 }
 
