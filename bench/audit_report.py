@@ -2,6 +2,9 @@
 every detection is matched to the nearest true object, and listed when it claims what is false:
 a wrong type at confidence > 0.9, a flipped nose with observable.nose_sign, a true centre more
 than 10 mm outside the reported slide interval, or more than 15 mm off the axis line.
+Each listed detection also gets the squared Mahalanobis distance of its position error under its
+own reported covariance (3 dof, the slide within the interval removed); "beyond its covariance"
+counts those above 14.2 (chi2(3) 99.7 %): a listed error inside it was reported as possible.
 
     .venv/bin/python bench/audit_report.py DATASET REPORT.json
 """
@@ -25,6 +28,13 @@ for im in r['images']:
         lo, hi = d['axial_interval_mm']
         if not (lo - 10 <= along <= hi + 10): why.append(f"slide {along:.0f} mm outside [{lo:.0f}, {hi:.0f}]")
         if across > 15: why.append(f"across {across:.0f} mm")
-        if why: bad.append((im['scene_id'], im['im_id'], d['obj_id'], why))
-print(f"{rep}: {n} detections, {len(bad)} confident-wrong")
+        if why:
+            ep = -e  # reported minus true
+            if not d['observable']['axial']:
+                ep = ep - a * np.clip(ep @ a, lo, hi)
+            C = np.array(d['covariance'])[:3, :3]
+            m2 = float(ep @ np.linalg.solve(C, ep))
+            bad.append((im['scene_id'], im['im_id'], d['obj_id'], why, f"d2 {m2:.1f}"))
+beyond = sum(float(b[-1].split()[1]) > 14.2 for b in bad)
+print(f"{rep}: {n} detections, {len(bad)} confident-wrong, {beyond} of them beyond their covariance")
 for b in bad: print("  ", b)
