@@ -248,7 +248,8 @@ void bind_types(py::module_& m) {
       .def_readwrite("speckle_range_px", &StereoConfig::speckle_range_px)
       .def_readwrite("window_correction", &StereoConfig::window_correction)
       .def_readwrite("lr_keep_occluded", &StereoConfig::lr_keep_occluded)
-      .def_readwrite("window_correction_smoothing_px", &StereoConfig::window_correction_smoothing_px);
+      .def_readwrite("window_correction_smoothing_px", &StereoConfig::window_correction_smoothing_px)
+      .def_readwrite("segment_min_object_height_mm", &StereoConfig::segment_min_object_height_mm);
   py::class_<MatchConfig>(m, "MatchConfig")
       .def(py::init<>())
       .def_readwrite("noise_mm", &MatchConfig::noise_mm)

@@ -81,6 +81,9 @@ class StereoConfig(_Section):
     speckle_range_px: float = Field(2.0, ge=0.0)
     window_correction: bool = True  # remove the window-average (curvature) bias of the SAD window
     window_correction_smoothing_px: int = Field(7, ge=1)  # ... and average over this odd window, bias-free
+    # segment.min_object_height_mm on this matcher's range images (identify/show --source stereo):
+    # its window rounds small peaks off (a nose tip 20 % out: 16-19 mm smoothed, 28-31 on exact depth)
+    segment_min_object_height_mm: float = Field(13.0, allow_inf_nan=False)
 
 
 class MatchConfig(_Section):
@@ -131,6 +134,18 @@ class Config(_Section):
         except InvalidInputError as exc:
             raise FileFormatError(f"{path}: invalid configuration: {exc}") from None
         return cfg
+
+    def for_source(self, source: str) -> "Config":
+        """The settings for a range image from `source`: "depth" (a depth sensor's or given
+        depth: unchanged) or "stereo" (this package's trinocular matcher: the segmentation's
+        min_object_height_mm becomes stereo.segment_min_object_height_mm). A copy; self is kept."""
+        if source == "depth":
+            return self.model_copy(deep=True)
+        if source != "stereo":
+            raise InvalidInputError(f"source must be 'depth' or 'stereo', got {source!r}")
+        out = self.model_copy(deep=True)
+        out.segment.min_object_height_mm = self.stereo.segment_min_object_height_mm
+        return out
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.model_dump())

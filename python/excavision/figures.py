@@ -101,6 +101,7 @@ def show_image(dataset: str | Path, scene_id: int, im_id: int, out: str | Path, 
         depth = rec.depth_mm
     cam = rec.camera
     catalog = ds.catalog
+    config = config.for_source(source)  # the stereo range's own segmentation height
     result = identify(depth, cam, catalog, config)
     labels = result.labels
     title = f"scene {scene_id} image {im_id} ({source})"

@@ -37,7 +37,7 @@ def _identify_one(args) -> tuple[list[io.ResultRow], dict]:
         stage["stereo"] = 1e3 * (time.perf_counter() - ts)
     else:
         depth = ds_rec.depth_mm
-    result = identify(depth, ds_rec.camera, catalog, config)
+    result = identify(depth, ds_rec.camera, catalog, config.for_source(source))
     elapsed = time.perf_counter() - t0
     result.stage_ms.update(stage)
     result.stage_ms["image_total"] = 1e3 * elapsed

@@ -423,3 +423,32 @@ def test_bad_input_raises_typed_errors():
     with pytest.raises(ev.InvalidInputError, match="window_correction_smoothing_px"):
         ev.stereo.match_multibaseline(a, [b], ["horizontal"], 0, 16, window_correction=True,
                                       window_correction_smoothing_px=0)
+
+
+@pytest.mark.parametrize("seed", [1111, 1112])
+def test_upright_nose_tips_are_found_on_the_stereo_range(seed):
+    """Paper condition 6, 75 mm (the end-to-end dataset's scene 11): only the nose tip is out of
+    the soil. The SAD window rounds it off: its smoothed height is 16-19 mm against 28-31 mm on
+    exact depth, under segment.min_object_height_mm (16), so identify --source stereo found
+    neither (2 of 4 on condition 6). Config.for_source("stereo") segments with
+    stereo.segment_min_object_height_mm (13); end to end, stereo 42 -> 44 of 48 with no false
+    detection, while 13 for the depth path too added two false ones there (clods)."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.paper_scene(6, 1, seed=seed)
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    assert not ev.identify(depth, scene.camera, config=cfg).detections
+    st = cfg.for_source("stereo")
+    assert st.segment.min_object_height_mm == cfg.stereo.segment_min_object_height_mm
+    assert cfg.segment.min_object_height_mm == 16.0  # the caller's config is not changed
+    res = ev.identify(depth, scene.camera, config=st)
+    assert len(res.detections) == 1, res.notes
+    d = res.detections[0]
+    g = scene.ground_truth()[0]
+    e = np.asarray(d.position_mm) - g["info"]["position_mm"]
+    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+    if d.obj_id != g["obj_id"]:
+        assert d.type_confidence < 0.9
+    with pytest.raises(ev.InvalidInputError):
+        cfg.for_source("laser")
