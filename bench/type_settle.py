@@ -50,11 +50,10 @@ def main() -> None:
             sys_ok += ok_cam
             continue
         settled += 1
-        if rec.seed not in scene_cache:
-            scene_cache = {rec.seed: ev.sim.random_scene(rec.seed)}
-        scene = scene_cache[rec.seed]
-        render = scene.render_depth()
-        gts = scene.ground_truth(render)
+        if rec.seed not in scene_cache:  # the scene of this seed, once (several objects may come)
+            sc = ev.sim.random_scene(rec.seed)
+            scene_cache = {rec.seed: (sc, sc.ground_truth(sc.render_depth()))}
+        scene, gts = scene_cache[rec.seed]
         dj = detection_to_json(rec.det, "0/0/0", scene.camera)
         hyps = mf.hypotheses_from_detection(dj, cat)
         # The scene's other shells are known metal (as identify would report them; here their truth).

@@ -1447,36 +1447,34 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       const TypeFit& g = fits[k];
       const BodyOfRevolution& mk = catalog[k];
       const Eigen::Vector3d ga = g.cyl.axis;
-      auto add = [&](double delta, int sign, double weight) {
+      auto push = [&](const Eigen::Vector3d& centre, int sign, double weight) {
         PoseCandidate c;
-        c.position_mm = g.cyl.point + delta * ga + 0.5 * mk.length_mm() * sign * ga;
+        c.position_mm = centre;
         c.axis = sign * ga;
         c.weight = w_type * weight;
         c.obj_id = mk.id;
         d.candidates.push_back(c);
       };
+      // The model centre with the base at `delta` along the axis and the nose towards `sign`.
+      auto centre_at = [&](double delta, int sign) {
+        return Eigen::Vector3d(g.cyl.point + delta * ga + 0.5 * mk.length_mm() * sign * ga);
+      };
+      if (low_ok) {
+        // Barely proud (see below): both ends and the middle of the body's length each way, for
+        // both nose directions. The centres are those of the fitted nose direction; the other
+        // direction flips the axis.
+        const double half = 0.5 * mk.length_mm();
+        const double lo = std::min(g.lo - g.delta, -half), hi = std::max(g.hi - g.delta, half);
+        const Eigen::Vector3d centre = centre_at(g.delta, g.sign);
+        for (int sign : {g.sign, -g.sign})
+          for (double rel : {lo, 0.5 * (lo + hi), hi}) push(centre + rel * ga, sign, 1.0 / 6.0);
+        return;
+      }
+      auto add = [&](double delta, int sign, double weight) { push(centre_at(delta, sign), sign, weight); };
       const double nose_chi2 = (g.other_sign_cost - g.cost) * chi2_per_cost;
       const bool nose_obs = nose_chi2 > 4.0;
       const double p_other = nose_obs ? 0.0 : 1.0 / (1.0 + std::exp(0.5 * nose_chi2));
       const double p_this = 1.0 - p_other;
-      if (low_ok) {
-        // Barely proud (see below): both ends and the middle of the body's length each way, for
-        // both nose directions.
-        // The centres are those of the fitted nose direction; the other direction flips the axis.
-        const double half = 0.5 * mk.length_mm();
-        const double lo = std::min(g.lo - g.delta, -half), hi = std::max(g.hi - g.delta, half);
-        const Eigen::Vector3d centre = g.cyl.point + g.delta * ga + 0.5 * mk.length_mm() * g.sign * ga;
-        for (int sign : {g.sign, -g.sign})
-          for (double rel : {lo, 0.5 * (lo + hi), hi}) {
-            PoseCandidate c;
-            c.position_mm = centre + rel * ga;
-            c.axis = sign * ga;
-            c.weight = w_type / 6.0;
-            c.obj_id = mk.id;
-            d.candidates.push_back(c);
-          }
-        return;
-      }
       if ((g.hi - g.lo) <= mc.axial_observable_mm) {
         add(g.delta, g.sign, p_this);
       } else {

@@ -100,10 +100,6 @@ class FusionResult:
                 "audit": self.audit}
 
 
-def shell_target_of(h: Hypothesis, n_dipoles: int | None) -> TargetModel:
-    return h.target(n_dipoles=n_dipoles)
-
-
 def _sigma_for(target: TargetModel, readings: Readings, detector: Detector) -> np.ndarray:
     """Noise of each reading under a hypothesis: floor + percentage of the observed value, plus
     the robot's position error through the gradient of the hypothesis' own predicted response
@@ -167,7 +163,7 @@ def fit_hypothesis(h: Hypothesis, readings: Readings, detector: Detector, n_dipo
     hypothesis with the same gain."""
     V, coil, lines, L = readings.value, readings.coil_mm, readings.line, readings.n_lines
     u_known = detector.unit_response(coil, known) if known is not None else 0.0
-    sigma = _sigma_for(shell_target_of(h, n_dipoles) if known is None else shell_target_of(h, n_dipoles) + known,
+    sigma = _sigma_for(h.target(n_dipoles=n_dipoles) if known is None else h.target(n_dipoles=n_dipoles) + known,
                        readings, detector)
     E = tangent_basis(h.axis)
     Lp = np.linalg.cholesky(np.linalg.inv(h.covariance)).T  # prior whitening: |Lp theta|^2
