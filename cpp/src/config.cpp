@@ -81,6 +81,8 @@ void Config::validate() const {
   require(stereo.lr_max_diff >= -1, "stereo.lr_max_diff", "must be >= 0, or -1 to disable");
   require(stereo.speckle_window_px >= 0, "stereo.speckle_window_px", "must be >= 0");
   require(std::isfinite(stereo.segment_min_object_height_mm), "stereo.segment_min_object_height_mm", "must be finite");
+  require(std::isfinite(stereo.match_min_elongated_protrusion_mm) && stereo.match_min_elongated_protrusion_mm >= 0.0,
+          "stereo.match_min_elongated_protrusion_mm", "must be finite and >= 0");
   require(stereo.window_correction_smoothing_px >= 1 && stereo.window_correction_smoothing_px % 2 == 1,
           "stereo.window_correction_smoothing_px", "must be odd and >= 1");
   require(std::isfinite(stereo.speckle_range_px) && stereo.speckle_range_px >= 0.0, "stereo.speckle_range_px",

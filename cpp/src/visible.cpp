@@ -357,6 +357,42 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     std::vector<char> keep_second(second.size(), 0);
     for (size_t j = 0; j < second.size(); ++j) keep_second[j] = source[second[j].segment_label - max_label - 1] < n_ok;
     if (!partial.empty() && !second.empty()) {
+      // The partial first fit was made on the whole segment, the second body's pixels included:
+      // on a range image that blurs the step between stacked shells (stereo) they pull it off
+      // the nearer shell (condition 9: 63 mm off, at 1.56 mm RMS). Fit it again on the segment
+      // without what the well-fitted second bodies explain (and 3 px around), as a segment of
+      // its own: it must then explain match.min_explained of that part.
+      std::vector<Detection> good_second;
+      std::vector<size_t> good_src;
+      for (size_t j = 0; j < second.size(); ++j)
+        if (second[j].rms_mm < config.match.noise_mm) {
+          good_second.push_back(second[j]);
+          good_src.push_back(source[second[j].segment_label - max_label - 1]);
+        }
+      if (!good_second.empty()) {
+        cv::Mat second_labels = out.labels.clone();
+        residual_labels.copyTo(second_labels, residual_labels > 0);
+        const VisibleLabels sv = visible_labels(depth, cam, second_labels, good_second, catalog);
+        for (size_t p = 0; p < partial.size(); ++p) {
+          const size_t k = n_ok + p;
+          cv::Mat others(depth.size(), CV_8U, cv::Scalar(0));  // pixels of k's second bodies
+          for (size_t j = 0; j < good_second.size(); ++j)
+            if (good_src[j] == k) others.setTo(255, sv.labels == static_cast<int32_t>(j) + 1);
+          if (cv::countNonZero(others) == 0) continue;
+          cv::dilate(others, others, cv::Mat::ones(7, 7, CV_8U));
+          const int l = first[k].segment_label;
+          cv::Mat alone(depth.size(), CV_32S, cv::Scalar(0));
+          alone.setTo(1, (out.labels == l) & (others == 0));
+          IdentifyResult again = fit_segments(depth, cam, catalog, config, alone);
+          for (auto& [stage, ms] : again.stage_ms) out.stage_ms[stage] += ms;
+          if (again.detections.size() != 1) continue;  // kept as it was: the tests below decide
+          Detection d = std::move(again.detections[0]);
+          d.segment_label = l;
+          d.pixels = first[k].pixels;
+          first[k] = d;
+          partial[p].detection = std::move(d);
+        }
+      }
       std::vector<Detection> trial(first);
       for (const auto& d : second) trial.push_back(d);
       cv::Mat trial_labels = out.labels.clone();  // the second fits' segments are the residual parts

@@ -249,7 +249,8 @@ void bind_types(py::module_& m) {
       .def_readwrite("window_correction", &StereoConfig::window_correction)
       .def_readwrite("lr_keep_occluded", &StereoConfig::lr_keep_occluded)
       .def_readwrite("window_correction_smoothing_px", &StereoConfig::window_correction_smoothing_px)
-      .def_readwrite("segment_min_object_height_mm", &StereoConfig::segment_min_object_height_mm);
+      .def_readwrite("segment_min_object_height_mm", &StereoConfig::segment_min_object_height_mm)
+      .def_readwrite("match_min_elongated_protrusion_mm", &StereoConfig::match_min_elongated_protrusion_mm);
   py::class_<MatchConfig>(m, "MatchConfig")
       .def(py::init<>())
       .def_readwrite("noise_mm", &MatchConfig::noise_mm)

@@ -84,6 +84,9 @@ class StereoConfig(_Section):
     # segment.min_object_height_mm on this matcher's range images (identify/show --source stereo):
     # its window rounds small peaks off (a nose tip 20 % out: 16-19 mm smoothed, 28-31 on exact depth)
     segment_min_object_height_mm: float = Field(13.0, allow_inf_nan=False)
+    # match.min_elongated_protrusion_mm on them: a low strip is rounded off too (the lower shell of
+    # a stack, paper condition 9: 13 mm out on exact depth, 9.6 mm on this matcher's range)
+    match_min_elongated_protrusion_mm: float = Field(8.0, ge=0.0, allow_inf_nan=False)
 
 
 class MatchConfig(_Section):
@@ -138,13 +141,16 @@ class Config(_Section):
     def for_source(self, source: str) -> "Config":
         """The settings for a range image from `source`: "depth" (a depth sensor's or given
         depth: unchanged) or "stereo" (this package's trinocular matcher: the segmentation's
-        min_object_height_mm becomes stereo.segment_min_object_height_mm). A copy; self is kept."""
+        min_object_height_mm becomes stereo.segment_min_object_height_mm and the match's
+        min_elongated_protrusion_mm stereo.match_min_elongated_protrusion_mm). A copy; self is
+        kept."""
         if source == "depth":
             return self.model_copy(deep=True)
         if source != "stereo":
             raise InvalidInputError(f"source must be 'depth' or 'stereo', got {source!r}")
         out = self.model_copy(deep=True)
         out.segment.min_object_height_mm = self.stereo.segment_min_object_height_mm
+        out.match.min_elongated_protrusion_mm = self.stereo.match_min_elongated_protrusion_mm
         return out
 
     def to_toml(self) -> str:

@@ -452,3 +452,34 @@ def test_upright_nose_tips_are_found_on_the_stereo_range(seed):
         assert d.type_confidence < 0.9
     with pytest.raises(ev.InvalidInputError):
         cfg.for_source("laser")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1818, 1819])
+def test_stacked_shells_are_both_found_on_the_stereo_range(seed):
+    """Paper condition 9, 90 mm (the end-to-end dataset's scene 18): a shell inclined 30 deg lies
+    on a lower one that is mostly buried. The SAD window blurs the step between them, so the
+    two make one segment on the stereo range; the first fit on the whole segment (47 % explained,
+    1.56 mm RMS) was pulled 63 mm off the upper shell, and the lower one stands 9.6 mm out (13 mm
+    on exact depth), under match.min_elongated_protrusion_mm (10): identify --source stereo found
+    neither. The partial first fit is now fitted again without the second body's pixels, and
+    for_source("stereo") lowers the strip's height to stereo.match_min_elongated_protrusion_mm (8)."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.paper_scene(9, 2, seed=seed)
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    st = cfg.for_source("stereo")
+    assert st.match.min_elongated_protrusion_mm == cfg.stereo.match_min_elongated_protrusion_mm == 8.0
+    assert cfg.match.min_elongated_protrusion_mm == 10.0  # the caller's config is not changed
+    res = ev.identify(depth, scene.camera, config=st)
+    truth = scene.ground_truth()
+    assert len(res.detections) == len(truth) == 2, res.notes
+    for g in truth:
+        p = np.asarray(g["info"]["position_mm"])
+        d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm) - p))
+        e = np.asarray(d.position_mm) - p
+        assert d.obj_id == g["obj_id"]
+        assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+        if d.observable.axial:
+            assert np.abs(e).max() <= 5.0, e

@@ -84,6 +84,10 @@ struct StereoConfig {
   /// the SAD window rounds small peaks off, a 75 mm nose tip 20 % out of the soil smooths to
   /// 16-19 mm where exact depth gives 28-31 mm (soil clods: at most 14.4 mm on exact depth).
   double segment_min_object_height_mm = 13.0;
+  /// match.min_elongated_protrusion_mm for this matcher's range images: the window rounds a low
+  /// strip off too (the lower shell of a stack, paper condition 9: 13 mm on exact depth, 9.6 mm
+  /// on the stereo range).
+  double match_min_elongated_protrusion_mm = 8.0;
 };
 
 struct MatchConfig {
