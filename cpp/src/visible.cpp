@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <string>
 
@@ -190,6 +191,33 @@ std::vector<cv::Rect> label_boxes(const cv::Mat& segments) {
 
 cv::Rect box_of(const std::vector<cv::Rect>& boxes, int label) {
   return label > 0 && static_cast<size_t>(label) < boxes.size() ? boxes[label] : cv::Rect();
+}
+
+
+// Do the bodies of detections a and b interpenetrate? Solid bodies cannot: two such fits are
+// two views of one object (a stereo range splits a steep shell into fragments where it is
+// invalid, and each fragment fits a shell of its own, 100-400 mm off). Points every 5 mm along
+// both axes; interpenetrating when two of them are closer than kOverlapFraction of the sum of
+// the profile radii there (touching bodies, side by side or stacked, are at about 1.0).
+constexpr double kOverlapFraction = 0.6;
+bool interpenetrate(const Detection& a, const BodyOfRevolution& ma, const Detection& b, const BodyOfRevolution& mb) {
+  const double la = ma.length_mm(), lb = mb.length_mm();
+  if ((a.position_mm - b.position_mm).norm() > 0.5 * (la + lb) + ma.max_radius_mm() + mb.max_radius_mm()) return false;
+  const int na = std::max(2, static_cast<int>(std::ceil(la / 5.0))), nb = std::max(2, static_cast<int>(std::ceil(lb / 5.0)));
+  for (int i = 0; i <= na; ++i) {
+    const double za = la * i / na;
+    const double ra = ma.radius_at(za);
+    if (ra <= 0.0) continue;
+    const Eigen::Vector3d pa = a.position_mm + a.axis * (za - 0.5 * la);
+    for (int j = 0; j <= nb; ++j) {
+      const double zb = lb * j / nb;
+      const double rb = mb.radius_at(zb);
+      if (rb <= 0.0) continue;
+      const Eigen::Vector3d pb = b.position_mm + b.axis * (zb - 0.5 * lb);
+      if ((pa - pb).norm() < kOverlapFraction * (ra + rb)) return true;
+    }
+  }
+  return false;
 }
 
 }  // namespace
@@ -441,6 +469,60 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   }
   for (size_t p = 0; p < partial.size(); ++p)
     if (!partial_ok[p]) out.notes.push_back(partial[p].note);
+  // Interpenetrating detections are one object: the groups (connected through pairs) are fitted
+  // again as one segment, the union of theirs. When that fit explains it (match.min_explained),
+  // it replaces the group; otherwise the group's detection of the largest segment stays, and
+  // the others are dropped with a note.
+  const size_t nd = out.detections.size();
+  std::vector<int> group(nd);
+  for (size_t k = 0; k < nd; ++k) group[k] = static_cast<int>(k);
+  std::function<int(int)> root = [&](int k) { return group[k] == k ? k : group[k] = root(group[k]); };
+  bool any_overlap = false;
+  for (size_t i = 0; i < nd; ++i)
+    for (size_t j = i + 1; j < nd; ++j)
+      if (interpenetrate(out.detections[i], model_of(catalog, out.detections[i].obj_id), out.detections[j],
+                         model_of(catalog, out.detections[j].obj_id))) {
+        group[root(static_cast<int>(j))] = root(static_cast<int>(i));
+        any_overlap = true;
+      }
+  if (any_overlap) {
+    std::vector<Detection> kept;
+    std::vector<char> done(nd, 0);
+    for (size_t i = 0; i < nd; ++i) {
+      if (done[i]) continue;
+      std::vector<size_t> members;
+      for (size_t j = i; j < nd; ++j)
+        if (root(static_cast<int>(j)) == root(static_cast<int>(i))) members.push_back(j), done[j] = 1;
+      if (members.size() == 1) {
+        kept.push_back(std::move(out.detections[i]));
+        continue;
+      }
+      cv::Mat uni(depth.size(), CV_32S, cv::Scalar(0));
+      size_t largest = members[0];
+      std::string ids;
+      for (size_t j : members) {
+        uni.setTo(1, out.labels == out.detections[j].segment_label);
+        if (out.detections[j].pixels > out.detections[largest].pixels) largest = j;
+        ids += (ids.empty() ? "" : ", ") + std::to_string(out.detections[j].segment_label);
+      }
+      IdentifyResult again = fit_segments(depth, cam, catalog, config, uni);
+      for (auto& [stage, ms] : again.stage_ms) out.stage_ms[stage] += ms;
+      const int l = out.detections[largest].segment_label;
+      if (again.detections.size() == 1) {
+        for (size_t j : members) out.labels.setTo(l, out.labels == out.detections[j].segment_label);
+        Detection d = std::move(again.detections[0]);
+        d.segment_label = l;
+        out.notes.push_back("segments " + ids + ": their fits interpenetrate; fitted again as one segment");
+        kept.push_back(std::move(d));
+      } else {
+        out.notes.push_back("segments " + ids + ": their fits interpenetrate and do not fit as one; kept the fit of the largest (" +
+                            std::to_string(l) + ")");
+        kept.push_back(std::move(out.detections[largest]));
+      }
+    }
+    out.detections = std::move(kept);
+    vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+  }
   out.object_labels = vis.labels;
   lap();
   out.stage_ms["visible"] = vis_ms;  // the second fit's time is in the fit stages

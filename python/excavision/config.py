@@ -142,8 +142,11 @@ class Config(_Section):
         """The settings for a range image from `source`: "depth" (a depth sensor's or given
         depth: unchanged) or "stereo" (this package's trinocular matcher: the segmentation's
         min_object_height_mm becomes stereo.segment_min_object_height_mm and the match's
-        min_elongated_protrusion_mm stereo.match_min_elongated_protrusion_mm). A copy; self is
-        kept."""
+        min_elongated_protrusion_mm stereo.match_min_elongated_protrusion_mm, and the area over
+        which range errors are correlated, match.correlation_px, is at least the SAD window,
+        stereo.block_size squared: each range pixel is the best match of a whole window, so its
+        neighbours' errors are not independent, and with 49 px the covariances and type
+        posteriors of stereo fits were over-confident). A copy; self is kept."""
         if source == "depth":
             return self.model_copy(deep=True)
         if source != "stereo":
@@ -151,6 +154,7 @@ class Config(_Section):
         out = self.model_copy(deep=True)
         out.segment.min_object_height_mm = self.stereo.segment_min_object_height_mm
         out.match.min_elongated_protrusion_mm = self.stereo.match_min_elongated_protrusion_mm
+        out.match.correlation_px = max(self.match.correlation_px, float(self.stereo.block_size) ** 2)
         return out
 
     def to_toml(self) -> str:

@@ -472,6 +472,7 @@ def test_stacked_shells_are_both_found_on_the_stereo_range(seed):
     st = cfg.for_source("stereo")
     assert st.match.min_elongated_protrusion_mm == cfg.stereo.match_min_elongated_protrusion_mm == 8.0
     assert cfg.match.min_elongated_protrusion_mm == 10.0  # the caller's config is not changed
+    assert st.match.correlation_px == 225.0 and cfg.match.correlation_px == 49.0  # the 15 x 15 window
     res = ev.identify(depth, scene.camera, config=st)
     truth = scene.ground_truth()
     assert len(res.detections) == len(truth) == 2, res.notes
@@ -483,3 +484,51 @@ def test_stacked_shells_are_both_found_on_the_stereo_range(seed):
         assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
         if d.observable.axial:
             assert np.abs(e).max() <= 5.0, e
+
+
+def _bodies_interpenetrate(a, b, catalog, fraction=0.6):
+    """Independent check: points every 2 mm on both axes closer than `fraction` of the sum of
+    the profile radii there (numpy interpolation of the catalog profiles)."""
+    def samples(d):
+        m = catalog[d.obj_id]
+        prof = np.asarray(m.profile, dtype=float)
+        z = np.arange(0.0, m.length_mm + 1e-9, 2.0)
+        r = np.interp(z, prof[:, 0], prof[:, 1])
+        p = np.asarray(d.position_mm).ravel() + np.outer(z - 0.5 * m.length_mm, np.asarray(d.axis).ravel())
+        return p[r > 0], r[r > 0]
+    pa, ra = samples(a)
+    pb, rb = samples(b)
+    dist = np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=2)
+    return bool((dist < fraction * (ra[:, None] + rb[None, :])).any())
+
+
+@pytest.mark.slow
+def test_fragments_of_a_steep_shell_are_one_detection_on_the_stereo_range():
+    """Random scene 23 * 100003 + 8 (the random-preset stereo check's image 8): a fully exposed
+    shell inclined 61 deg. Its steep flank is invalid on the stereo range, which splits it into
+    five segments, and each fitted a shell of its own (4 of them 80-160 mm off, one with the
+    nose flipped though claimed observable). Solid bodies cannot interpenetrate: such fits are
+    now fitted again as one segment. Checked: no two detections interpenetrate, at most one per
+    true object, and the steep shell's is within 5 mm and inside its covariance."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(23 * 100003 + 8)
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    res = ev.identify(depth, scene.camera, config=cfg.for_source("stereo"))
+    catalog = ev.Catalog.builtin()
+    dets = res.detections
+    for i in range(len(dets)):
+        for j in range(i + 1, len(dets)):
+            assert not _bodies_interpenetrate(dets[i], dets[j], catalog), (i, j)
+    truth = scene.ground_truth()
+    near = [[d for d in dets if np.linalg.norm(np.asarray(d.position_mm).ravel() - g["info"]["position_mm"]) < 150]
+            for g in truth]
+    assert all(len(n) <= 1 for n in near), [len(n) for n in near]
+    steep = max(range(len(truth)), key=lambda k: truth[k]["info"]["exposed_ratio"] * truth[k]["info"]["theta_deg"])
+    assert truth[steep]["info"]["theta_deg"] > 55 and len(near[steep]) == 1, res.notes
+    d, g = near[steep][0], truth[steep]
+    e = np.asarray(d.position_mm).ravel() - g["info"]["position_mm"]
+    assert np.abs(e).max() <= 5.0, e
+    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3
+    assert any("interpenetrate" in n for n in res.notes), res.notes
