@@ -471,8 +471,8 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     if (!partial_ok[p]) out.notes.push_back(partial[p].note);
   // Interpenetrating detections are one object: the groups (connected through pairs) are fitted
   // again as one segment, the union of theirs. When that fit explains it (match.min_explained),
-  // it replaces the group; otherwise the group's detection of the largest segment stays, and
-  // the others are dropped with a note.
+  // it replaces the group, labelled as the largest segment of it; otherwise the group stays as
+  // it is, with a note.
   const size_t nd = out.detections.size();
   std::vector<int> group(nd);
   for (size_t k = 0; k < nd; ++k) group[k] = static_cast<int>(k);
@@ -515,9 +515,10 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         out.notes.push_back("segments " + ids + ": their fits interpenetrate; fitted again as one segment");
         kept.push_back(std::move(d));
       } else {
-        out.notes.push_back("segments " + ids + ": their fits interpenetrate and do not fit as one; kept the fit of the largest (" +
-                            std::to_string(l) + ")");
-        kept.push_back(std::move(out.detections[largest]));
+        // Kept as they are: the union explains no single body. (The simulator can place two
+        // bodies that interpenetrate, random seed 120, and both fits are then right to 0.5 mm.)
+        out.notes.push_back("segments " + ids + ": their fits interpenetrate and do not fit as one; kept as they are");
+        for (size_t j : members) kept.push_back(std::move(out.detections[j]));
       }
     }
     out.detections = std::move(kept);

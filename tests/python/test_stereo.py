@@ -532,3 +532,27 @@ def test_fragments_of_a_steep_shell_are_one_detection_on_the_stereo_range():
     assert np.abs(e).max() <= 5.0, e
     assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3
     assert any("interpenetrate" in n for n in res.notes), res.notes
+
+
+def test_interpenetrating_fits_that_do_not_fit_as_one_are_kept():
+    """The other side of the rule above: random seed 120 (true segmentation, stereo-like range
+    noise, as bench/calibration.py) has two shells the simulator placed interpenetrating (objects
+    0 and 3, by the same test on the true poses). Both fits are right to 0.5 mm, and their union
+    fits no single body: both must stay, with a note."""
+    from types import SimpleNamespace
+
+    scene = ev.sim.random_scene(120)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(120))
+    cfg = ev.Config()
+    cfg.match.min_protrusion_mm = 5.0
+    catalog = ev.Catalog.builtin()
+    truth = scene.ground_truth(r)
+    bodies = [SimpleNamespace(obj_id=g["obj_id"], position_mm=np.asarray(g["info"]["position_mm"]),
+                              axis=np.asarray(g["info"]["axis"])) for g in truth]
+    assert _bodies_interpenetrate(bodies[0], bodies[3], catalog)
+    res = ev.identify(depth, scene.camera, config=cfg, labels=r.labels)
+    assert any("interpenetrate and do not fit as one" in n for n in res.notes), res.notes
+    for k in (0, 3):
+        d = next(d for d in res.detections if d.segment_label == k + 1)
+        assert np.abs(np.asarray(d.position_mm).ravel() - truth[k]["info"]["position_mm"]).max() < 2.0
