@@ -80,6 +80,7 @@ void Config::validate() const {
           "must be in [0, 99]");
   require(stereo.lr_max_diff >= -1, "stereo.lr_max_diff", "must be >= 0, or -1 to disable");
   require(stereo.speckle_window_px >= 0, "stereo.speckle_window_px", "must be >= 0");
+  require(stereo.slanted_iterations >= 1 && stereo.slanted_iterations <= 100, "stereo.slanted_iterations", "must be in [1, 100]");
   require(std::isfinite(stereo.segment_min_object_height_mm), "stereo.segment_min_object_height_mm", "must be finite");
   require(stereo.window_correction_smoothing_px >= 1 && stereo.window_correction_smoothing_px % 2 == 1,
           "stereo.window_correction_smoothing_px", "must be odd and >= 1");

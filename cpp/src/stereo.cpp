@@ -17,6 +17,7 @@
 
 #include "excavision/errors.hpp"
 #include "stereo_kernel.hpp"
+#include "stereo_slanted.hpp"
 
 namespace excavision {
 namespace {
@@ -45,6 +46,8 @@ void check_options(const MatchOptions& o) {
   if (o.speckle_window_px < 0) throw InvalidInput("speckle_window_px must be >= 0");
   if (!std::isfinite(o.speckle_range_px) || o.speckle_range_px < 0) throw InvalidInput("speckle_range_px must be >= 0");
   if (o.threads < 0) throw InvalidInput("threads must be >= 0");
+  if (o.slanted_iterations < 1 || o.slanted_iterations > 100)
+    throw InvalidInput("slanted_iterations must be in [1, 100], got " + std::to_string(o.slanted_iterations));
   if (o.window_correction_smoothing_px < 1 || o.window_correction_smoothing_px % 2 == 0)
     throw InvalidInput("window_correction_smoothing_px must be odd and >= 1, got " +
                        std::to_string(o.window_correction_smoothing_px));
@@ -273,6 +276,7 @@ void correct_window_bias(cv::Mat& disp, int block, int smooth, int threads) {
 
 struct PairPrep {
   cv::Mat ref, tgt, texture;
+  cv::Mat tgt_plain;  ///< prefiltered target, not linearised (slanted refinement)
   bool vertical = false;
   double scale = 1.0;
   int jmin = 0, D = 0;
@@ -298,6 +302,8 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.speckle_range_px = c.speckle_range_px;
   o.window_correction = c.window_correction;
   o.window_correction_smoothing_px = c.window_correction_smoothing_px;
+  o.slanted_refinement = c.slanted_refinement;
+  o.slanted_iterations = c.slanted_iterations;
   return o;
 }
 
@@ -401,7 +407,8 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   for (int p = 0; p < npairs; ++p) {
     PairPrep& q = prep[p];
     q.ref = prefiltered(reference, q.vertical, o);
-    q.tgt = linearised_target(prefiltered(pairs[p].target, q.vertical, o), q.vertical,
+    q.tgt_plain = prefiltered(pairs[p].target, q.vertical, o);
+    q.tgt = linearised_target(q.tgt_plain, q.vertical,
                               static_cast<uchar>(o.prefilter == "none" ? 0 : o.prefilter_cap));
     q.texture = texture_map(reference, q.ref, q.vertical, o);
   }
@@ -530,6 +537,16 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       for (int x = 0; x < W; ++x)
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
+  }
+  if (o.slanted_refinement) {
+    std::vector<stereo_detail::SlantedPair> sp;
+    for (const PairPrep& q : prep) sp.push_back({q.ref, q.tgt_plain, q.vertical, q.scale, q.lo, q.hi});
+    stereo_detail::SlantedParams P;
+    P.r = r;
+    P.dmin = static_cast<float>(dmin);
+    P.dmax = static_cast<float>(dmin + Dc - 1);
+    P.iterations = o.slanted_iterations;
+    stereo_detail::refine_slanted(out, reference, sp, P, threads);
   }
   if (o.window_correction) correct_window_bias(out, o.block_size, o.window_correction_smoothing_px, threads);
   return out;

@@ -249,6 +249,8 @@ void bind_types(py::module_& m) {
       .def_readwrite("window_correction", &StereoConfig::window_correction)
       .def_readwrite("lr_keep_occluded", &StereoConfig::lr_keep_occluded)
       .def_readwrite("window_correction_smoothing_px", &StereoConfig::window_correction_smoothing_px)
+      .def_readwrite("slanted_refinement", &StereoConfig::slanted_refinement)
+      .def_readwrite("slanted_iterations", &StereoConfig::slanted_iterations)
       .def_readwrite("segment_min_object_height_mm", &StereoConfig::segment_min_object_height_mm);
   py::class_<MatchConfig>(m, "MatchConfig")
       .def(py::init<>())

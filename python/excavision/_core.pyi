@@ -319,6 +319,7 @@ class AxisConfig:
 class StereoConfig:
     lr_keep_occluded: bool
     prefilter: str
+    slanted_refinement: bool
     subpixel: str
     window_correction: bool
     def __init__(self) -> None:
@@ -358,6 +359,12 @@ class StereoConfig:
         ...
     @segment_min_object_height_mm.setter
     def segment_min_object_height_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def slanted_iterations(self) -> int:
+        ...
+    @slanted_iterations.setter
+    def slanted_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def speckle_range_px(self) -> float:
@@ -532,6 +539,7 @@ class MatchOptions:
     """
     lr_keep_occluded: bool
     prefilter: str
+    slanted_refinement: bool
     subpixel: str
     window_correction: bool
     @staticmethod
@@ -558,6 +566,12 @@ class MatchOptions:
         ...
     @prefilter_cap.setter
     def prefilter_cap(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def slanted_iterations(self) -> int:
+        ...
+    @slanted_iterations.setter
+    def slanted_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def speckle_range_px(self) -> float:

@@ -174,6 +174,36 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     assert r["median_mm"] < plain["median_mm"] - 0.02 and abs(plain["bias_mm"]) < 0.1, (r, plain)
 
 
+def test_slanted_refinement_on_shell_limbs_and_silhouettes(sim_scenes):
+    # Paper scenes 7 and 8 (both types, one condition), against the exact render. Without the
+    # refinement (measured): bad-1 4.15 / 3.64 %, silhouette bad pixels 321 + 393 against 358 + 492
+    # for the plain horizontal pair (0.84); with it: 0.49 / 0.27 %, 113 + 181 (0.35), shell cover
+    # up, median 0.62-0.66 -> 0.55-0.66 mm.
+    two = sim_scenes[6:8]
+    old = sim_accuracy(two)
+    new = sim_accuracy(two, ev.Config(stereo={"slanted_refinement": True}))
+    plain_hor = old["hor_missing"] + old["hor_wrong"]
+    old_tri, new_tri = old["tri_missing"] + old["tri_wrong"], new["tri_missing"] + new["tri_wrong"]
+    assert old["bad1"] > 0.03 and new["bad1"] < 0.012, (old, new)
+    assert new_tri <= 0.5 * plain_hor < old_tri, (old, new)
+    assert new["cover"] >= old["cover"] and new["median_mm"] <= 0.65 and abs(new["bias_mm"]) < 0.15, (old, new)
+    # Both pairs' costs at once help: the refined horizontal pair alone keeps more bad pixels.
+    assert new_tri < 0.8 * (new["hor_missing"] + new["hor_wrong"]), new
+
+
+def test_slanted_refinement_keeps_middlebury_ahead_of_stereobm(cones):
+    # Binocular, same window: the refinement must not lose StereoBM's bad-2.0 comparison (measured:
+    # cones 2.92 % -> 2.22 % bad-2.0, 116023 -> 116673 valid; StereoBM 2.97 %, 115583).
+    left, right, gt, mask = cones
+    plain = ev.stereo.match_multibaseline(left, [right], ["horizontal"], 0, 64)
+    refined = ev.stereo.match_multibaseline(left, [right], ["horizontal"], 0, 64, slanted_refinement=True)
+    n0, bad0 = _bad_rate(plain, gt, mask)
+    n1, bad1 = _bad_rate(refined, gt, mask)
+    n_bm, bad_bm = _bad_rate(_stereobm(left, right, 64, 15), gt, mask)
+    assert n1 >= n0 >= n_bm and bad1 < bad0 - 0.003 and bad1 < bad_bm, (n0, bad0, n1, bad1, n_bm, bad_bm)
+    assert not ev.Config().stereo.slanted_refinement  # off by default (see StereoConfig)
+
+
 def test_rotated_rig_is_rectified(textured_scene):
     cams, _, depth, label = textured_scene
     # Cameras 1 and 2 turned 1.5 degrees about their optical axes (same centres): the common
@@ -367,10 +397,11 @@ def test_range_image_does_not_depend_on_the_thread_count(textured_scene, threads
     # trinocular and binocular, with the default validation, speckle filter and correction on.
     cams, images, depth, label = textured_scene
     for n in (3, 2):
-        one, _ = ev.stereo.range_from_trinocular(images[:n], cams[:n], threads=1)
-        many, _ = ev.stereo.range_from_trinocular(images[:n], cams[:n], threads=threads)
-        assert np.isfinite(one).mean() > 0.5
-        np.testing.assert_array_equal(many, one)
+        for cfg in (None, ev.Config(stereo={"slanted_refinement": True})):  # its sweeps are red-black
+            one, _ = ev.stereo.range_from_trinocular(images[:n], cams[:n], cfg, threads=1)
+            many, _ = ev.stereo.range_from_trinocular(images[:n], cams[:n], cfg, threads=threads)
+            assert np.isfinite(one).mean() > 0.5
+            np.testing.assert_array_equal(many, one)
 
 
 def test_unpickled_images_are_accepted():
@@ -420,6 +451,8 @@ def test_bad_input_raises_typed_errors():
         ev.stereo.range_from_trinocular(imgs, cams, ev.config.StereoConfig.model_construct(min_depth_mm=-1.0))
     with pytest.raises(ev.InvalidInputError, match="window_correction_smoothing_px"):
         ev.stereo.range_from_trinocular(imgs, cams, ev.Config(stereo={"window_correction_smoothing_px": 4}))
+    with pytest.raises(ev.InvalidInputError, match="slanted_iterations"):
+        ev.stereo.match_multibaseline(a, [b], ["horizontal"], 0, 16, slanted_refinement=True, slanted_iterations=0)
     with pytest.raises(ev.InvalidInputError, match="window_correction_smoothing_px"):
         ev.stereo.match_multibaseline(a, [b], ["horizontal"], 0, 16, window_correction=True,
                                       window_correction_smoothing_px=0)

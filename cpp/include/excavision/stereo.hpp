@@ -50,6 +50,13 @@ struct MatchOptions {
   /// Smoothing window (odd, px) of the corrected result: the correction is computed so that the
   /// smoothing adds no curvature bias (see correct_window_bias); 1 = the plain Van Cittert step.
   int window_correction_smoothing_px = 7;
+  /// Slanted-plane refinement (PatchMatch stereo, Bleyer et al. 2011) in a band of the window's
+  /// half-size around the SAD result's discontinuities and holes: per pixel the best plane
+  /// d = c + a dx + b dy by warped, adaptive-support-weighted SAD over both pairs, from local plane
+  /// fits, neighbours' planes and random perturbations; holes are filled where a plane explains the
+  /// window about as well as the band's valid pixels. Off by default in the matcher.
+  bool slanted_refinement = false;
+  int slanted_iterations = 3;            ///< red-black propagation sweeps of that refinement
   int threads = 0;                       ///< OpenMP threads; 0 = runtime default
 };
 

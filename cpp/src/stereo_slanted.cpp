@@ -1,0 +1,356 @@
+// Slanted-plane refinement of the SAD result near depth discontinuities and holes (PatchMatch
+// stereo, Bleyer, Rhemann & Rother, BMVC 2011), limited to a band around them so that it costs
+// little. See refine_slanted.
+#include "stereo_slanted.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+#include <opencv2/imgproc.hpp>
+
+namespace excavision::stereo_detail {
+namespace {
+
+enum : uint8_t { kNone = 0, kFixed = 1, kActive = 2 };
+
+/// A deterministic uniform number in [-1, 1) from a pixel, a sweep and a draw (no shared state,
+/// so the result does not depend on the number of threads).
+float hash_uniform(uint32_t x, uint32_t y, uint32_t it, uint32_t k) {
+  uint64_t z = (static_cast<uint64_t>(x) << 40) ^ (static_cast<uint64_t>(y) << 20) ^ (static_cast<uint64_t>(it) << 8) ^ k;
+  z += 0x9e3779b97f4a7c15ull;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+  z ^= z >> 31;
+  return static_cast<float>(z >> 40) / static_cast<float>(1ull << 23) - 1.f;
+}
+
+struct Plane {
+  float a = 0.f, b = 0.f, c = 0.f;  ///< d(x, y) = c + a (x - px) + b (y - py) about its own pixel
+};
+
+}  // namespace
+
+void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<SlantedPair>& pairs, const SlantedParams& P,
+                    int threads) {
+  CV_Assert(disp.type() == CV_32FC1 && raw.type() == CV_8UC1 && disp.size() == raw.size());
+  const int W = disp.cols, H = disp.rows, r = P.r, N = W * H;
+  const int np = static_cast<int>(pairs.size());
+  if (np == 0 || W <= 2 * r || H <= 2 * r) return;
+
+  // Which pairs see a pixel: the kernel's rule (its window in the target over the whole range).
+  auto pair_mask = [&](int x, int y) {
+    int m = 0;
+    for (int k = 0; k < np; ++k) {
+      const int at = pairs[k].vertical ? y : x;
+      if (at >= pairs[k].lo && at <= pairs[k].hi) m |= 1 << k;
+    }
+    return m;
+  };
+
+  // Discontinuities: a valid pixel next to a hole or to a neighbour more than jump_px away.
+  cv::Mat edge(H, W, CV_8U, cv::Scalar(0));
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int y = 0; y < H; ++y) {
+    const float* d = disp.ptr<float>(y);
+    uint8_t* e = edge.ptr<uint8_t>(y);
+    for (int x = 0; x < W; ++x) {
+      if (!(d[x] == d[x])) continue;
+      bool jump = false;
+      const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+      for (int k = 0; k < 4 && !jump; ++k) {
+        if (nx[k] < 0 || nx[k] >= W || ny[k] < 0 || ny[k] >= H) continue;
+        const float q = disp.ptr<float>(ny[k])[nx[k]];
+        jump = !(q == q) || std::fabs(q - d[x]) > P.jump_px;
+      }
+      e[x] = jump ? 255 : 0;
+    }
+  }
+  cv::Mat band, rim;
+  cv::dilate(edge, band, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
+  cv::dilate(band, rim, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(11, 11)));
+
+  std::vector<uint8_t> state(N, kNone);
+  std::vector<uint8_t> pmask(N, 0);
+  std::vector<Plane> plane(N);
+  std::vector<float> cost(N, std::numeric_limits<float>::infinity());
+  std::vector<uint8_t> was_valid(N, 0);
+
+  // Local plane fits of the SAD result on the pixel's own side of the edge (neighbours within
+  // jump_px of it, 9 x 9): the first candidates of the band and the fixed planes around it.
+  constexpr int rf = 4;
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 8)
+  for (int y = 0; y < H; ++y) {
+    const float* d = disp.ptr<float>(y);
+    const uint8_t *bd = band.ptr<uint8_t>(y), *rm = rim.ptr<uint8_t>(y);
+    for (int x = 0; x < W; ++x) {
+      const int i = y * W + x;
+      const bool valid = d[x] == d[x];
+      was_valid[i] = valid;
+      const bool inside = x >= r && x < W - r && y >= r && y < H - r;
+      const int m = inside ? pair_mask(x, y) : 0;
+      pmask[i] = static_cast<uint8_t>(m);
+      if (bd[x] && m) state[i] = kActive;
+      else if (rm[x] && valid) state[i] = kFixed;
+      else continue;
+      Plane pl;
+      if (valid) {
+        pl.c = d[x];
+        double s[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};  // n, sx, sy, sxx, syy, sxy, sd, sxd, syd
+        for (int v = std::max(0, y - rf); v <= std::min(H - 1, y + rf); ++v) {
+          const float* dv = disp.ptr<float>(v);
+          for (int u = std::max(0, x - rf); u <= std::min(W - 1, x + rf); ++u) {
+            const float q = dv[u];
+            if (!(q == q) || std::fabs(q - d[x]) > P.jump_px) continue;
+            const double dx = u - x, dy = v - y, dd = q - d[x];
+            s[0] += 1;
+            s[1] += dx;
+            s[2] += dy;
+            s[3] += dx * dx;
+            s[4] += dy * dy;
+            s[5] += dx * dy;
+            s[6] += dd;
+            s[7] += dx * dd;
+            s[8] += dy * dd;
+          }
+        }
+        if (s[0] >= 12) {
+          // Normal equations of dd = c0 + a dx + b dy, solved by Cramer's rule.
+          const double A[3][3] = {{s[0], s[1], s[2]}, {s[1], s[3], s[5]}, {s[2], s[5], s[4]}};
+          const double rhs[3] = {s[6], s[7], s[8]};
+          auto det3 = [](const double M[3][3]) {
+            return M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) - M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
+                   M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]);
+          };
+          const double det = det3(A);
+          if (std::fabs(det) > 1e-9) {
+            double sol[3];
+            for (int k = 0; k < 3; ++k) {
+              double M[3][3];
+              for (int a = 0; a < 3; ++a)
+                for (int b = 0; b < 3; ++b) M[a][b] = b == k ? rhs[a] : A[a][b];
+              sol[k] = det3(M) / det;
+            }
+            pl.a = static_cast<float>(std::clamp(sol[1], -double(P.max_slope), double(P.max_slope)));
+            pl.b = static_cast<float>(std::clamp(sol[2], -double(P.max_slope), double(P.max_slope)));
+          }
+        }
+      } else {
+        pl.c = P.dmin + 0.5f * (hash_uniform(x, y, 255, 0) + 1.f) * (P.dmax - P.dmin);
+      }
+      plane[i] = pl;
+    }
+  }
+
+  // Adaptive support weights by grey-level difference to the centre (lookup by |I(q) - I(p)|).
+  float wtab[256];
+  for (int k = 0; k < 256; ++k) wtab[k] = P.gamma > 0.f ? std::exp(-static_cast<float>(k) / P.gamma) : 1.f;
+  const int st = std::max(1, P.stride);
+  const int nw = 2 * (r / st) + 1, half = r / st;
+
+  // Cost of plane pl at pixel (x, y): per pair, the weighted mean of min(|ref - tgt(warped)|, T)
+  // over the window, the target sampled linearly along the baseline at the plane's disparity of
+  // each window pixel; pairs summed (or twice the smaller, per_pair_min).
+  auto sample = [&](const SlantedPair& sp, int u, int v, float dq) {
+    const float s = static_cast<float>(sp.scale);
+    float t;
+    if (!sp.vertical) {
+      float xt = static_cast<float>(u) - s * dq;
+      xt = std::clamp(xt, 0.f, static_cast<float>(W - 1) - 1e-3f);
+      const int x0 = static_cast<int>(xt);
+      const float f = xt - static_cast<float>(x0);
+      const uint8_t* T = sp.tgt.ptr<uint8_t>(v);
+      t = T[x0] + f * (static_cast<float>(T[x0 + 1]) - T[x0]);
+    } else {
+      float yt = static_cast<float>(v) - s * dq;
+      yt = std::clamp(yt, 0.f, static_cast<float>(H - 1) - 1e-3f);
+      const int y0 = static_cast<int>(yt);
+      const float f = yt - static_cast<float>(y0);
+      const float t0 = sp.tgt.ptr<uint8_t>(y0)[u], t1 = sp.tgt.ptr<uint8_t>(y0 + 1)[u];
+      t = t0 + f * (t1 - t0);
+    }
+    return std::min(std::fabs(static_cast<float>(sp.ref.ptr<uint8_t>(v)[u]) - t), P.truncate);
+  };
+  // Cost functions: valid pixels the mean of the two pairs' window costs (both see the point);
+  // holes (with two pairs) per window pixel the better pair (one of them is often occluded there,
+  // Kang, Szeliski & Chai 2001's view selection, here per pixel).
+  constexpr int kSum = 0, kPixelMin = 2;
+  auto eval = [&](int x, int y, int mm, const Plane& pl, const float* w, float wsum, float bound) {
+    const int m = mm & 3, mode = mm >> 2;
+    if (mode == kPixelMin && m == 3) {  // per window pixel, the better of the two pairs
+      const float stop = bound * wsum;
+      float a = 0.f;
+      const float* wr = w;
+      for (int j = -half; j <= half; ++j) {
+        const int v = y + j * st;
+        const float dy = static_cast<float>(j * st);
+        for (int i = -half; i <= half; ++i, ++wr) {
+          const int u = x + i * st;
+          const float dq = pl.c + pl.a * static_cast<float>(i * st) + pl.b * dy;
+          a += *wr * std::min(sample(pairs[0], u, v, dq), sample(pairs[1], u, v, dq));
+        }
+        if (a > stop) return std::numeric_limits<float>::infinity();
+      }
+      return a / wsum;
+    }
+    float acc[2] = {0.f, 0.f};
+    const int npm = (m & 1) + (m >> 1 & 1);
+    // Early exit: the summed cost only grows, so once it passes the best so far the candidate loses.
+    const float stop = bound * wsum * npm;
+    float before = 0.f;
+    for (int k = 0; k < np; ++k) {
+      if (!(m >> k & 1)) continue;
+      const SlantedPair& sp = pairs[k];
+      float a = 0.f;
+      const float* wr = w;
+      for (int j = -half; j <= half; ++j) {
+        const int v = y + j * st;
+        const float dy = static_cast<float>(j * st);
+        for (int i = -half; i <= half; ++i, ++wr) {
+          const int u = x + i * st;
+          a += *wr * sample(sp, u, v, pl.c + pl.a * static_cast<float>(i * st) + pl.b * dy);
+        }
+        if (before + a > stop) return std::numeric_limits<float>::infinity();
+      }
+      before += a;
+      acc[k] = a / wsum;
+    }
+    if (np == 2 && m == 3) return 0.5f * (acc[0] + acc[1]);
+    return acc[0] + acc[1];
+  };
+  auto weights = [&](int x, int y, float* w) {
+    const int c = raw.ptr<uint8_t>(y)[x];
+    float sum = 0.f;
+    for (int j = -half; j <= half; ++j) {
+      const uint8_t* I = raw.ptr<uint8_t>(y + j * st);
+      for (int i = -half; i <= half; ++i) {
+        const float v = wtab[std::abs(static_cast<int>(I[x + i * st]) - c)];
+        *w++ = v;
+        sum += v;
+      }
+    }
+    return sum;
+  };
+  auto admissible = [&](const Plane& pl) {
+    return pl.c >= P.dmin && pl.c <= P.dmax && std::fabs(pl.a) <= P.max_slope && std::fabs(pl.b) <= P.max_slope;
+  };
+
+  // Initial costs: the fitted plane, and the SAD result's fronto-parallel one.
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 4)
+  for (int y = r; y < H - r; ++y) {
+    std::vector<float> w(static_cast<std::size_t>(nw) * nw);
+    for (int x = r; x < W - r; ++x) {
+      const int i = y * W + x;
+      if (state[i] != kActive) continue;
+      const float ws = weights(x, y, w.data());
+      Plane best = plane[i];
+      float bc = eval(x, y, pmask[i] | (was_valid[i] ? kSum : kPixelMin) << 2, best, w.data(), ws, std::numeric_limits<float>::infinity());
+      if (was_valid[i]) {
+        const Plane fp{0.f, 0.f, best.c};
+        const float c = eval(x, y, pmask[i] | (was_valid[i] ? kSum : kPixelMin) << 2, fp, w.data(), ws, bc);
+        if (c < bc) {
+          bc = c;
+          best = fp;
+        }
+      }
+      plane[i] = best;
+      cost[i] = bc;
+    }
+  }
+
+  // Red-black sweeps: a pixel takes its neighbours' planes (all at odd offsets, so of the other
+  // colour, which this half-sweep does not write) and random perturbations of its own.
+  static const int off[12][2] = {{-1, 0}, {1, 0}, {0, -1}, {0, 1}, {-3, 0}, {3, 0},
+                                 {0, -3}, {0, 3}, {-5, 0}, {5, 0}, {0, -5}, {0, 5}};
+  for (int it = 0; it < P.iterations; ++it) {
+    for (int colour = 0; colour < 2; ++colour) {
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 4)
+      for (int y = r; y < H - r; ++y) {
+        std::vector<float> w(static_cast<std::size_t>(nw) * nw);
+        for (int x = r + ((y + r + colour) & 1); x < W - r; x += 2) {
+          const int i = y * W + x;
+          if (state[i] != kActive) continue;
+          const float ws = weights(x, y, w.data());
+          Plane best = plane[i];
+          float bc = cost[i];
+          Plane tried[16];  // 12 neighbours + 3 perturbations
+          int ntried = 0;
+          for (const auto& o : off) {
+            const int u = x + o[0], v = y + o[1];
+            if (u < 0 || u >= W || v < 0 || v >= H) continue;
+            const int j = v * W + u;
+            if (state[j] == kNone) continue;
+            const Plane& q = plane[j];
+            const Plane cand{q.a, q.b, q.c - q.a * o[0] - q.b * o[1]};
+            if (!admissible(cand) || (cand.a == best.a && cand.b == best.b && cand.c == best.c)) continue;
+            bool seen = false;
+            for (int t = 0; t < ntried && !seen; ++t)
+              seen = tried[t].a == cand.a && tried[t].b == cand.b && tried[t].c == cand.c;
+            if (seen) continue;
+            tried[ntried++] = cand;
+            const float c = eval(x, y, pmask[i] | (was_valid[i] ? kSum : kPixelMin) << 2, cand, w.data(), ws, bc);
+            if (c < bc) {
+              bc = c;
+              best = cand;
+            }
+          }
+          float dz = 1.f, dn = 0.5f;
+          for (int k = 0; k < 3; ++k, dz *= 0.5f, dn *= 0.5f) {
+            const float sc = std::ldexp(1.f, -it);
+            Plane cand = best;
+            cand.c += sc * dz * hash_uniform(x, y, it, 3 * k);
+            cand.a += sc * dn * hash_uniform(x, y, it, 3 * k + 1);
+            cand.b += sc * dn * hash_uniform(x, y, it, 3 * k + 2);
+            if (!admissible(cand) || (cand.a == best.a && cand.b == best.b && cand.c == best.c)) continue;
+            bool seen = false;
+            for (int t = 0; t < ntried && !seen; ++t)
+              seen = tried[t].a == cand.a && tried[t].b == cand.b && tried[t].c == cand.c;
+            if (seen) continue;
+            tried[ntried++] = cand;
+            const float c = eval(x, y, pmask[i] | (was_valid[i] ? kSum : kPixelMin) << 2, cand, w.data(), ws, bc);
+            if (c < bc) {
+              bc = c;
+              best = cand;
+            }
+          }
+          plane[i] = best;
+          cost[i] = bc;
+        }
+      }
+    }
+  }
+
+  // Holes are filled where the best plane explains the window about as well as the band's valid
+  // pixels are explained (fill_factor x their median cost).
+  std::vector<float> vc;
+  for (int i = 0; i < N; ++i)
+    if (state[i] == kActive && was_valid[i]) vc.push_back(cost[i]);
+  if (np == 2) {  // the holes' cost function on the valid pixels' planes: the reference for the fill
+    vc.clear();
+    std::vector<float> w(static_cast<std::size_t>(nw) * nw);
+    for (int y = r; y < H - r; ++y)
+      for (int x = r; x < W - r; ++x) {
+        const int i = y * W + x;
+        if (state[i] != kActive || !was_valid[i]) continue;
+        const float ws = weights(x, y, w.data());
+        vc.push_back(eval(x, y, pmask[i] | kPixelMin << 2, plane[i], w.data(), ws, std::numeric_limits<float>::infinity()));
+      }
+  }
+  float limit = -1.f;
+  if (!vc.empty()) {
+    std::nth_element(vc.begin(), vc.begin() + vc.size() / 2, vc.end());
+    limit = P.fill_factor * vc[vc.size() / 2];
+  }
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int y = r; y < H - r; ++y) {
+    float* d = disp.ptr<float>(y);
+    for (int x = r; x < W - r; ++x) {
+      const int i = y * W + x;
+      if (state[i] != kActive) continue;
+      if (was_valid[i] || cost[i] <= limit) d[x] = plane[i].c;
+    }
+  }
+}
+
+}  // namespace excavision::stereo_detail

@@ -1,0 +1,34 @@
+// Internal: slanted-plane refinement of a SAD disparity image in a band around its depth
+// discontinuities and holes (PatchMatch stereo, Bleyer, Rhemann & Rother 2011, limited to the band).
+#pragma once
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace excavision::stereo_detail {
+
+struct SlantedPair {
+  cv::Mat ref;      ///< prefiltered reference (8-bit), as the matcher used it for this pair
+  cv::Mat tgt;      ///< prefiltered target (8-bit, not linearised)
+  bool vertical = false;
+  double scale = 1.0;  ///< target offset = scale * d along x (horizontal) or y (vertical)
+  int lo = 0, hi = -1; ///< pixel centres (x or y) whose window stays in the target over the range
+};
+
+struct SlantedParams {
+  int r = 7;                     ///< window half-size (the matcher's)
+  float dmin = 0.f, dmax = 0.f;  ///< disparity range on the common axis
+  int iterations = 3;            ///< red-black propagation sweeps
+  float gamma = 30.f;            ///< adaptive support weight exp(-|I(q) - I(p)| / gamma); <= 0: uniform
+  float truncate = 20.f;         ///< per-pixel absolute difference truncated here (prefiltered units)
+  float max_slope = 3.f;         ///< |dd/dx|, |dd/dy| bound (px/px)
+  float jump_px = 1.f;           ///< neighbours further apart than this mark a discontinuity
+  float fill_factor = 1.1f;      ///< a hole is filled when its cost <= this x the band's median cost
+  int stride = 2;                ///< window sample step (2: 8 x 8 of the 15 x 15 window)
+};
+
+/// Refines `disp` (CV_32FC1, NaN invalid) in place. `raw` is the reference image (weights).
+void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<SlantedPair>& pairs,
+                    const SlantedParams& p, int threads);
+
+}  // namespace excavision::stereo_detail
