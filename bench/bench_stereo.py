@@ -6,7 +6,11 @@ MatchOptions.threads = 1): trinocular (both pairs summed, Okutomi-Kanade) vs Ste
 timings on a shared machine are noisy, so each figure is the best of several runs (CPU time for
 the one-thread figures, wall time for the scaling).
 
-    .venv/bin/python bench/bench_stereo.py [--repeats 7]
+    .venv/bin/python bench/bench_stereo.py [--repeats 7] [--no-slanted]
+
+The slanted-plane refinement (stereo.slanted_refinement) works only near discontinuities and
+holes, which the fronto-parallel scene has none of: its cost is measured separately on one of the
+simulator's paper scenes (two shells on soil), range image with and without it.
 """
 from __future__ import annotations
 
@@ -46,6 +50,7 @@ def best_of(fn, repeats: int, clock=time.process_time) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--no-slanted", action="store_true", help="skip the slanted refinement figures")
     args = ap.parse_args()
     ref, horiz, vert = scene()
     nd, block = 64, 15
@@ -84,6 +89,23 @@ def main() -> None:
           "   (identify --source stereo)")
     print(f"ours trinocular wall, 1 / 2 threads  : {wall1 * 1e3:7.2f} / {wall2 * 1e3:.2f} ms   scaling "
           f"{wall1 / wall2:5.2f}x   (goal >= 1.7; needs two idle cores)")
+    if args.no_slanted:
+        return
+    from excavision.sim.dataset import preset_scenes
+
+    for k, (sid, _, sc) in enumerate(preset_scenes("paper", 1, 0)):
+        if k == 7:  # scene 8 of the paper preset
+            break
+    images, srig = sc.render_stereo(), sc.rig()
+    on = ev.Config(stereo={"slanted_refinement": True})
+    t_p0 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, None, threads=1), args.repeats)
+    t_p1 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, on, threads=1), args.repeats)
+    w_p1 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, on, threads=1), args.repeats, time.perf_counter)
+    w_p2 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, on, threads=2), args.repeats, time.perf_counter)
+    print(f"paper scene {sid}, range image, 1 thread : {t_p0 * 1e3:7.2f} ms   ratio to StereoBM {t_p0 / t_bm:5.2f}")
+    print(f"  + slanted refinement, 1 thread     : {t_p1 * 1e3:7.2f} ms   ratio to StereoBM {t_p1 / t_bm:5.2f}"
+          f"   (refinement alone {(t_p1 - t_p0) / t_bm:5.2f})")
+    print(f"  + slanted refinement wall, 1 / 2 thr.: {w_p1 * 1e3:7.2f} / {w_p2 * 1e3:.2f} ms   scaling {w_p1 / w_p2:5.2f}x")
 
 
 if __name__ == "__main__":
