@@ -72,19 +72,173 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   return count;
 }
 
+// Full-image scratch images of the soil-height path, kept per thread: allocated anew on every
+// call they were some 5 000 page faults (~7 ms of system time) per 640 x 480 image.
+struct SoilScratch {
+  cv::Mat valid;          // CV_8U 255 where the height is finite
+  cv::Mat hz, w;          // height with 0 where invalid; the valid pixels' weight (1 or 0)
+  cv::Mat soil, mf, hm, num, den;          // follow_local_soil
+  cv::Mat blur_h, blur_w;                  // smooth_valid
+  cv::Mat col_lo, col_hi, jumps, near;     // depth_jumps and its 5 x 5 neighbourhood
+  cv::Mat hs, ws, padded, er, op;          // follow_local_soil's block-mean image (small)
+};
+
+SoilScratch& soil_scratch() {
+  thread_local SoilScratch s;
+  return s;
+}
+
+// The weight OpenCV's valid.convertTo(w, CV_32F, 1.0 / 255.0) gives a 255 pixel (the previous
+// code's weight; not necessarily exactly 1.0f).
+float weight_of_255() {
+  static const float one = [] {
+    cv::Mat a(1, 1, CV_8U, cv::Scalar(255)), b;
+    a.convertTo(b, CV_32F, 1.0 / 255.0);
+    return b.at<float>(0, 0);
+  }();
+  return one;
+}
+
+// valid = (h == h) (255 / 0), hz = h with 0 where invalid, w = valid's weight: one pass.
+void valid_parts(const cv::Mat& h, SoilScratch& s) {
+  s.valid.create(h.size(), CV_8U);
+  s.hz.create(h.size(), CV_32F);
+  s.w.create(h.size(), CV_32F);
+  const float one = weight_of_255();
+  for (int y = 0; y < h.rows; ++y) {
+    const float* a = h.ptr<float>(y);
+    uint8_t* v = s.valid.ptr<uint8_t>(y);
+    float* z = s.hz.ptr<float>(y);
+    float* w = s.w.ptr<float>(y);
+    for (int x = 0; x < h.cols; ++x) {
+      const bool ok = a[x] == a[x];
+      v[x] = ok ? 255 : 0;
+      z[x] = ok ? a[x] : 0.0f;
+      w[x] = ok ? one : 0.0f;
+    }
+  }
+}
+
 // Gaussian smoothing over the valid pixels only (normalised convolution); NaN stays NaN.
-cv::Mat smooth_valid(const cv::Mat& h, double sigma) {
-  cv::Mat valid = (h == h);  // 255 where finite
-  cv::Mat w, hz = h.clone();
-  hz.setTo(0.0f, ~valid);
-  valid.convertTo(w, CV_32F, 1.0 / 255.0);
+// Input: s.valid, s.hz, s.w of the height (valid_parts). The same OpenCV blurs as before, into
+// scratch images; the division and the NaN mask in one pass.
+void smooth_valid(SoilScratch& s, double sigma, cv::Mat& out) {
   const int k = 2 * static_cast<int>(std::ceil(3.0 * sigma)) + 1;
-  cv::GaussianBlur(hz, hz, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::GaussianBlur(w, w, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::Mat out;
-  cv::divide(hz, cv::max(w, 1e-6), out);
-  out.setTo(std::numeric_limits<float>::quiet_NaN(), ~valid);
-  return out;
+  cv::GaussianBlur(s.hz, s.blur_h, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(s.w, s.blur_w, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  out.create(s.hz.size(), CV_32F);
+  const float floor_w = static_cast<float>(1e-6), nan = std::numeric_limits<float>::quiet_NaN();
+  for (int y = 0; y < out.rows; ++y) {
+    const float* a = s.blur_h.ptr<float>(y);
+    const float* b = s.blur_w.ptr<float>(y);
+    const uint8_t* v = s.valid.ptr<uint8_t>(y);
+    float* o = out.ptr<float>(y);
+    for (int x = 0; x < out.cols; ++x) o[x] = v[x] ? a[x] / std::max(b[x], floor_w) : nan;
+  }
+}
+
+// CV_8U 255 where a valid pixel differs by more than jump_mm from a valid 8-neighbour (the
+// image border replicated): the 3 x 3 minimum and maximum of the valid depths, column triples
+// first. Min and max do not round, so this equals OpenCV's erode / dilate of the same images.
+void depth_jumps_into(const cv::Mat& depth, double jump_mm, SoilScratch& s, cv::Mat& jump) {
+  constexpr float kBig = 1e9f;
+  const int rows = depth.rows, cols = depth.cols;
+  const float j = static_cast<float>(jump_mm);
+  s.col_lo.create(1, cols, CV_32F);
+  s.col_hi.create(1, cols, CV_32F);
+  jump.create(depth.size(), CV_8U);
+  float* lo = s.col_lo.ptr<float>(0);
+  float* hi = s.col_hi.ptr<float>(0);
+  for (int y = 0; y < rows; ++y) {
+    const float* r0 = depth.ptr<float>(std::max(y - 1, 0));
+    const float* r1 = depth.ptr<float>(y);
+    const float* r2 = depth.ptr<float>(std::min(y + 1, rows - 1));
+    for (int x = 0; x < cols; ++x) {
+      const float a = r0[x], b = r1[x], c = r2[x];
+      const float la = a == a ? a : kBig, lb = b == b ? b : kBig, lc = c == c ? c : kBig;
+      const float ha = a == a ? a : -kBig, hb = b == b ? b : -kBig, hc = c == c ? c : -kBig;
+      lo[x] = std::min(std::min(la, lb), lc);
+      hi[x] = std::max(std::max(ha, hb), hc);
+    }
+    uint8_t* o = jump.ptr<uint8_t>(y);
+    for (int x = 0; x < cols; ++x) {
+      const int xl = std::max(x - 1, 0), xr = std::min(x + 1, cols - 1);
+      const float zmin = std::min(std::min(lo[xl], lo[x]), lo[xr]);
+      const float zmax = std::max(std::max(hi[xl], hi[x]), hi[xr]);
+      const float z = r1[x];
+      o[x] = z == z && ((zmax - z) > j || (z - zmin) > j) ? 255 : 0;  // NaN compares false
+    }
+  }
+}
+
+// follow_local_soil on the scratch parts of h (valid_parts); afterwards s.hz is that of the
+// result (h - soil where valid, 0 elsewhere), as smooth_valid needs it.
+void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
+  if (window_px <= 0 || h.empty()) return;
+  const int ds = std::clamp(window_px / 8, 1, 4);
+  const cv::Size small((h.cols + ds - 1) / ds, (h.rows + ds - 1) / ds);
+  cv::resize(s.hz, s.hs, small, 0, 0, cv::INTER_AREA);
+  cv::resize(s.w, s.ws, small, 0, 0, cv::INTER_AREA);
+  constexpr float kBig = 1e9f;
+  for (int y = 0; y < s.hs.rows; ++y) {
+    float* a = s.hs.ptr<float>(y);
+    const float* b = s.ws.ptr<float>(y);
+    for (int x = 0; x < s.hs.cols; ++x) a[x] = b[x] > 0.2f ? a[x] / b[x] : kBig;
+  }
+  const int r = std::max(1, static_cast<int>(std::lround(0.5 * window_px / ds)));
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1));
+  // Padded by the disc's radius (replicated): a pit wall rising at the image border is a band
+  // narrower than the disc inside the image, but continues beyond the border; discs centred
+  // outside the image keep it.
+  cv::copyMakeBorder(s.hs, s.padded, r, r, r, r, cv::BORDER_REPLICATE);
+  cv::erode(s.padded, s.er, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  s.er.setTo(-kBig, s.er >= 0.5f * kBig);
+  cv::dilate(s.er, s.op, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  const cv::Mat op = s.op(cv::Rect(r, r, s.hs.cols, s.hs.rows)).clone();
+  if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) return;  // no valid soil at all
+  cv::resize(op, s.soil, h.size(), 0, 0, cv::INTER_LINEAR);
+  constexpr float kBand = 5.0f;  // mm: pixels this near the soil estimate are soil
+  // A small window (0.15 of the disc; measured against 0.25 and 0.4 on the simulator, see
+  // bench/bench_segment_sim.py) follows the steep foot of a pit wall and the soil's own slow
+  // relief; inside an object there is no soil pixel near and the opening stays.
+  const int win = (static_cast<int>(0.15 * window_px) / 2) * 2 + 1;
+  const float one = weight_of_255();
+  s.mf.create(h.size(), CV_32F);
+  s.hm.create(h.size(), CV_32F);
+  for (int it = 0; it < 2; ++it) {
+    // mask = |h - soil| < kBand (NaN compares false), as a weight; hm = hz * weight.
+    for (int y = 0; y < h.rows; ++y) {
+      const float* a = h.ptr<float>(y);
+      const float* so = s.soil.ptr<float>(y);
+      const float* z = s.hz.ptr<float>(y);
+      float* m = s.mf.ptr<float>(y);
+      float* hm = s.hm.ptr<float>(y);
+      for (int x = 0; x < h.cols; ++x) {
+        const float f = std::fabs(a[x] - so[x]) < kBand ? one : 0.0f;
+        m[x] = f;
+        hm[x] = z[x] * f;
+      }
+    }
+    cv::boxFilter(s.hm, s.num, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+    cv::boxFilter(s.mf, s.den, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+    for (int y = 0; y < h.rows; ++y) {
+      float* so = s.soil.ptr<float>(y);
+      const float* n = s.num.ptr<float>(y);
+      const float* d = s.den.ptr<float>(y);
+      for (int x = 0; x < h.cols; ++x)
+        if (d[x] > 5.0f) so[x] = n[x] / d[x];
+    }
+  }
+  for (int y = 0; y < h.rows; ++y) {  // h -= soil (NaN stays NaN); hz of the result
+    float* a = h.ptr<float>(y);
+    const float* so = s.soil.ptr<float>(y);
+    const uint8_t* v = s.valid.ptr<uint8_t>(y);
+    float* z = s.hz.ptr<float>(y);
+    for (int x = 0; x < h.cols; ++x) {
+      a[x] -= so[x];
+      z[x] = v[x] ? a[x] : 0.0f;
+    }
+  }
 }
 
 }  // namespace
@@ -94,79 +248,29 @@ cv::Mat depth_jumps(const cv::Mat& depth, double jump_mm) {
   // is often one pixel pair with dropouts around it (a second difference would need both
   // neighbours). A steep smooth face can split too; segment() merges a region back into the one
   // that encloses it (merge_enclosed).
-  const cv::Mat valid = (depth == depth);
-  constexpr float kBig = 1e9f;
-  cv::Mat lo = depth.clone(), hi = depth.clone();
-  lo.setTo(kBig, ~valid);
-  hi.setTo(-kBig, ~valid);
-  cv::Mat zmin, zmax;
-  const cv::Mat k3 = cv::Mat::ones(3, 3, CV_8U);
-  cv::erode(lo, zmin, k3, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  cv::dilate(hi, zmax, k3, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  cv::Mat jump = ((zmax - depth) > jump_mm) | ((depth - zmin) > jump_mm);  // NaN compares false
-  return jump & valid;
+  cv::Mat jump;
+  depth_jumps_into(depth, jump_mm, soil_scratch(), jump);
+  return jump;
 }
 
 void follow_local_soil(cv::Mat& h, int window_px) {
   if (window_px <= 0 || h.empty()) return;
-  const int ds = std::clamp(window_px / 8, 1, 4);
-  const cv::Mat valid = (h == h);
-  cv::Mat hz = h.clone(), w;
-  hz.setTo(0.0f, ~valid);
-  valid.convertTo(w, CV_32F, 1.0 / 255.0);
-  const cv::Size small((h.cols + ds - 1) / ds, (h.rows + ds - 1) / ds);
-  cv::Mat hs, ws;
-  cv::resize(hz, hs, small, 0, 0, cv::INTER_AREA);
-  cv::resize(w, ws, small, 0, 0, cv::INTER_AREA);
-  constexpr float kBig = 1e9f;
-  for (int y = 0; y < hs.rows; ++y) {
-    float* a = hs.ptr<float>(y);
-    const float* b = ws.ptr<float>(y);
-    for (int x = 0; x < hs.cols; ++x) a[x] = b[x] > 0.2f ? a[x] / b[x] : kBig;
-  }
-  const int r = std::max(1, static_cast<int>(std::lround(0.5 * window_px / ds)));
-  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1));
-  // Padded by the disc's radius (replicated): a pit wall rising at the image border is a band
-  // narrower than the disc inside the image, but continues beyond the border; discs centred
-  // outside the image keep it.
-  cv::Mat padded, er, op;
-  cv::copyMakeBorder(hs, padded, r, r, r, r, cv::BORDER_REPLICATE);
-  cv::erode(padded, er, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  er.setTo(-kBig, er >= 0.5f * kBig);
-  cv::dilate(er, op, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  op = op(cv::Rect(r, r, hs.cols, hs.rows)).clone();
-  if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) return;  // no valid soil at all
-  cv::Mat soil;
-  cv::resize(op, soil, h.size(), 0, 0, cv::INTER_LINEAR);
-  constexpr float kBand = 5.0f;  // mm: pixels this near the soil estimate are soil
-  // A small window (0.15 of the disc; measured against 0.25 and 0.4 on the simulator, see
-  // bench/bench_segment_sim.py) follows the steep foot of a pit wall and the soil's own slow
-  // relief; inside an object there is no soil pixel near and the opening stays.
-  const int win = (static_cast<int>(0.15 * window_px) / 2) * 2 + 1;
-  cv::Mat num, den, mask;
-  for (int it = 0; it < 2; ++it) {
-    cv::Mat diff = cv::abs(h - soil);
-    mask = (diff < kBand) & valid;
-    cv::Mat mf;
-    mask.convertTo(mf, CV_32F, 1.0 / 255.0);
-    cv::Mat hm = hz.mul(mf);
-    cv::boxFilter(hm, num, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
-    cv::boxFilter(mf, den, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
-    for (int y = 0; y < h.rows; ++y) {
-      float* s = soil.ptr<float>(y);
-      const float* n = num.ptr<float>(y);
-      const float* d = den.ptr<float>(y);
-      for (int x = 0; x < h.cols; ++x)
-        if (d[x] > 5.0f) s[x] = n[x] / d[x];
-    }
-  }
-  h -= soil;  // NaN stays NaN
+  SoilScratch& s = soil_scratch();
+  valid_parts(h, s);
+  follow_local_soil(h, window_px, s);
 }
 
 bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm, SeedResult& r) {
   const int rows = depth.rows, cols = depth.cols;
   const double cu = 0.5 * cols, cv_ = 0.5 * rows;
-  r.height_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  // Written whole below (NaN where there is no height), or set NaN when the plane is undetermined;
+  // create() keeps a caller's buffer of the right size.
+  r.height_mm.create(depth.size(), CV_32F);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  auto fail = [&r, nan]() {
+    r.height_mm.setTo(nan);
+    return false;
+  };
   r.soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
   // Subsample: (u, v, z) of every 4th row and column (19 200 points at 640 x 480: three
   // parameters, and the trimming's median, need no more; every 2nd cost 4x the time).
@@ -181,7 +285,7 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
       }
   }
   const size_t n = sz.size();
-  if (n < 3) return false;
+  if (n < 3) return fail();
   std::vector<uint8_t> in(n);
   for (size_t i = 0; i < n; ++i) in[i] = sz[i] >= median_mm;
   double p[3] = {0, 0, 0};
@@ -227,7 +331,7 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
     }
     if (!changed) break;
   }
-  if (!ok) return false;
+  if (!ok) return fail();
   r.soil_plane[0] = p[0]; r.soil_plane[1] = p[1]; r.soil_plane[2] = p[2];
   r.soil_sigma_mm = sigma;
   for (int y = 0; y < rows; ++y) {
@@ -235,9 +339,8 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
     float* h = r.height_mm.ptr<float>(y);
     const double row0 = p[1] * (y - cv_) + p[2];
     for (int x = 0; x < cols; ++x) {
-      if (!std::isfinite(z[x])) continue;
       const double inv = p[0] * (x - cu) + row0;
-      h[x] = inv > 0 ? static_cast<float>(1.0 / inv - z[x]) : std::numeric_limits<float>::quiet_NaN();
+      h[x] = std::isfinite(z[x]) && inv > 0 ? static_cast<float>(1.0 / inv - z[x]) : nan;
     }
   }
   return true;
@@ -263,13 +366,26 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   if (ws) {  // create() below keeps these buffers when the size matches
     r.binary = ws->binary;
     r.components = ws->components;
+    r.height_mm = ws->height_mm;
+    r.height_smooth_mm = ws->height_smooth_mm;
+    r.height_fine_mm = ws->height_fine_mm;
   }
   auto keep = [&r, ws]() {
     if (ws) {
       ws->binary = r.binary;
       ws->components = r.components;
+      if (!r.height_mm.empty()) ws->height_mm = r.height_mm;
+      if (!r.height_smooth_mm.empty()) ws->height_smooth_mm = r.height_smooth_mm;
+      if (!r.height_fine_mm.empty()) ws->height_fine_mm = r.height_fine_mm;
     }
   };
+  // Only seed_rule "soil_height" fills the heights: the other rule returns them empty.
+  auto no_heights = [&r]() {
+    r.height_mm = cv::Mat();
+    r.height_smooth_mm = cv::Mat();
+    r.height_fine_mm = cv::Mat();
+  };
+  if (cfg.seed_rule != "soil_height") no_heights();
   r.bin_width_mm = cfg.level_step_mm;
   // Written whole by the comparison below (or zeroed where there is none): no memset here.
   r.binary.create(depth.size(), CV_8U);
@@ -289,6 +405,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     r.components.create(depth.size(), CV_32S);
     r.components.setTo(0);
     r.component_area_px = {static_cast<int>(depth.total())};
+    no_heights();
     keep();
     return r;
   }
@@ -367,23 +484,40 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     const double median_mm = dmin + std::min(mid, bins - 1) * step;
     r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
     no_contrast = !fit_soil_plane(depth, median_mm, step, r);
-    if (no_contrast) r.binary.setTo(0);
-    if (!no_contrast) {
-      follow_local_soil(r.height_mm, cfg.soil_window_px);
-      r.height_smooth_mm = smooth_valid(r.height_mm, 3.0);
-      r.height_fine_mm = smooth_valid(r.height_mm, 1.5);
-      cv::compare(r.height_smooth_mm, cfg.min_seed_height_mm, r.binary, cv::CMP_GT);  // NaN -> 0
-      if (cfg.jump_mm > 0) {
-        const cv::Mat jumps = depth_jumps(depth, cfg.jump_mm);
-        r.binary.setTo(0, jumps);
+    int64_t kept = 0;
+    if (no_contrast) {
+      r.binary.setTo(0);
+      r.height_smooth_mm = cv::Mat();
+      r.height_fine_mm = cv::Mat();
+    } else {
+      // The intermediate images live in per-thread scratch buffers (SoilScratch).
+      SoilScratch& s = soil_scratch();
+      valid_parts(r.height_mm, s);
+      follow_local_soil(r.height_mm, cfg.soil_window_px, s);
+      smooth_valid(s, 3.0, r.height_smooth_mm);
+      smooth_valid(s, 1.5, r.height_fine_mm);
+      const bool jumps = cfg.jump_mm > 0;
+      if (jumps) depth_jumps_into(depth, cfg.jump_mm, s, s.jumps);
+      // binary = smoothed height > min_seed_height_mm (NaN compares false), without the depth steps.
+      const float t = static_cast<float>(cfg.min_seed_height_mm);
+      for (int y = 0; y < rows; ++y) {
+        const float* hs = r.height_smooth_mm.ptr<float>(y);
+        const uint8_t* j = jumps ? s.jumps.ptr<uint8_t>(y) : nullptr;
+        uint8_t* b = r.binary.ptr<uint8_t>(y);
+        for (int x = 0; x < cols; ++x) {
+          const bool on = hs[x] > t && !(j && j[x]);
+          b[x] = on ? 255 : 0;
+          kept += on;
+        }
+      }
+      if (jumps) {
         // The smoothing must not carry an object's height over its silhouette onto the soil:
         // within 2 px of a depth step the relief is the height itself.
-        cv::Mat near;
-        cv::dilate(jumps, near, cv::Mat::ones(5, 5, CV_8U));
-        r.height_mm.copyTo(r.height_fine_mm, near);
+        cv::dilate(s.jumps, s.near, cv::Mat::ones(5, 5, CV_8U));
+        r.height_mm.copyTo(r.height_fine_mm, s.near);
       }
     }
-    r.kept_fraction = static_cast<double>(cv::countNonZero(r.binary)) / static_cast<double>(n_valid);
+    r.kept_fraction = static_cast<double>(kept) / static_cast<double>(n_valid);
   } else if (last == bins - 1) {
     cv::compare(depth, depth, r.binary, cv::CMP_EQ);  // every valid pixel (NaN compares false)
   } else {

@@ -23,9 +23,11 @@ namespace {
 // Seeds + Vincent & Soille (1991) flooding of the depth from the seed components and a
 // background marker, for comparison with the paper's dynamic threshold.
 cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv::Mat& valid, const SegmentConfig& cfg) {
-  cv::Mat markers(depth.size(), CV_32S, cv::Scalar(0));
   const int k_objects = static_cast<int>(seeds.seed_component.size());
-  if (k_objects == 0) return markers;
+  if (k_objects == 0) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+  // The markers, flooded in place, do not leave this call: one buffer per thread (written whole).
+  thread_local cv::Mat markers;
+  markers.create(depth.size(), CV_32S);
   std::vector<int32_t> marker_of(seeds.component_area_px.size(), 0);
   for (int k = 0; k < k_objects; ++k) marker_of[seeds.seed_component[k]] = k + 1;
   // The background marker: the soil fills most of the view, so it is the histogram's mode; its
@@ -51,31 +53,36 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
     const int32_t* c = seeds.components.ptr<int32_t>(y);
     int32_t* m = markers.ptr<int32_t>(y);
     for (int x = 0; x < depth.cols; ++x) {
-      if (!std::isfinite(z[x])) continue;
-      if (marker_of[c[x]]) m[x] = marker_of[c[x]];
-      else if (z[x] >= bg_mm) m[x] = background;
+      int32_t v = 0;
+      if (std::isfinite(z[x])) {
+        if (marker_of[c[x]]) v = marker_of[c[x]];
+        else if (z[x] >= bg_mm) v = background;
+      }
+      m[x] = v;
     }
   }
   // One hierarchical queue on the relief quantised to a tenth of the level step (Vincent & Soille
   // 1991); the flood visits only the pixels that no marker holds.
-  cv::Mat flooded = flood_levels(depth, markers, 0.1 * cfg.level_step_mm, cfg.connectivity);
-  flooded.setTo(0, flooded == background);
-  return smooth_and_filter_regions(flooded, valid, cfg);
+  flood_levels_in_place(depth, markers, 0.1 * cfg.level_step_mm, cfg.connectivity);
+  for (int y = 0; y < markers.rows; ++y) {
+    int32_t* m = markers.ptr<int32_t>(y);
+    for (int x = 0; x < markers.cols; ++x) m[x] = m[x] == background ? 0 : m[x];
+  }
+  return smooth_and_filter_regions(markers, valid, cfg);
 }
 
 // seed_rule "soil_height": the depth with the local soil removed (zref - height, zref = the plane's
 // depth at the image centre), so that the water level is a height above the soil; positive for
 // validate_depth.
-cv::Mat soil_relief(const SeedResult& seeds, const cv::Mat& height) {
+void soil_relief(const SeedResult& seeds, const cv::Mat& height, cv::Mat& relief) {
   const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
-  cv::Mat relief(height.size(), CV_32F);
+  relief.create(height.size(), CV_32F);
   for (int y = 0; y < relief.rows; ++y) {
     const float* h = height.ptr<float>(y);
     float* o = relief.ptr<float>(y);
     for (int x = 0; x < relief.cols; ++x)
       o[x] = std::isfinite(h[x]) ? static_cast<float>(std::max(zref - h[x], 1e-3)) : h[x];
   }
-  return relief;
 }
 
 // seed_rule "soil_height": drop the labels that nowhere reach min_height_mm above the soil (soil
@@ -231,21 +238,24 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   // The full-image buffers that do not leave this call (seed binary and components, the grown
   // regions) are kept per thread: allocating them anew page-faults some 2.7 MB per 640 x 480 call.
   thread_local SeedWorkspace seed_buffers;
-  thread_local cv::Mat grown_buffer;
+  thread_local cv::Mat grown_buffer, relief_buffer, valid_buffer;
   const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   // The markers flood the smoothed height (its background marker is a height threshold); the
   // dynamic watershed the height itself (its stop rule counts pixels per level).
-  const cv::Mat relief =
-      !soil ? depth : soil_relief(seeds, cfg.method == "markers" ? seeds.height_fine_mm : seeds.height_mm);
-  if (cfg.method == "markers") {
-    cv::Mat valid(depth.size(), CV_8U);
+  if (soil) soil_relief(seeds, cfg.method == "markers" ? seeds.height_fine_mm : seeds.height_mm, relief_buffer);
+  const cv::Mat relief = !soil ? depth : relief_buffer;
+  cv::Mat& valid = valid_buffer;  // 1 where the depth is finite
+  if (cfg.method == "markers" || soil) {
+    valid.create(depth.size(), CV_8U);
     for (int y = 0; y < depth.rows; ++y) {
       const float* z = depth.ptr<float>(y);
       uint8_t* v = valid.ptr<uint8_t>(y);
       for (int x = 0; x < depth.cols; ++x) v[x] = std::isfinite(z[x]) ? 1 : 0;
     }
+  }
+  if (cfg.method == "markers") {
     cv::Mat out = segment_markers(relief, seeds, valid, cfg);
     if (!soil) return out;
     out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
@@ -257,13 +267,21 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   if (!soil) return dynamic_watershed(relief, seeds.seeds, cfg, &grown_buffer).labels;
   // seed_rule "soil_height": the regions grow on the pixels above the background height only
   // (the soil is no part of any region; the paper's rule stops a region there anyway).
-  cv::Mat grown_on = relief.clone();
-  grown_on.setTo(std::numeric_limits<float>::quiet_NaN(), seeds.height_fine_mm < cfg.background_height_mm);
-  for (const cv::Point& p : seeds.seeds) grown_on.at<float>(p) = relief.at<float>(p);
+  // (In place in the relief buffer: the relief is not needed after this.)
+  cv::Mat grown_on = relief_buffer;
+  std::vector<float> at_seed;
+  for (const cv::Point& p : seeds.seeds) at_seed.push_back(relief.at<float>(p));
+  const float bg = static_cast<float>(cfg.background_height_mm), nan = std::numeric_limits<float>::quiet_NaN();
+  for (int y = 0; y < grown_on.rows; ++y) {
+    const float* f = seeds.height_fine_mm.ptr<float>(y);
+    float* g = grown_on.ptr<float>(y);
+    for (int x = 0; x < grown_on.cols; ++x) g[x] = f[x] < bg ? nan : g[x];
+  }
+  for (size_t i = 0; i < seeds.seeds.size(); ++i) grown_on.at<float>(seeds.seeds[i]) = at_seed[i];
   cv::Mat out = dynamic_watershed(grown_on, seeds.seeds, cfg, &grown_buffer).labels;
   out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
                           cfg.border_band_px);
-  fill_invalid(out, depth == depth, cfg.fill_invalid_px);
+  fill_invalid(out, valid, cfg.fill_invalid_px);
   if (cfg.jump_mm > 0) merge_enclosed(out);
   return out;
 }

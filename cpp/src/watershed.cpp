@@ -188,8 +188,19 @@ cv::Mat flood_levels(const cv::Mat& relief_in, const cv::Mat& markers_in, double
     throw InvalidInput("flood_levels: markers must be CV_32SC1 of the relief's size");
   if (!(std::isfinite(step) && step > 0)) throw InvalidInput("flood_levels: step must be finite and > 0");
   if (connectivity != 4 && connectivity != 8) throw InvalidInput("flood_levels: connectivity must be 4 or 8");
-  const cv::Mat relief = relief_in.isContinuous() ? relief_in : relief_in.clone();
   cv::Mat out = markers_in.clone();
+  flood_levels_in_place(relief_in, out, step, connectivity);
+  return out;
+}
+
+void flood_levels_in_place(const cv::Mat& relief_in, cv::Mat& out, double step, int connectivity) {
+  if (relief_in.empty() || relief_in.type() != CV_32FC1)
+    throw InvalidInput("flood_levels: relief must be a non-empty CV_32FC1 image");
+  if (out.size() != relief_in.size() || out.type() != CV_32SC1 || !out.isContinuous())
+    throw InvalidInput("flood_levels: markers must be continuous CV_32SC1 of the relief's size");
+  if (!(std::isfinite(step) && step > 0)) throw InvalidInput("flood_levels: step must be finite and > 0");
+  if (connectivity != 4 && connectivity != 8) throw InvalidInput("flood_levels: connectivity must be 4 or 8");
+  const cv::Mat relief = relief_in.isContinuous() ? relief_in : relief_in.clone();
   const int rows = relief.rows, cols = relief.cols;
   const int n = rows * cols;
   const float* z = relief.ptr<float>(0);
@@ -204,7 +215,7 @@ cv::Mat flood_levels(const cv::Mat& relief_in, const cv::Mat& markers_in, double
       lab[i] = 0;
     }
   }
-  if (!(lo <= hi)) return out;
+  if (!(lo <= hi)) return;
   const double inv = 1.0 / step;
   if ((static_cast<double>(hi) - lo) * inv >= double(1 << 24))
     throw InvalidInput("flood_levels: relief range / step needs more than 2^24 levels");
@@ -254,7 +265,6 @@ cv::Mat flood_levels(const cv::Mat& relief_in, const cv::Mat& markers_in, double
     }
     std::vector<int32_t>().swap(q);
   }
-  return out;
 }
 
 cv::Mat watershed(const cv::Mat& image, const cv::Mat& markers_in, const cv::Mat& mask_in, int connectivity,

@@ -70,10 +70,11 @@ SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg);
 
 /// Full-image buffers of find_seeds that a caller may keep between calls (segment() keeps one per
 /// thread) so that they are not allocated, page-faulted and freed on every image. The result of
-/// find_seeds(depth, cfg, &ws) shares `binary` and `components` with `ws`: it is valid until
-/// `ws` is used again.
+/// find_seeds(depth, cfg, &ws) shares `binary`, `components` and the height images with `ws`: it
+/// is valid until `ws` is used again.
 struct SeedWorkspace {
   cv::Mat binary, components;
+  cv::Mat height_mm, height_smooth_mm, height_fine_mm;  ///< seed_rule "soil_height"
 };
 SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg, SeedWorkspace* ws);
 

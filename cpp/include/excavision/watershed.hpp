@@ -32,6 +32,8 @@ cv::Mat watershed(const cv::Mat& image, const cv::Mat& markers = cv::Mat(), cons
 /// (no line) wherever the quantisation breaks no order and marker ties are not involved (tested
 /// against scikit-image). Throws InvalidInput on bad types, a step <= 0 or > 2^24 levels.
 cv::Mat flood_levels(const cv::Mat& relief, const cv::Mat& markers, double step, int connectivity);
+/// flood_levels into `labels` itself (continuous CV_32SC1, the markers on entry): no copy.
+void flood_levels_in_place(const cv::Mat& relief, cv::Mat& labels, double step, int connectivity);
 
 /// The default markers of `watershed`: regional minima of `image` restricted to `mask`, labelled
 /// 1..K in raster order of their first pixel (scikit-image `local_minima` + `label`). CV_32S.
