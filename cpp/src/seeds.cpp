@@ -105,12 +105,12 @@ void valid_parts(const cv::Mat& h, SoilScratch& s) {
   s.hz.create(h.size(), CV_32F);
   s.w.create(h.size(), CV_32F);
   const float one = weight_of_255();
-  for (int y = 0; y < h.rows; ++y) {
-    const float* a = h.ptr<float>(y);
-    uint8_t* v = s.valid.ptr<uint8_t>(y);
-    float* z = s.hz.ptr<float>(y);
-    float* w = s.w.ptr<float>(y);
-    for (int x = 0; x < h.cols; ++x) {
+  for (int y = 0, rows = h.rows, cols = h.cols; y < rows; ++y) {
+    const float* __restrict a = h.ptr<float>(y);
+    uint8_t* __restrict v = s.valid.ptr<uint8_t>(y);
+    float* __restrict z = s.hz.ptr<float>(y);
+    float* __restrict w = s.w.ptr<float>(y);
+    for (int x = 0; x < cols; ++x) {
       const bool ok = a[x] == a[x];
       v[x] = ok ? 255 : 0;
       z[x] = ok ? a[x] : 0.0f;
@@ -128,12 +128,25 @@ void smooth_valid(SoilScratch& s, double sigma, cv::Mat& out) {
   cv::GaussianBlur(s.w, s.blur_w, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
   out.create(s.hz.size(), CV_32F);
   const float floor_w = static_cast<float>(1e-6), nan = std::numeric_limits<float>::quiet_NaN();
-  for (int y = 0; y < out.rows; ++y) {
-    const float* a = s.blur_h.ptr<float>(y);
-    const float* b = s.blur_w.ptr<float>(y);
-    const uint8_t* v = s.valid.ptr<uint8_t>(y);
-    float* o = out.ptr<float>(y);
-    for (int x = 0; x < out.cols; ++x) o[x] = v[x] ? a[x] / std::max(b[x], floor_w) : nan;
+  const int rows = out.rows, cols = out.cols;
+  for (int y = 0; y < rows; ++y) {
+    const float* __restrict a = s.blur_h.ptr<float>(y);
+    const float* __restrict b = s.blur_w.ptr<float>(y);
+    const uint8_t* __restrict v = s.valid.ptr<uint8_t>(y);
+    float* __restrict o = out.ptr<float>(y);
+    int x = 0;
+#if CV_SIMD128
+    {  // the same division and maximum, four pixels a step (exact: IEEE division, max does not round)
+      const cv::v_float32x4 vf = cv::v_setall_f32(floor_w), vnan = cv::v_setall_f32(nan);
+      const cv::v_uint32x4 zero = cv::v_setzero_u32();
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 q = cv::v_load(a + x) / cv::v_max(cv::v_load(b + x), vf);
+        const cv::v_float32x4 ok = cv::v_reinterpret_as_f32(cv::v_load_expand_q(v + x) != zero);
+        cv::v_store(o + x, cv::v_select(ok, q, vnan));
+      }
+    }
+#endif
+    for (; x < cols; ++x) o[x] = v[x] ? a[x] / std::max(b[x], floor_w) : nan;
   }
 }
 
@@ -147,27 +160,59 @@ void depth_jumps_into(const cv::Mat& depth, double jump_mm, SoilScratch& s, cv::
   s.col_lo.create(1, cols, CV_32F);
   s.col_hi.create(1, cols, CV_32F);
   jump.create(depth.size(), CV_8U);
-  float* lo = s.col_lo.ptr<float>(0);
-  float* hi = s.col_hi.ptr<float>(0);
+  float* __restrict lo = s.col_lo.ptr<float>(0);
+  float* __restrict hi = s.col_hi.ptr<float>(0);
   for (int y = 0; y < rows; ++y) {
-    const float* r0 = depth.ptr<float>(std::max(y - 1, 0));
-    const float* r1 = depth.ptr<float>(y);
-    const float* r2 = depth.ptr<float>(std::min(y + 1, rows - 1));
-    for (int x = 0; x < cols; ++x) {
+    const float* __restrict r0 = depth.ptr<float>(std::max(y - 1, 0));
+    const float* __restrict r1 = depth.ptr<float>(y);
+    const float* __restrict r2 = depth.ptr<float>(std::min(y + 1, rows - 1));
+    int x = 0;
+#if CV_SIMD128
+    {  // four pixels a step: min / max do not round, NaN lanes replaced first
+      const cv::v_float32x4 big = cv::v_setall_f32(kBig), nbig = cv::v_setall_f32(-kBig);
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 a = cv::v_load(r0 + x), b = cv::v_load(r1 + x), c = cv::v_load(r2 + x);
+        const cv::v_float32x4 oa = a == a, ob = b == b, oc = c == c;
+        cv::v_store(lo + x, cv::v_min(cv::v_min(cv::v_select(oa, a, big), cv::v_select(ob, b, big)),
+                                      cv::v_select(oc, c, big)));
+        cv::v_store(hi + x, cv::v_max(cv::v_max(cv::v_select(oa, a, nbig), cv::v_select(ob, b, nbig)),
+                                      cv::v_select(oc, c, nbig)));
+      }
+    }
+#endif
+    for (; x < cols; ++x) {
       const float a = r0[x], b = r1[x], c = r2[x];
       const float la = a == a ? a : kBig, lb = b == b ? b : kBig, lc = c == c ? c : kBig;
       const float ha = a == a ? a : -kBig, hb = b == b ? b : -kBig, hc = c == c ? c : -kBig;
       lo[x] = std::min(std::min(la, lb), lc);
       hi[x] = std::max(std::max(ha, hb), hc);
     }
-    uint8_t* o = jump.ptr<uint8_t>(y);
-    for (int x = 0; x < cols; ++x) {
-      const int xl = std::max(x - 1, 0), xr = std::min(x + 1, cols - 1);
+    uint8_t* __restrict o = jump.ptr<uint8_t>(y);
+    auto at = [&](int x, int xl, int xr) {
       const float zmin = std::min(std::min(lo[xl], lo[x]), lo[xr]);
       const float zmax = std::max(std::max(hi[xl], hi[x]), hi[xr]);
       const float z = r1[x];
-      o[x] = z == z && ((zmax - z) > j || (z - zmin) > j) ? 255 : 0;  // NaN compares false
+      return static_cast<uint8_t>(z == z && ((zmax - z) > j || (z - zmin) > j) ? 255 : 0);  // NaN compares false
+    };
+    o[0] = at(0, 0, std::min(1, cols - 1));
+    int xi = 1;
+#if CV_SIMD128
+    {  // interior, sixteen pixels a step; the four lane masks packed to bytes (-1 -> 255)
+      const cv::v_float32x4 vj = cv::v_setall_f32(j);
+      auto lanes = [&](int x) {
+        const cv::v_float32x4 zmin = cv::v_min(cv::v_min(cv::v_load(lo + x - 1), cv::v_load(lo + x)), cv::v_load(lo + x + 1));
+        const cv::v_float32x4 zmax = cv::v_max(cv::v_max(cv::v_load(hi + x - 1), cv::v_load(hi + x)), cv::v_load(hi + x + 1));
+        const cv::v_float32x4 z = cv::v_load(r1 + x);
+        return cv::v_reinterpret_as_s32((z == z) & (((zmax - z) > vj) | ((z - zmin) > vj)));
+      };
+      for (; xi + 16 <= cols - 1; xi += 16) {
+        const cv::v_int16x8 a = cv::v_pack(lanes(xi), lanes(xi + 4)), b = cv::v_pack(lanes(xi + 8), lanes(xi + 12));
+        cv::v_store(o + xi, cv::v_reinterpret_as_u8(cv::v_pack(a, b)));
+      }
     }
+#endif
+    for (; xi < cols - 1; ++xi) o[xi] = at(xi, xi - 1, xi + 1);  // interior: no clamping
+    if (cols > 1) o[cols - 1] = at(cols - 1, cols - 2, cols - 1);
   }
 }
 
@@ -203,17 +248,18 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
   // relief; inside an object there is no soil pixel near and the opening stays.
   const int win = (static_cast<int>(0.15 * window_px) / 2) * 2 + 1;
   const float one = weight_of_255();
+  const int rows = h.rows, cols = h.cols;
   s.mf.create(h.size(), CV_32F);
   s.hm.create(h.size(), CV_32F);
   for (int it = 0; it < 2; ++it) {
     // mask = |h - soil| < kBand (NaN compares false), as a weight; hm = hz * weight.
-    for (int y = 0; y < h.rows; ++y) {
-      const float* a = h.ptr<float>(y);
-      const float* so = s.soil.ptr<float>(y);
-      const float* z = s.hz.ptr<float>(y);
-      float* m = s.mf.ptr<float>(y);
-      float* hm = s.hm.ptr<float>(y);
-      for (int x = 0; x < h.cols; ++x) {
+    for (int y = 0; y < rows; ++y) {
+      const float* __restrict a = h.ptr<float>(y);
+      const float* __restrict so = s.soil.ptr<float>(y);
+      const float* __restrict z = s.hz.ptr<float>(y);
+      float* __restrict m = s.mf.ptr<float>(y);
+      float* __restrict hm = s.hm.ptr<float>(y);
+      for (int x = 0; x < cols; ++x) {
         const float f = std::fabs(a[x] - so[x]) < kBand ? one : 0.0f;
         m[x] = f;
         hm[x] = z[x] * f;
@@ -221,20 +267,30 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
     }
     cv::boxFilter(s.hm, s.num, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
     cv::boxFilter(s.mf, s.den, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
-    for (int y = 0; y < h.rows; ++y) {
-      float* so = s.soil.ptr<float>(y);
-      const float* n = s.num.ptr<float>(y);
-      const float* d = s.den.ptr<float>(y);
-      for (int x = 0; x < h.cols; ++x)
+    for (int y = 0; y < rows; ++y) {
+      float* __restrict so = s.soil.ptr<float>(y);
+      const float* __restrict n = s.num.ptr<float>(y);
+      const float* __restrict d = s.den.ptr<float>(y);
+      int x = 0;
+#if CV_SIMD128
+      {  // four pixels a step; the quotients of the lanes not taken are discarded
+        const cv::v_float32x4 five = cv::v_setall_f32(5.0f);
+        for (; x + 4 <= cols; x += 4) {
+          const cv::v_float32x4 dv = cv::v_load(d + x);
+          cv::v_store(so + x, cv::v_select(dv > five, cv::v_load(n + x) / dv, cv::v_load(so + x)));
+        }
+      }
+#endif
+      for (; x < cols; ++x)
         if (d[x] > 5.0f) so[x] = n[x] / d[x];
     }
   }
-  for (int y = 0; y < h.rows; ++y) {  // h -= soil (NaN stays NaN); hz of the result
-    float* a = h.ptr<float>(y);
-    const float* so = s.soil.ptr<float>(y);
-    const uint8_t* v = s.valid.ptr<uint8_t>(y);
-    float* z = s.hz.ptr<float>(y);
-    for (int x = 0; x < h.cols; ++x) {
+  for (int y = 0; y < rows; ++y) {  // h -= soil (NaN stays NaN); hz of the result
+    float* __restrict a = h.ptr<float>(y);
+    const float* __restrict so = s.soil.ptr<float>(y);
+    const uint8_t* __restrict v = s.valid.ptr<uint8_t>(y);
+    float* __restrict z = s.hz.ptr<float>(y);
+    for (int x = 0; x < cols; ++x) {
       a[x] -= so[x];
       z[x] = v[x] ? a[x] : 0.0f;
     }
@@ -335,10 +391,28 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
   r.soil_plane[0] = p[0]; r.soil_plane[1] = p[1]; r.soil_plane[2] = p[2];
   r.soil_sigma_mm = sigma;
   for (int y = 0; y < rows; ++y) {
-    const float* z = depth.ptr<float>(y);
-    float* h = r.height_mm.ptr<float>(y);
+    const float* __restrict z = depth.ptr<float>(y);
+    float* __restrict h = r.height_mm.ptr<float>(y);
     const double row0 = p[1] * (y - cv_) + p[2];
-    for (int x = 0; x < cols; ++x) {
+    int x = 0;
+#if CV_SIMD128_64F
+    {  // the same double operations (no fused multiply-add), two pixels a lane pair, four a step
+      const cv::v_float64x2 vp0 = cv::v_setall_f64(p[0]), vcu = cv::v_setall_f64(cu), vrow0 = cv::v_setall_f64(row0),
+                            one = cv::v_setall_f64(1.0), zero = cv::v_setzero_f64(),
+                            dnan = cv::v_setall_f64(std::numeric_limits<double>::quiet_NaN());
+      const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vnan = cv::v_setall_f32(nan);
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 zf = cv::v_load(z + x);
+        const cv::v_int32x4 xi(x, x + 1, x + 2, x + 3);
+        const cv::v_float64x2 inv0 = vp0 * (cv::v_cvt_f64(xi) - vcu) + vrow0;
+        const cv::v_float64x2 inv1 = vp0 * (cv::v_cvt_f64_high(xi) - vcu) + vrow0;
+        const cv::v_float64x2 h0 = cv::v_select(inv0 > zero, one / inv0 - cv::v_cvt_f64(zf), dnan);
+        const cv::v_float64x2 h1 = cv::v_select(inv1 > zero, one / inv1 - cv::v_cvt_f64_high(zf), dnan);
+        cv::v_store(h + x, cv::v_select(cv::v_abs(zf) < inf, cv::v_cvt_f32(h0, h1), vnan));
+      }
+    }
+#endif
+    for (; x < cols; ++x) {
       const double inv = p[0] * (x - cu) + row0;
       h[x] = std::isfinite(z[x]) && inv > 0 ? static_cast<float>(1.0 / inv - z[x]) : nan;
     }

@@ -48,11 +48,11 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
     bg_mm = zref - cfg.background_height_mm;
   }
   const int32_t background = k_objects + 1;
-  for (int y = 0; y < depth.rows; ++y) {
+  for (int y = 0, rows = depth.rows, cols = depth.cols; y < rows; ++y) {
     const float* z = depth.ptr<float>(y);
     const int32_t* c = seeds.components.ptr<int32_t>(y);
     int32_t* m = markers.ptr<int32_t>(y);
-    for (int x = 0; x < depth.cols; ++x) {
+    for (int x = 0; x < cols; ++x) {
       int32_t v = 0;
       if (std::isfinite(z[x])) {
         if (marker_of[c[x]]) v = marker_of[c[x]];
@@ -64,9 +64,10 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
   // One hierarchical queue on the relief quantised to a tenth of the level step (Vincent & Soille
   // 1991); the flood visits only the pixels that no marker holds.
   flood_levels_in_place(depth, markers, 0.1 * cfg.level_step_mm, cfg.connectivity);
-  for (int y = 0; y < markers.rows; ++y) {
+  const int rows = depth.rows, cols = depth.cols;  // (locals: the int32 stores could alias the Mat's)
+  for (int y = 0; y < rows; ++y) {
     int32_t* m = markers.ptr<int32_t>(y);
-    for (int x = 0; x < markers.cols; ++x) m[x] = m[x] == background ? 0 : m[x];
+    for (int x = 0; x < cols; ++x) m[x] = m[x] == background ? 0 : m[x];
   }
   return smooth_and_filter_regions(markers, valid, cfg);
 }
@@ -77,10 +78,10 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
 void soil_relief(const SeedResult& seeds, const cv::Mat& height, cv::Mat& relief) {
   const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
   relief.create(height.size(), CV_32F);
-  for (int y = 0; y < relief.rows; ++y) {
+  for (int y = 0, rows = relief.rows, cols = relief.cols; y < rows; ++y) {
     const float* h = height.ptr<float>(y);
     float* o = relief.ptr<float>(y);
-    for (int x = 0; x < relief.cols; ++x)
+    for (int x = 0; x < cols; ++x)
       o[x] = std::isfinite(h[x]) ? static_cast<float>(std::max(zref - h[x], 1e-3)) : h[x];
   }
 }
