@@ -1,5 +1,5 @@
 // Paper Section 4.3 (1): histogram threshold, binary image, labelling, centres of gravity.
-// OpenCV does the labelling (connectedComponentsWithStats): it is exactly the paper's step.
+// The labelling is hand-written (label_components) with OpenCV's label order; see third_party_notes.md.
 #include "excavision/seeds.hpp"
 
 #include <opencv2/core/hal/intrin.hpp>
@@ -294,6 +294,149 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
       a[x] -= so[x];
       z[x] = v[x] ? a[x] : 0.0f;
     }
+  }
+}
+
+// Connected components of `bin` (CV_8U, nonzero = foreground, a box with even origin in the
+// image) into `lab` (CV_32S, same size), numbered as OpenCV's connectedComponentsWithStats numbers
+// them: in order of each component's first 2 x 2 block in block-raster order for 8-connectivity
+// (its Spaghetti / BBDT block scan), of its first pixel in raster order for 4-connectivity (SAUF).
+// Area, bounding box and centre of gravity per label (label 0 = background: its area only).
+// Hand-written: OpenCV's parallel labelling goes through its thread pool on every call and
+// computes the statistics in a separate pass; this is two raster passes and a small sort.
+struct Components {
+  int n = 0;                          // labels, background included
+  std::vector<int> area, left, top, right, bottom;
+  std::vector<double> cx, cy;         // centre of gravity, in the coordinates of `bin`
+};
+
+void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out) {
+  const int rows = bin.rows, cols = bin.cols;
+  // Provisional labels: parent (union by the smaller label, so parents are smaller) and the
+  // smallest order key of their pixels (2 x 2 block for 8-connectivity, pixel for 4).
+  thread_local std::vector<int32_t> parent;
+  thread_local std::vector<int64_t> first;
+  parent.assign(1, 0);
+  first.assign(1, 0);
+  auto root = [](int32_t a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]];
+    return a;
+  };
+  auto unite = [&root](int32_t a, int32_t b) {
+    if (a == b) return a;
+    a = root(a);
+    b = root(b);
+    if (a < b) parent[b] = a;
+    else if (b < a) parent[a] = b;
+    return std::min(a, b);
+  };
+  const bool eight = connectivity == 8;
+  const int64_t block_cols = (cols + 1) / 2;
+  for (int y = 0; y < rows; ++y) {
+    const uint8_t* b = bin.ptr<uint8_t>(y);
+    int32_t* l = lab.ptr<int32_t>(y);
+    const int32_t* u = y > 0 ? lab.ptr<int32_t>(y - 1) : nullptr;
+    const int64_t row_key = eight ? static_cast<int64_t>(y >> 1) * block_cols : static_cast<int64_t>(y) * cols;
+    for (int x = 0; x < cols; ++x) {
+      if (!b[x]) {
+#if CV_SIMD128
+        // Background runs sixteen pixels a step.
+        if ((x & 15) == 0 && x + 16 <= cols &&
+            cv::v_check_all(cv::v_load(b + x) == cv::v_setzero_u8())) {
+          const cv::v_int32x4 z = cv::v_setzero_s32();
+          cv::v_store(l + x, z);
+          cv::v_store(l + x + 4, z);
+          cv::v_store(l + x + 8, z);
+          cv::v_store(l + x + 12, z);
+          x += 15;
+          continue;
+        }
+#endif
+        l[x] = 0;
+        continue;
+      }
+      // The decision tree of a raster scan (Wu et al.'s SAUF): a foreground north neighbour is
+      // already joined to the west and both diagonals.
+      const int32_t w = x > 0 ? l[x - 1] : 0;
+      const int32_t n = u ? u[x] : 0;
+      int32_t c;
+      if (eight) {
+        const int32_t nw = u && x > 0 ? u[x - 1] : 0, ne = u && x + 1 < cols ? u[x + 1] : 0;
+        if (n) c = n;
+        else if (ne) c = nw ? unite(ne, nw) : w ? unite(ne, w) : ne;
+        else if (nw) c = nw;
+        else c = w;
+      } else {
+        c = n && w ? unite(n, w) : n ? n : w;
+      }
+      const int64_t key = row_key + (eight ? (x >> 1) : x);
+      if (!c) {
+        c = static_cast<int32_t>(parent.size());
+        parent.push_back(c);
+        first.push_back(key);
+      } else if (key < first[c]) {
+        first[c] = key;
+      }
+      l[x] = c;
+    }
+  }
+  const int32_t np = static_cast<int32_t>(parent.size());
+  for (int32_t i = 1; i < np; ++i) {  // flat (parents are smaller); a root's key: its labels' smallest
+    parent[i] = parent[parent[i]];
+    first[parent[i]] = std::min(first[parent[i]], first[i]);
+  }
+  int zeros = 0;
+  thread_local std::vector<int32_t> roots, final_of;
+  roots.clear();
+  for (int32_t i = 1; i < np; ++i)
+    if (parent[i] == i) roots.push_back(i);
+  std::sort(roots.begin(), roots.end(), [](int32_t a, int32_t b) { return first[a] < first[b]; });
+  final_of.assign(np, 0);
+  for (size_t k = 0; k < roots.size(); ++k) final_of[roots[k]] = static_cast<int32_t>(k) + 1;
+  for (int32_t i = 1; i < np; ++i) final_of[i] = final_of[parent[i]];
+  const int n = static_cast<int>(roots.size()) + 1;
+  out.n = n;
+  out.area.assign(n, 0);
+  out.left.assign(n, cols);
+  out.top.assign(n, rows);
+  out.right.assign(n, -1);
+  out.bottom.assign(n, -1);
+  std::vector<uint64_t> sx(n, 0), sy(n, 0);
+  for (int y = 0; y < rows; ++y) {
+    int32_t* l = lab.ptr<int32_t>(y);
+    for (int x = 0; x < cols; ++x) {
+      if (!l[x]) {
+#if CV_SIMD128
+        if ((x & 7) == 0 && x + 8 <= cols) {  // background runs eight pixels a step
+          const cv::v_int32x4 z = cv::v_setzero_s32();
+          if (cv::v_check_all((cv::v_load(l + x) == z) & (cv::v_load(l + x + 4) == z))) {
+            zeros += 8;
+            x += 7;
+            continue;
+          }
+        }
+#endif
+        ++zeros;
+        continue;
+      }
+      const int32_t f = final_of[l[x]];
+      l[x] = f;
+      ++out.area[f];
+      out.left[f] = std::min(out.left[f], x);
+      out.right[f] = std::max(out.right[f], x);
+      out.top[f] = std::min(out.top[f], y);
+      out.bottom[f] = std::max(out.bottom[f], y);
+      sx[f] += static_cast<uint64_t>(x);
+      sy[f] += static_cast<uint64_t>(y);
+    }
+  }
+  out.area[0] = zeros;
+  out.cx.assign(n, 0.0);
+  out.cy.assign(n, 0.0);
+  for (int c = 1; c < n; ++c) {  // as OpenCV: the integer sums over the area, in double
+    const double a = out.area[c];
+    out.cx[c] = static_cast<double>(sx[c]) / a;
+    out.cy[c] = static_cast<double>(sy[c]) / a;
   }
 }
 
@@ -619,35 +762,28 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
       left(0, box.y, box.x, box.height), right(box.x + box.width, box.y, cols - box.x - box.width, box.height);
   for (const cv::Rect& outside : {above, below, left, right})
     if (outside.area() > 0) r.components(outside).setTo(0);
-  cv::Mat stats, centroids, cc = r.components(box);
-  const uchar* const cc_data = cc.data;
-  const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
-  if (cc.data != cc_data) cc.copyTo(r.components(box));  // (OpenCV reallocated: never seen, kept safe)
-  for (int c = 0; c < nc; ++c) {
-    stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
-    stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
-    centroids.at<double>(c, 0) += box.x;
-    centroids.at<double>(c, 1) += box.y;
-  }
-  stats.at<int>(0, cv::CC_STAT_AREA) += static_cast<int>(depth.total()) - box.area();  // background outside
-  r.component_area_px.resize(nc);
-  for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
+  cv::Mat cc = r.components(box);
+  Components comp;
+  label_components(r.binary(box), cc, cfg.connectivity, comp);
+  const int nc = comp.n;
+  r.component_area_px = comp.area;
+  r.component_area_px[0] += static_cast<int>(depth.total()) - box.area();  // background outside
   // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
   // nothing stands out of the rest: no seeds.
   for (int c = 1; c < nc && !no_contrast; ++c) {
     if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
-    const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));
+    const cv::Point2d g(comp.cx[c] + box.x, comp.cy[c] + box.y);
     cv::Point s(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));
     s.x = std::clamp(s.x, 0, depth.cols - 1);
     s.y = std::clamp(s.y, 0, depth.rows - 1);
     if (r.components.at<int32_t>(s) != c) {
       // The centre of gravity is off the component: take its nearest pixel (raster order on ties).
-      const cv::Rect box(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
-                         stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
+      const cv::Rect cbox(comp.left[c] + box.x, comp.top[c] + box.y, comp.right[c] - comp.left[c] + 1,
+                          comp.bottom[c] - comp.top[c] + 1);
       double best = INFINITY;
-      for (int y = box.y; y < box.y + box.height; ++y) {
+      for (int y = cbox.y; y < cbox.y + cbox.height; ++y) {
         const int32_t* cr = r.components.ptr<int32_t>(y);
-        for (int x = box.x; x < box.x + box.width; ++x) {
+        for (int x = cbox.x; x < cbox.x + cbox.width; ++x) {
           if (cr[x] != c) continue;
           const double d2 = (x - g.x) * (x - g.x) + (y - g.y) * (y - g.y);
           if (d2 < best) {

@@ -203,22 +203,28 @@ def test_segment_roi_and_config_forms():
 
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_seed_components_match_opencv_on_the_whole_image(connectivity):
-    """find_seeds labels only bands of the near pixels; the labels, their order and the areas must
-    be those of one connectedComponentsWithStats call on the whole binary image (opencv-python,
-    an independent build, as the oracle)."""
+    """find_seeds labels the bounding box of the near pixels with its own labelling; the labels,
+    their order, the areas and the centres of gravity must be those of one
+    connectedComponentsWithStats call on the whole binary image (opencv-python, an independent
+    build, as the oracle). Fragmented binaries (sigma 0.3: many components touching only
+    diagonally, or sharing a 2 x 2 block) test the label order."""
     cv2 = pytest.importorskip("cv2")
     rng = np.random.default_rng(connectivity)
-    for _ in range(60):
+    for _ in range(80):
         h, w = rng.integers(3, 120, 2)
-        depth = (700 - 50 * ndi.gaussian_filter(rng.normal(size=(h, w)), rng.uniform(0.5, 4))).astype(np.float32)
+        depth = (700 - 50 * ndi.gaussian_filter(rng.normal(size=(h, w)), rng.uniform(0.3, 4))).astype(np.float32)
         if rng.random() < 0.3:
             depth[rng.random(depth.shape) < 0.1] = np.nan
         cfg = SegmentConfig(seed_rule="nearest_fraction", connectivity=connectivity,
-                            nearest_fraction=float(rng.uniform(0.05, 0.6)))
+                            nearest_fraction=float(rng.uniform(0.05, 0.6)), min_seed_area_px=int(rng.integers(1, 20)))
         s = seeds(depth, cfg)
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(s.binary, connectivity=connectivity, ltype=cv2.CV_32S)
+        _, labels, stats, centroids = cv2.connectedComponentsWithStats(s.binary, connectivity=connectivity,
+                                                                       ltype=cv2.CV_32S)
         np.testing.assert_array_equal(s.components, labels)
         np.testing.assert_array_equal(s.component_area_px, stats[:, cv2.CC_STAT_AREA])
+        # (find_seeds divides the sums in box coordinates, then adds the box origin: a last-bit
+        # difference from the whole-image division)
+        np.testing.assert_allclose(s.centroids, centroids[s.seed_component].reshape(-1, 2), rtol=0, atol=1e-9)
 
 
 def test_segment_keeps_no_state_between_calls():
