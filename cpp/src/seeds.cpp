@@ -216,6 +216,105 @@ void depth_jumps_into(const cv::Mat& depth, double jump_mm, SoilScratch& s, cv::
   }
 }
 
+// The rows of a structuring element as centred runs: half[dy + r] = w when row dy is the run
+// [-w, w] (-1: empty). False when the element is not of that form.
+bool centred_runs(const cv::Mat& kernel, std::vector<int>& half) {
+  if (kernel.type() != CV_8U || kernel.rows % 2 == 0 || kernel.cols % 2 == 0) return false;
+  const int kc = kernel.cols / 2;
+  half.assign(kernel.rows, -1);
+  for (int y = 0; y < kernel.rows; ++y) {
+    const uint8_t* k = kernel.ptr<uint8_t>(y);
+    int lo = kernel.cols, hi = -1;
+    for (int x = 0; x < kernel.cols; ++x)
+      if (k[x]) {
+        lo = std::min(lo, x);
+        hi = std::max(hi, x);
+      }
+    if (hi < 0) continue;  // an empty row
+    if (lo + hi != 2 * kc) return false;  // not centred
+    for (int x = lo; x <= hi; ++x)
+      if (!k[x]) return false;  // not one run
+    half[y] = kc - lo;
+  }
+  return true;
+}
+
+}  // namespace
+
+namespace {
+
+template <bool kErode>
+void disc_morphology_impl(const cv::Mat& src, cv::Mat& dst, const std::vector<int>& half) {
+  const int rows = src.rows, cols = src.cols, r = static_cast<int>(half.size()) / 2;
+  int wmax = -1;
+  for (int w : half) wmax = std::max(wmax, w);
+  auto pick = [](float a, float b) { return kErode ? std::min(a, b) : std::max(a, b); };
+#if CV_SIMD128
+  auto vpick = [](const cv::v_float32x4& a, const cv::v_float32x4& b) {
+    return kErode ? cv::v_min(a, b) : cv::v_max(a, b);
+  };
+#endif
+  thread_local std::vector<float> runs;  // runs[(w * rows + y) * cols + x]
+  runs.resize(static_cast<size_t>(wmax + 1) * rows * cols);
+  for (int y = 0; y < rows; ++y) {
+    const float* in = src.ptr<float>(y);
+    std::copy(in, in + cols, runs.data() + static_cast<size_t>(y) * cols);
+    for (int w = 1; w <= wmax; ++w) {
+      const float* prev = runs.data() + (static_cast<size_t>(w - 1) * rows + y) * cols;
+      float* cur = runs.data() + (static_cast<size_t>(w) * rows + y) * cols;
+      auto at = [&](int x) { cur[x] = pick(pick(prev[x], in[std::max(x - w, 0)]), in[std::min(x + w, cols - 1)]); };
+      const int x0 = std::min(w, cols), x1 = std::max(x0, cols - w);  // [x0, x1): no clamping
+      for (int x = 0; x < x0; ++x) at(x);
+      int x = x0;
+#if CV_SIMD128
+      for (; x + 4 <= x1; x += 4)
+        cv::v_store(cur + x, vpick(vpick(cv::v_load(prev + x), cv::v_load(in + x - w)), cv::v_load(in + x + w)));
+#endif
+      for (; x < x1; ++x) at(x);
+      for (x = x1; x < cols; ++x) at(x);
+    }
+  }
+  dst.create(rows, cols, CV_32F);
+  for (int y = 0; y < rows; ++y) {
+    float* o = dst.ptr<float>(y);
+    bool first = true;
+    for (int dy = -r; dy <= r; ++dy) {
+      const int w = half[dy + r];
+      if (w < 0) continue;
+      const float* h = runs.data() + (static_cast<size_t>(w) * rows + std::clamp(y + dy, 0, rows - 1)) * cols;
+      if (first) {
+        std::copy(h, h + cols, o);
+        first = false;
+        continue;
+      }
+      int x = 0;
+#if CV_SIMD128
+      for (; x + 4 <= cols; x += 4) cv::v_store(o + x, vpick(cv::v_load(o + x), cv::v_load(h + x)));
+#endif
+      for (; x < cols; ++x) o[x] = pick(o[x], h[x]);
+    }
+  }
+}
+
+}  // namespace
+
+void disc_morphology(const cv::Mat& src, cv::Mat& dst, const cv::Mat& kernel, bool erode) {
+  std::vector<int> half;
+  if (src.type() != CV_32FC1 || src.empty() || !centred_runs(kernel, half) || src.data == dst.data ||
+      *std::max_element(half.begin(), half.end()) < 0) {
+    if (erode) cv::erode(src, dst, kernel, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+    else cv::dilate(src, dst, kernel, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+    return;
+  }
+  // min (erode) or max (dilate) over the element, the image border replicated: per row, the
+  // runs' horizontal extremes for every half width (each from the previous one), then the
+  // vertical extreme over the element's rows. Min and max do not round: OpenCV's result exactly.
+  if (erode) disc_morphology_impl<true>(src, dst, half);
+  else disc_morphology_impl<false>(src, dst, half);
+}
+
+namespace {
+
 // follow_local_soil on the scratch parts of h (valid_parts); afterwards s.hz is that of the
 // result (h - soil where valid, 0 elsewhere), as smooth_valid needs it.
 void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
@@ -236,9 +335,9 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
   // narrower than the disc inside the image, but continues beyond the border; discs centred
   // outside the image keep it.
   cv::copyMakeBorder(s.hs, s.padded, r, r, r, r, cv::BORDER_REPLICATE);
-  cv::erode(s.padded, s.er, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  disc_morphology(s.padded, s.er, disc, true);
   s.er.setTo(-kBig, s.er >= 0.5f * kBig);
-  cv::dilate(s.er, s.op, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+  disc_morphology(s.er, s.op, disc, false);
   const cv::Mat op = s.op(cv::Rect(r, r, s.hs.cols, s.hs.rows)).clone();
   if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) return;  // no valid soil at all
   cv::resize(op, s.soil, h.size(), 0, 0, cv::INTER_LINEAR);

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <array>
 #include <cmath>
@@ -532,6 +533,29 @@ TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
   cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth);
   EXPECT_GT(lo, 25.0);  // the block stands out of the local soil
   EXPECT_LT(hi, 35.0);
+}
+
+// disc_morphology against OpenCV's erode / dilate (the oracle) with the border replicated: random
+// images with plateaus, ellipses, rectangles and crosses of several sizes, images smaller than
+// the element included.
+TEST(Segment, DiscMorphologyEqualsOpenCV) {
+  cv::RNG rng(7);
+  for (int t = 0; t < 60; ++t) {
+    const int rows = rng.uniform(1, 70), cols = rng.uniform(1, 90), r = rng.uniform(0, 14);
+    const int shape = t % 3 == 0 ? cv::MORPH_ELLIPSE : t % 3 == 1 ? cv::MORPH_RECT : cv::MORPH_CROSS;
+    const cv::Mat k = cv::getStructuringElement(shape, cv::Size(2 * r + 1, 2 * r + 1));
+    cv::Mat img(rows, cols, CV_32F);
+    rng.fill(img, cv::RNG::UNIFORM, -50.0, 50.0);
+    if (t % 2) img.setTo(3.0f, img > 20.0f);  // plateaus
+    for (const bool erode : {true, false}) {
+      cv::Mat want, got;
+      if (erode) cv::erode(img, want, k, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+      else cv::dilate(img, want, k, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+      disc_morphology(img, got, k, erode);
+      ASSERT_EQ(got.size(), want.size());
+      EXPECT_EQ(cv::norm(got, want, cv::NORM_INF), 0.0) << "trial " << t << " r " << r << " erode " << erode;
+    }
+  }
 }
 
 // is_elongated on closed-form second moments: a uniform w x h rectangle has w^2/12 and h^2/12.

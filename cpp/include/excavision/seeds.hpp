@@ -49,6 +49,12 @@ bool fit_soil_plane(const cv::Mat& depth_mm, double median_mm, double level_step
 /// in a window of 0.15 window_px. In place.
 void follow_local_soil(cv::Mat& height_mm, int window_px);
 
+/// cv::erode (erode = true) or cv::dilate of a CV_32F image with a structuring element whose rows
+/// are centred runs (MORPH_ELLIPSE, MORPH_RECT, MORPH_CROSS), anchor at the centre, the border
+/// replicated, one iteration: the same image (min and max do not round), computed from the rows'
+/// running extremes instead of per element pixel. Other inputs go to OpenCV. NaN-free input.
+void disc_morphology(const cv::Mat& src, cv::Mat& dst, const cv::Mat& kernel, bool erode);
+
 /// CV_8U 255 where a valid pixel differs by more than `jump_mm` from a valid 8-neighbour.
 cv::Mat depth_jumps(const cv::Mat& depth_mm, double jump_mm);
 
