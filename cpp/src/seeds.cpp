@@ -396,19 +396,10 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
   }
 }
 
-// Connected components of `bin` (CV_8U, nonzero = foreground, a box with even origin in the
-// image) into `lab` (CV_32S, same size), numbered as OpenCV's connectedComponentsWithStats numbers
-// them: in order of each component's first 2 x 2 block in block-raster order for 8-connectivity
-// (its Spaghetti / BBDT block scan), of its first pixel in raster order for 4-connectivity (SAUF).
-// Area, bounding box and centre of gravity per label (label 0 = background: its area only).
-// Hand-written: OpenCV's parallel labelling goes through its thread pool on every call and
-// computes the statistics in a separate pass; this is two raster passes and a small sort.
-struct Components {
-  int n = 0;                          // labels, background included
-  std::vector<int> area, left, top, right, bottom;
-  std::vector<double> cx, cy;         // centre of gravity, in the coordinates of `bin`
-};
+}  // namespace
 
+// Hand-written: OpenCV's labelling goes through its thread pool on every call and computes the
+// statistics in a further pass; this is two raster passes and a small sort (third_party_notes.md).
 void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out) {
   const int rows = bin.rows, cols = bin.cols;
   // Provisional labels: parent (union by the smaller label, so parents are smaller) and the
@@ -538,8 +529,6 @@ void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Compon
     out.cy[c] = static_cast<double>(sy[c]) / a;
   }
 }
-
-}  // namespace
 
 cv::Mat depth_jumps(const cv::Mat& depth, double jump_mm) {
   // First differences to the 8 neighbours: the step between two objects resting on one another

@@ -2,6 +2,7 @@
 #include "excavision/segment.hpp"
 
 #include <opencv2/core.hpp>
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -146,12 +147,30 @@ void merge_enclosed(cv::Mat& labels) {
     if (b > 0) ++boundary[b];
     if (a > 0 && b > 0) ++shared[{std::min(a, b), std::max(a, b)}];
   };
-  for (int y = 0; y < labels.rows; ++y) {
+  const int rows = labels.rows, cols = labels.cols;
+  for (int y = 0; y < rows; ++y) {
     const int32_t* l = labels.ptr<int32_t>(y);
-    const int32_t* d = y + 1 < labels.rows ? labels.ptr<int32_t>(y + 1) : nullptr;
-    for (int x = 0; x < labels.cols; ++x) {
-      if (x + 1 < labels.cols) pair_up(l[x], l[x + 1]);
+    const int32_t* d = y + 1 < rows ? labels.ptr<int32_t>(y + 1) : nullptr;
+    int x = 0;
+#if CV_SIMD128
+    if (d)  // four pixels a step where a pixel equals its right and lower neighbours (no pair)
+      while (x + 5 <= cols) {
+        const cv::v_int32x4 a = cv::v_load(l + x);
+        if (!cv::v_check_all((a == cv::v_load(l + x + 1)) & (a == cv::v_load(d + x)))) break;
+        x += 4;
+      }
+#endif
+    for (; x < cols; ++x) {
+      if (x + 1 < cols) pair_up(l[x], l[x + 1]);
       if (d) pair_up(l[x], d[x]);
+#if CV_SIMD128
+      if (d && (x & 3) == 3)  // back to the fast run when the next four pixels have no pair
+        while (x + 6 <= cols) {
+          const cv::v_int32x4 a = cv::v_load(l + x + 1);
+          if (!cv::v_check_all((a == cv::v_load(l + x + 2)) & (a == cv::v_load(d + x + 1)))) break;
+          x += 4;
+        }
+#endif
     }
   }
   std::vector<int32_t> parent(k + 1);

@@ -49,6 +49,19 @@ bool fit_soil_plane(const cv::Mat& depth_mm, double median_mm, double level_step
 /// in a window of 0.15 window_px. In place.
 void follow_local_soil(cv::Mat& height_mm, int window_px);
 
+/// Connected components of `bin` (CV_8U, nonzero = foreground) into `lab` (CV_32S, the same size,
+/// written whole), numbered as OpenCV's connectedComponents(WithStats) numbers them: by each
+/// component's first 2 x 2 block in block-raster order for connectivity 8 (OpenCV's
+/// Spaghetti/BBDT block scan), by its first pixel in raster order for 4 (SAUF). Area, bounding
+/// box (inclusive) and centre of gravity (the integer coordinate sums over the area, in double,
+/// as OpenCV) per label; label 0 = background (its area only).
+struct Components {
+  int n = 0;  ///< labels, background included
+  std::vector<int> area, left, top, right, bottom;
+  std::vector<double> cx, cy;
+};
+void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out);
+
 /// cv::erode (erode = true) or cv::dilate of a CV_32F image with a structuring element whose rows
 /// are centred runs (MORPH_ELLIPSE, MORPH_RECT, MORPH_CROSS), anchor at the centre, the border
 /// replicated, one iteration: the same image (min and max do not round), computed from the rows'
