@@ -205,14 +205,16 @@ void merge_enclosed(cv::Mat& labels) {
 // on the soil; the nearest valid pixel tells which half).
 void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
   if (max_px <= 0 || cv::countNonZero(labels) == 0) return;
-  cv::Mat invalid = valid == 0;
+  // Full-image masks and the distance images kept per thread (fresh, they page-fault per call).
+  thread_local cv::Mat invalid, labelled, dist, nearest;
+  cv::compare(valid, 0, invalid, cv::CMP_EQ);
   if (cv::countNonZero(invalid) == 0) return;
   // Only the neighbourhood of the labels matters: the bounding box of the labels, padded.
-  cv::Rect box = cv::boundingRect(labels > 0);
+  cv::compare(labels, 0, labelled, cv::CMP_GT);
+  cv::Rect box = cv::boundingRect(labelled);
   const int pad = max_px + 1;
   box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
         cv::Rect(0, 0, labels.cols, labels.rows);
-  cv::Mat dist, nearest;
   cv::distanceTransform(invalid(box), dist, nearest, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
   // nearest: index of the nearest zero (valid) pixel, numbered in raster order of the zero pixels.
   std::vector<int32_t> label_of(1, 0);
