@@ -1,5 +1,5 @@
 // Paper Section 4.3 (1): histogram threshold, binary image, labelling, centres of gravity.
-// OpenCV does the labelling (connectedComponentsWithStats): it is exactly the paper's step.
+// The labelling is hand-written (label_components) with OpenCV's label order; see third_party_notes.md.
 #include "excavision/seeds.hpp"
 
 #include <opencv2/core/hal/intrin.hpp>
@@ -72,101 +72,492 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   return count;
 }
 
+// Full-image scratch images of the soil-height path, kept per thread: allocated anew on every
+// call they were some 5 000 page faults (~7 ms of system time) per 640 x 480 image.
+struct SoilScratch {
+  cv::Mat valid;          // CV_8U 255 where the height is finite
+  cv::Mat hz, w;          // height with 0 where invalid; the valid pixels' weight (1 or 0)
+  cv::Mat soil, mf, hm, num, den;          // follow_local_soil
+  cv::Mat blur_h, blur_w;                  // smooth_valid
+  cv::Mat col_lo, col_hi, jumps, near;     // depth_jumps and its 5 x 5 neighbourhood
+  cv::Mat hs, ws, padded, er, op;          // follow_local_soil's block-mean image (small)
+};
+
+SoilScratch& soil_scratch() {
+  thread_local SoilScratch s;
+  return s;
+}
+
+// The weight OpenCV's valid.convertTo(w, CV_32F, 1.0 / 255.0) gives a 255 pixel (the previous
+// code's weight; not necessarily exactly 1.0f).
+float weight_of_255() {
+  static const float one = [] {
+    cv::Mat a(1, 1, CV_8U, cv::Scalar(255)), b;
+    a.convertTo(b, CV_32F, 1.0 / 255.0);
+    return b.at<float>(0, 0);
+  }();
+  return one;
+}
+
+// valid = (h == h) (255 / 0), hz = h with 0 where invalid, w = valid's weight: one pass.
+void valid_parts(const cv::Mat& h, SoilScratch& s) {
+  s.valid.create(h.size(), CV_8U);
+  s.hz.create(h.size(), CV_32F);
+  s.w.create(h.size(), CV_32F);
+  const float one = weight_of_255();
+  for (int y = 0, rows = h.rows, cols = h.cols; y < rows; ++y) {
+    const float* __restrict a = h.ptr<float>(y);
+    uint8_t* __restrict v = s.valid.ptr<uint8_t>(y);
+    float* __restrict z = s.hz.ptr<float>(y);
+    float* __restrict w = s.w.ptr<float>(y);
+    for (int x = 0; x < cols; ++x) {
+      const bool ok = a[x] == a[x];
+      v[x] = ok ? 255 : 0;
+      z[x] = ok ? a[x] : 0.0f;
+      w[x] = ok ? one : 0.0f;
+    }
+  }
+}
+
 // Gaussian smoothing over the valid pixels only (normalised convolution); NaN stays NaN.
-cv::Mat smooth_valid(const cv::Mat& h, double sigma) {
-  cv::Mat valid = (h == h);  // 255 where finite
-  cv::Mat w, hz = h.clone();
-  hz.setTo(0.0f, ~valid);
-  valid.convertTo(w, CV_32F, 1.0 / 255.0);
+// Input: s.valid, s.hz, s.w of the height (valid_parts). The same OpenCV blurs as before, into
+// scratch images; the division and the NaN mask in one pass.
+void smooth_valid(SoilScratch& s, double sigma, cv::Mat& out) {
   const int k = 2 * static_cast<int>(std::ceil(3.0 * sigma)) + 1;
-  cv::GaussianBlur(hz, hz, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::GaussianBlur(w, w, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::Mat out;
-  cv::divide(hz, cv::max(w, 1e-6), out);
-  out.setTo(std::numeric_limits<float>::quiet_NaN(), ~valid);
-  return out;
+  cv::GaussianBlur(s.hz, s.blur_h, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(s.w, s.blur_w, cv::Size(k, k), sigma, sigma, cv::BORDER_REPLICATE);
+  out.create(s.hz.size(), CV_32F);
+  const float floor_w = static_cast<float>(1e-6), nan = std::numeric_limits<float>::quiet_NaN();
+  const int rows = out.rows, cols = out.cols;
+  for (int y = 0; y < rows; ++y) {
+    const float* __restrict a = s.blur_h.ptr<float>(y);
+    const float* __restrict b = s.blur_w.ptr<float>(y);
+    const uint8_t* __restrict v = s.valid.ptr<uint8_t>(y);
+    float* __restrict o = out.ptr<float>(y);
+    int x = 0;
+#if CV_SIMD128
+    {  // the same division and maximum, four pixels a step (exact: IEEE division, max does not round)
+      const cv::v_float32x4 vf = cv::v_setall_f32(floor_w), vnan = cv::v_setall_f32(nan);
+      const cv::v_uint32x4 zero = cv::v_setzero_u32();
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 q = cv::v_load(a + x) / cv::v_max(cv::v_load(b + x), vf);
+        const cv::v_float32x4 ok = cv::v_reinterpret_as_f32(cv::v_load_expand_q(v + x) != zero);
+        cv::v_store(o + x, cv::v_select(ok, q, vnan));
+      }
+    }
+#endif
+    for (; x < cols; ++x) o[x] = v[x] ? a[x] / std::max(b[x], floor_w) : nan;
+  }
+}
+
+// CV_8U 255 where a valid pixel differs by more than jump_mm from a valid 8-neighbour (the
+// image border replicated): the 3 x 3 minimum and maximum of the valid depths, column triples
+// first. Min and max do not round, so this equals OpenCV's erode / dilate of the same images.
+void depth_jumps_into(const cv::Mat& depth, double jump_mm, SoilScratch& s, cv::Mat& jump) {
+  constexpr float kBig = 1e9f;
+  const int rows = depth.rows, cols = depth.cols;
+  const float j = static_cast<float>(jump_mm);
+  s.col_lo.create(1, cols, CV_32F);
+  s.col_hi.create(1, cols, CV_32F);
+  jump.create(depth.size(), CV_8U);
+  float* __restrict lo = s.col_lo.ptr<float>(0);
+  float* __restrict hi = s.col_hi.ptr<float>(0);
+  for (int y = 0; y < rows; ++y) {
+    const float* __restrict r0 = depth.ptr<float>(std::max(y - 1, 0));
+    const float* __restrict r1 = depth.ptr<float>(y);
+    const float* __restrict r2 = depth.ptr<float>(std::min(y + 1, rows - 1));
+    int x = 0;
+#if CV_SIMD128
+    {  // four pixels a step: min / max do not round, NaN lanes replaced first
+      const cv::v_float32x4 big = cv::v_setall_f32(kBig), nbig = cv::v_setall_f32(-kBig);
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 a = cv::v_load(r0 + x), b = cv::v_load(r1 + x), c = cv::v_load(r2 + x);
+        const cv::v_float32x4 oa = a == a, ob = b == b, oc = c == c;
+        cv::v_store(lo + x, cv::v_min(cv::v_min(cv::v_select(oa, a, big), cv::v_select(ob, b, big)),
+                                      cv::v_select(oc, c, big)));
+        cv::v_store(hi + x, cv::v_max(cv::v_max(cv::v_select(oa, a, nbig), cv::v_select(ob, b, nbig)),
+                                      cv::v_select(oc, c, nbig)));
+      }
+    }
+#endif
+    for (; x < cols; ++x) {
+      const float a = r0[x], b = r1[x], c = r2[x];
+      const float la = a == a ? a : kBig, lb = b == b ? b : kBig, lc = c == c ? c : kBig;
+      const float ha = a == a ? a : -kBig, hb = b == b ? b : -kBig, hc = c == c ? c : -kBig;
+      lo[x] = std::min(std::min(la, lb), lc);
+      hi[x] = std::max(std::max(ha, hb), hc);
+    }
+    uint8_t* __restrict o = jump.ptr<uint8_t>(y);
+    auto at = [&](int x, int xl, int xr) {
+      const float zmin = std::min(std::min(lo[xl], lo[x]), lo[xr]);
+      const float zmax = std::max(std::max(hi[xl], hi[x]), hi[xr]);
+      const float z = r1[x];
+      return static_cast<uint8_t>(z == z && ((zmax - z) > j || (z - zmin) > j) ? 255 : 0);  // NaN compares false
+    };
+    o[0] = at(0, 0, std::min(1, cols - 1));
+    int xi = 1;
+#if CV_SIMD128
+    {  // interior, sixteen pixels a step; the four lane masks packed to bytes (-1 -> 255)
+      const cv::v_float32x4 vj = cv::v_setall_f32(j);
+      auto lanes = [&](int x) {
+        const cv::v_float32x4 zmin = cv::v_min(cv::v_min(cv::v_load(lo + x - 1), cv::v_load(lo + x)), cv::v_load(lo + x + 1));
+        const cv::v_float32x4 zmax = cv::v_max(cv::v_max(cv::v_load(hi + x - 1), cv::v_load(hi + x)), cv::v_load(hi + x + 1));
+        const cv::v_float32x4 z = cv::v_load(r1 + x);
+        return cv::v_reinterpret_as_s32((z == z) & (((zmax - z) > vj) | ((z - zmin) > vj)));
+      };
+      for (; xi + 16 <= cols - 1; xi += 16) {
+        const cv::v_int16x8 a = cv::v_pack(lanes(xi), lanes(xi + 4)), b = cv::v_pack(lanes(xi + 8), lanes(xi + 12));
+        cv::v_store(o + xi, cv::v_reinterpret_as_u8(cv::v_pack(a, b)));
+      }
+    }
+#endif
+    for (; xi < cols - 1; ++xi) o[xi] = at(xi, xi - 1, xi + 1);  // interior: no clamping
+    if (cols > 1) o[cols - 1] = at(cols - 1, cols - 2, cols - 1);
+  }
+}
+
+// The rows of a structuring element as centred runs: half[dy + r] = w when row dy is the run
+// [-w, w] (-1: empty). False when the element is not of that form.
+bool centred_runs(const cv::Mat& kernel, std::vector<int>& half) {
+  if (kernel.type() != CV_8U || kernel.rows % 2 == 0 || kernel.cols % 2 == 0) return false;
+  const int kc = kernel.cols / 2;
+  half.assign(kernel.rows, -1);
+  for (int y = 0; y < kernel.rows; ++y) {
+    const uint8_t* k = kernel.ptr<uint8_t>(y);
+    int lo = kernel.cols, hi = -1;
+    for (int x = 0; x < kernel.cols; ++x)
+      if (k[x]) {
+        lo = std::min(lo, x);
+        hi = std::max(hi, x);
+      }
+    if (hi < 0) continue;  // an empty row
+    if (lo + hi != 2 * kc) return false;  // not centred
+    for (int x = lo; x <= hi; ++x)
+      if (!k[x]) return false;  // not one run
+    half[y] = kc - lo;
+  }
+  return true;
 }
 
 }  // namespace
 
-cv::Mat depth_jumps(const cv::Mat& depth, double jump_mm) {
-  // First differences to the 8 neighbours: the step between two objects resting on one another
-  // is often one pixel pair with dropouts around it (a second difference would need both
-  // neighbours). A steep smooth face can split too; segment() merges a region back into the one
-  // that encloses it (merge_enclosed).
-  const cv::Mat valid = (depth == depth);
-  constexpr float kBig = 1e9f;
-  cv::Mat lo = depth.clone(), hi = depth.clone();
-  lo.setTo(kBig, ~valid);
-  hi.setTo(-kBig, ~valid);
-  cv::Mat zmin, zmax;
-  const cv::Mat k3 = cv::Mat::ones(3, 3, CV_8U);
-  cv::erode(lo, zmin, k3, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  cv::dilate(hi, zmax, k3, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  cv::Mat jump = ((zmax - depth) > jump_mm) | ((depth - zmin) > jump_mm);  // NaN compares false
-  return jump & valid;
+namespace {
+
+template <bool kErode>
+void disc_morphology_impl(const cv::Mat& src, cv::Mat& dst, const std::vector<int>& half) {
+  const int rows = src.rows, cols = src.cols, r = static_cast<int>(half.size()) / 2;
+  int wmax = -1;
+  for (int w : half) wmax = std::max(wmax, w);
+  auto pick = [](float a, float b) { return kErode ? std::min(a, b) : std::max(a, b); };
+#if CV_SIMD128
+  auto vpick = [](const cv::v_float32x4& a, const cv::v_float32x4& b) {
+    return kErode ? cv::v_min(a, b) : cv::v_max(a, b);
+  };
+#endif
+  thread_local std::vector<float> runs;  // runs[(w * rows + y) * cols + x]
+  runs.resize(static_cast<size_t>(wmax + 1) * rows * cols);
+  for (int y = 0; y < rows; ++y) {
+    const float* in = src.ptr<float>(y);
+    std::copy(in, in + cols, runs.data() + static_cast<size_t>(y) * cols);
+    for (int w = 1; w <= wmax; ++w) {
+      const float* prev = runs.data() + (static_cast<size_t>(w - 1) * rows + y) * cols;
+      float* cur = runs.data() + (static_cast<size_t>(w) * rows + y) * cols;
+      auto at = [&](int x) { cur[x] = pick(pick(prev[x], in[std::max(x - w, 0)]), in[std::min(x + w, cols - 1)]); };
+      const int x0 = std::min(w, cols), x1 = std::max(x0, cols - w);  // [x0, x1): no clamping
+      for (int x = 0; x < x0; ++x) at(x);
+      int x = x0;
+#if CV_SIMD128
+      for (; x + 4 <= x1; x += 4)
+        cv::v_store(cur + x, vpick(vpick(cv::v_load(prev + x), cv::v_load(in + x - w)), cv::v_load(in + x + w)));
+#endif
+      for (; x < x1; ++x) at(x);
+      for (x = x1; x < cols; ++x) at(x);
+    }
+  }
+  dst.create(rows, cols, CV_32F);
+  for (int y = 0; y < rows; ++y) {
+    float* o = dst.ptr<float>(y);
+    bool first = true;
+    for (int dy = -r; dy <= r; ++dy) {
+      const int w = half[dy + r];
+      if (w < 0) continue;
+      const float* h = runs.data() + (static_cast<size_t>(w) * rows + std::clamp(y + dy, 0, rows - 1)) * cols;
+      if (first) {
+        std::copy(h, h + cols, o);
+        first = false;
+        continue;
+      }
+      int x = 0;
+#if CV_SIMD128
+      for (; x + 4 <= cols; x += 4) cv::v_store(o + x, vpick(cv::v_load(o + x), cv::v_load(h + x)));
+#endif
+      for (; x < cols; ++x) o[x] = pick(o[x], h[x]);
+    }
+  }
 }
 
-void follow_local_soil(cv::Mat& h, int window_px) {
+}  // namespace
+
+void disc_morphology(const cv::Mat& src, cv::Mat& dst, const cv::Mat& kernel, bool erode) {
+  std::vector<int> half;
+  if (src.type() != CV_32FC1 || src.empty() || !centred_runs(kernel, half) || src.data == dst.data ||
+      *std::max_element(half.begin(), half.end()) < 0) {
+    if (erode) cv::erode(src, dst, kernel, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+    else cv::dilate(src, dst, kernel, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+    return;
+  }
+  // min (erode) or max (dilate) over the element, the image border replicated: per row, the
+  // runs' horizontal extremes for every half width (each from the previous one), then the
+  // vertical extreme over the element's rows. Min and max do not round: OpenCV's result exactly.
+  if (erode) disc_morphology_impl<true>(src, dst, half);
+  else disc_morphology_impl<false>(src, dst, half);
+}
+
+namespace {
+
+// follow_local_soil on the scratch parts of h (valid_parts); afterwards s.hz is that of the
+// result (h - soil where valid, 0 elsewhere), as smooth_valid needs it.
+void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
   if (window_px <= 0 || h.empty()) return;
   const int ds = std::clamp(window_px / 8, 1, 4);
-  const cv::Mat valid = (h == h);
-  cv::Mat hz = h.clone(), w;
-  hz.setTo(0.0f, ~valid);
-  valid.convertTo(w, CV_32F, 1.0 / 255.0);
   const cv::Size small((h.cols + ds - 1) / ds, (h.rows + ds - 1) / ds);
-  cv::Mat hs, ws;
-  cv::resize(hz, hs, small, 0, 0, cv::INTER_AREA);
-  cv::resize(w, ws, small, 0, 0, cv::INTER_AREA);
+  cv::resize(s.hz, s.hs, small, 0, 0, cv::INTER_AREA);
+  cv::resize(s.w, s.ws, small, 0, 0, cv::INTER_AREA);
   constexpr float kBig = 1e9f;
-  for (int y = 0; y < hs.rows; ++y) {
-    float* a = hs.ptr<float>(y);
-    const float* b = ws.ptr<float>(y);
-    for (int x = 0; x < hs.cols; ++x) a[x] = b[x] > 0.2f ? a[x] / b[x] : kBig;
+  for (int y = 0; y < s.hs.rows; ++y) {
+    float* a = s.hs.ptr<float>(y);
+    const float* b = s.ws.ptr<float>(y);
+    for (int x = 0; x < s.hs.cols; ++x) a[x] = b[x] > 0.2f ? a[x] / b[x] : kBig;
   }
   const int r = std::max(1, static_cast<int>(std::lround(0.5 * window_px / ds)));
   const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1));
   // Padded by the disc's radius (replicated): a pit wall rising at the image border is a band
   // narrower than the disc inside the image, but continues beyond the border; discs centred
   // outside the image keep it.
-  cv::Mat padded, er, op;
-  cv::copyMakeBorder(hs, padded, r, r, r, r, cv::BORDER_REPLICATE);
-  cv::erode(padded, er, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  er.setTo(-kBig, er >= 0.5f * kBig);
-  cv::dilate(er, op, disc, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-  op = op(cv::Rect(r, r, hs.cols, hs.rows)).clone();
+  cv::copyMakeBorder(s.hs, s.padded, r, r, r, r, cv::BORDER_REPLICATE);
+  disc_morphology(s.padded, s.er, disc, true);
+  s.er.setTo(-kBig, s.er >= 0.5f * kBig);
+  disc_morphology(s.er, s.op, disc, false);
+  const cv::Mat op = s.op(cv::Rect(r, r, s.hs.cols, s.hs.rows)).clone();
   if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) return;  // no valid soil at all
-  cv::Mat soil;
-  cv::resize(op, soil, h.size(), 0, 0, cv::INTER_LINEAR);
+  cv::resize(op, s.soil, h.size(), 0, 0, cv::INTER_LINEAR);
   constexpr float kBand = 5.0f;  // mm: pixels this near the soil estimate are soil
   // A small window (0.15 of the disc; measured against 0.25 and 0.4 on the simulator, see
   // bench/bench_segment_sim.py) follows the steep foot of a pit wall and the soil's own slow
   // relief; inside an object there is no soil pixel near and the opening stays.
   const int win = (static_cast<int>(0.15 * window_px) / 2) * 2 + 1;
-  cv::Mat num, den, mask;
+  const float one = weight_of_255();
+  const int rows = h.rows, cols = h.cols;
+  s.mf.create(h.size(), CV_32F);
+  s.hm.create(h.size(), CV_32F);
   for (int it = 0; it < 2; ++it) {
-    cv::Mat diff = cv::abs(h - soil);
-    mask = (diff < kBand) & valid;
-    cv::Mat mf;
-    mask.convertTo(mf, CV_32F, 1.0 / 255.0);
-    cv::Mat hm = hz.mul(mf);
-    cv::boxFilter(hm, num, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
-    cv::boxFilter(mf, den, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
-    for (int y = 0; y < h.rows; ++y) {
-      float* s = soil.ptr<float>(y);
-      const float* n = num.ptr<float>(y);
-      const float* d = den.ptr<float>(y);
-      for (int x = 0; x < h.cols; ++x)
-        if (d[x] > 5.0f) s[x] = n[x] / d[x];
+    // mask = |h - soil| < kBand (NaN compares false), as a weight; hm = hz * weight.
+    for (int y = 0; y < rows; ++y) {
+      const float* __restrict a = h.ptr<float>(y);
+      const float* __restrict so = s.soil.ptr<float>(y);
+      const float* __restrict z = s.hz.ptr<float>(y);
+      float* __restrict m = s.mf.ptr<float>(y);
+      float* __restrict hm = s.hm.ptr<float>(y);
+      for (int x = 0; x < cols; ++x) {
+        const float f = std::fabs(a[x] - so[x]) < kBand ? one : 0.0f;
+        m[x] = f;
+        hm[x] = z[x] * f;
+      }
+    }
+    cv::boxFilter(s.hm, s.num, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+    cv::boxFilter(s.mf, s.den, CV_32F, cv::Size(win, win), cv::Point(-1, -1), false, cv::BORDER_REPLICATE);
+    for (int y = 0; y < rows; ++y) {
+      float* __restrict so = s.soil.ptr<float>(y);
+      const float* __restrict n = s.num.ptr<float>(y);
+      const float* __restrict d = s.den.ptr<float>(y);
+      int x = 0;
+#if CV_SIMD128
+      {  // four pixels a step; the quotients of the lanes not taken are discarded
+        const cv::v_float32x4 five = cv::v_setall_f32(5.0f);
+        for (; x + 4 <= cols; x += 4) {
+          const cv::v_float32x4 dv = cv::v_load(d + x);
+          cv::v_store(so + x, cv::v_select(dv > five, cv::v_load(n + x) / dv, cv::v_load(so + x)));
+        }
+      }
+#endif
+      for (; x < cols; ++x)
+        if (d[x] > 5.0f) so[x] = n[x] / d[x];
     }
   }
-  h -= soil;  // NaN stays NaN
+  for (int y = 0; y < rows; ++y) {  // h -= soil (NaN stays NaN); hz of the result
+    float* __restrict a = h.ptr<float>(y);
+    const float* __restrict so = s.soil.ptr<float>(y);
+    const uint8_t* __restrict v = s.valid.ptr<uint8_t>(y);
+    float* __restrict z = s.hz.ptr<float>(y);
+    for (int x = 0; x < cols; ++x) {
+      a[x] -= so[x];
+      z[x] = v[x] ? a[x] : 0.0f;
+    }
+  }
+}
+
+}  // namespace
+
+// Hand-written: OpenCV's labelling goes through its thread pool on every call and computes the
+// statistics in a further pass; this is two raster passes and a small sort (third_party_notes.md).
+void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out) {
+  const int rows = bin.rows, cols = bin.cols;
+  // Provisional labels: parent (union by the smaller label, so parents are smaller) and the
+  // smallest order key of their pixels (2 x 2 block for 8-connectivity, pixel for 4).
+  thread_local std::vector<int32_t> parent;
+  thread_local std::vector<int64_t> first;
+  parent.assign(1, 0);
+  first.assign(1, 0);
+  auto root = [](int32_t a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]];
+    return a;
+  };
+  auto unite = [&root](int32_t a, int32_t b) {
+    if (a == b) return a;
+    a = root(a);
+    b = root(b);
+    if (a < b) parent[b] = a;
+    else if (b < a) parent[a] = b;
+    return std::min(a, b);
+  };
+  const bool eight = connectivity == 8;
+  const int64_t block_cols = (cols + 1) / 2;
+  for (int y = 0; y < rows; ++y) {
+    const uint8_t* b = bin.ptr<uint8_t>(y);
+    int32_t* l = lab.ptr<int32_t>(y);
+    const int32_t* u = y > 0 ? lab.ptr<int32_t>(y - 1) : nullptr;
+    const int64_t row_key = eight ? static_cast<int64_t>(y >> 1) * block_cols : static_cast<int64_t>(y) * cols;
+    for (int x = 0; x < cols; ++x) {
+      if (!b[x]) {
+#if CV_SIMD128
+        // Background runs sixteen pixels a step.
+        if ((x & 15) == 0 && x + 16 <= cols &&
+            cv::v_check_all(cv::v_load(b + x) == cv::v_setzero_u8())) {
+          const cv::v_int32x4 z = cv::v_setzero_s32();
+          cv::v_store(l + x, z);
+          cv::v_store(l + x + 4, z);
+          cv::v_store(l + x + 8, z);
+          cv::v_store(l + x + 12, z);
+          x += 15;
+          continue;
+        }
+#endif
+        l[x] = 0;
+        continue;
+      }
+      // The decision tree of a raster scan (Wu et al.'s SAUF): a foreground north neighbour is
+      // already joined to the west and both diagonals.
+      const int32_t w = x > 0 ? l[x - 1] : 0;
+      const int32_t n = u ? u[x] : 0;
+      int32_t c;
+      if (eight) {
+        const int32_t nw = u && x > 0 ? u[x - 1] : 0, ne = u && x + 1 < cols ? u[x + 1] : 0;
+        if (n) c = n;
+        else if (ne) c = nw ? unite(ne, nw) : w ? unite(ne, w) : ne;
+        else if (nw) c = nw;
+        else c = w;
+      } else {
+        c = n && w ? unite(n, w) : n ? n : w;
+      }
+      const int64_t key = row_key + (eight ? (x >> 1) : x);
+      if (!c) {
+        c = static_cast<int32_t>(parent.size());
+        parent.push_back(c);
+        first.push_back(key);
+      } else if (key < first[c]) {
+        first[c] = key;
+      }
+      l[x] = c;
+    }
+  }
+  const int32_t np = static_cast<int32_t>(parent.size());
+  for (int32_t i = 1; i < np; ++i) {  // flat (parents are smaller); a root's key: its labels' smallest
+    parent[i] = parent[parent[i]];
+    first[parent[i]] = std::min(first[parent[i]], first[i]);
+  }
+  int zeros = 0;
+  thread_local std::vector<int32_t> roots, final_of;
+  roots.clear();
+  for (int32_t i = 1; i < np; ++i)
+    if (parent[i] == i) roots.push_back(i);
+  std::sort(roots.begin(), roots.end(), [](int32_t a, int32_t b) { return first[a] < first[b]; });
+  final_of.assign(np, 0);
+  for (size_t k = 0; k < roots.size(); ++k) final_of[roots[k]] = static_cast<int32_t>(k) + 1;
+  for (int32_t i = 1; i < np; ++i) final_of[i] = final_of[parent[i]];
+  const int n = static_cast<int>(roots.size()) + 1;
+  out.n = n;
+  out.area.assign(n, 0);
+  out.left.assign(n, cols);
+  out.top.assign(n, rows);
+  out.right.assign(n, -1);
+  out.bottom.assign(n, -1);
+  std::vector<uint64_t> sx(n, 0), sy(n, 0);
+  for (int y = 0; y < rows; ++y) {
+    int32_t* l = lab.ptr<int32_t>(y);
+    for (int x = 0; x < cols; ++x) {
+      if (!l[x]) {
+#if CV_SIMD128
+        if ((x & 7) == 0 && x + 8 <= cols) {  // background runs eight pixels a step
+          const cv::v_int32x4 z = cv::v_setzero_s32();
+          if (cv::v_check_all((cv::v_load(l + x) == z) & (cv::v_load(l + x + 4) == z))) {
+            zeros += 8;
+            x += 7;
+            continue;
+          }
+        }
+#endif
+        ++zeros;
+        continue;
+      }
+      const int32_t f = final_of[l[x]];
+      l[x] = f;
+      ++out.area[f];
+      out.left[f] = std::min(out.left[f], x);
+      out.right[f] = std::max(out.right[f], x);
+      out.top[f] = std::min(out.top[f], y);
+      out.bottom[f] = std::max(out.bottom[f], y);
+      sx[f] += static_cast<uint64_t>(x);
+      sy[f] += static_cast<uint64_t>(y);
+    }
+  }
+  out.area[0] = zeros;
+  out.cx.assign(n, 0.0);
+  out.cy.assign(n, 0.0);
+  for (int c = 1; c < n; ++c) {  // as OpenCV: the integer sums over the area, in double
+    const double a = out.area[c];
+    out.cx[c] = static_cast<double>(sx[c]) / a;
+    out.cy[c] = static_cast<double>(sy[c]) / a;
+  }
+}
+
+cv::Mat depth_jumps(const cv::Mat& depth, double jump_mm) {
+  // First differences to the 8 neighbours: the step between two objects resting on one another
+  // is often one pixel pair with dropouts around it (a second difference would need both
+  // neighbours). A steep smooth face can split too; segment() merges a region back into the one
+  // that encloses it (merge_enclosed).
+  cv::Mat jump;
+  depth_jumps_into(depth, jump_mm, soil_scratch(), jump);
+  return jump;
+}
+
+void follow_local_soil(cv::Mat& h, int window_px) {
+  if (window_px <= 0 || h.empty()) return;
+  SoilScratch& s = soil_scratch();
+  valid_parts(h, s);
+  follow_local_soil(h, window_px, s);
 }
 
 bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm, SeedResult& r) {
   const int rows = depth.rows, cols = depth.cols;
   const double cu = 0.5 * cols, cv_ = 0.5 * rows;
-  r.height_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  // Written whole below (NaN where there is no height), or set NaN when the plane is undetermined;
+  // create() keeps a caller's buffer of the right size.
+  r.height_mm.create(depth.size(), CV_32F);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  auto fail = [&r, nan]() {
+    r.height_mm.setTo(nan);
+    return false;
+  };
   r.soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
   // Subsample: (u, v, z) of every 4th row and column (19 200 points at 640 x 480: three
   // parameters, and the trimming's median, need no more; every 2nd cost 4x the time).
@@ -181,7 +572,7 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
       }
   }
   const size_t n = sz.size();
-  if (n < 3) return false;
+  if (n < 3) return fail();
   std::vector<uint8_t> in(n);
   for (size_t i = 0; i < n; ++i) in[i] = sz[i] >= median_mm;
   double p[3] = {0, 0, 0};
@@ -227,17 +618,34 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
     }
     if (!changed) break;
   }
-  if (!ok) return false;
+  if (!ok) return fail();
   r.soil_plane[0] = p[0]; r.soil_plane[1] = p[1]; r.soil_plane[2] = p[2];
   r.soil_sigma_mm = sigma;
   for (int y = 0; y < rows; ++y) {
-    const float* z = depth.ptr<float>(y);
-    float* h = r.height_mm.ptr<float>(y);
+    const float* __restrict z = depth.ptr<float>(y);
+    float* __restrict h = r.height_mm.ptr<float>(y);
     const double row0 = p[1] * (y - cv_) + p[2];
-    for (int x = 0; x < cols; ++x) {
-      if (!std::isfinite(z[x])) continue;
+    int x = 0;
+#if CV_SIMD128_64F
+    {  // the same double operations (no fused multiply-add), two pixels a lane pair, four a step
+      const cv::v_float64x2 vp0 = cv::v_setall_f64(p[0]), vcu = cv::v_setall_f64(cu), vrow0 = cv::v_setall_f64(row0),
+                            one = cv::v_setall_f64(1.0), zero = cv::v_setzero_f64(),
+                            dnan = cv::v_setall_f64(std::numeric_limits<double>::quiet_NaN());
+      const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vnan = cv::v_setall_f32(nan);
+      for (; x + 4 <= cols; x += 4) {
+        const cv::v_float32x4 zf = cv::v_load(z + x);
+        const cv::v_int32x4 xi(x, x + 1, x + 2, x + 3);
+        const cv::v_float64x2 inv0 = vp0 * (cv::v_cvt_f64(xi) - vcu) + vrow0;
+        const cv::v_float64x2 inv1 = vp0 * (cv::v_cvt_f64_high(xi) - vcu) + vrow0;
+        const cv::v_float64x2 h0 = cv::v_select(inv0 > zero, one / inv0 - cv::v_cvt_f64(zf), dnan);
+        const cv::v_float64x2 h1 = cv::v_select(inv1 > zero, one / inv1 - cv::v_cvt_f64_high(zf), dnan);
+        cv::v_store(h + x, cv::v_select(cv::v_abs(zf) < inf, cv::v_cvt_f32(h0, h1), vnan));
+      }
+    }
+#endif
+    for (; x < cols; ++x) {
       const double inv = p[0] * (x - cu) + row0;
-      h[x] = inv > 0 ? static_cast<float>(1.0 / inv - z[x]) : std::numeric_limits<float>::quiet_NaN();
+      h[x] = std::isfinite(z[x]) && inv > 0 ? static_cast<float>(1.0 / inv - z[x]) : nan;
     }
   }
   return true;
@@ -263,13 +671,26 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   if (ws) {  // create() below keeps these buffers when the size matches
     r.binary = ws->binary;
     r.components = ws->components;
+    r.height_mm = ws->height_mm;
+    r.height_smooth_mm = ws->height_smooth_mm;
+    r.height_fine_mm = ws->height_fine_mm;
   }
   auto keep = [&r, ws]() {
     if (ws) {
       ws->binary = r.binary;
       ws->components = r.components;
+      if (!r.height_mm.empty()) ws->height_mm = r.height_mm;
+      if (!r.height_smooth_mm.empty()) ws->height_smooth_mm = r.height_smooth_mm;
+      if (!r.height_fine_mm.empty()) ws->height_fine_mm = r.height_fine_mm;
     }
   };
+  // Only seed_rule "soil_height" fills the heights: the other rule returns them empty.
+  auto no_heights = [&r]() {
+    r.height_mm = cv::Mat();
+    r.height_smooth_mm = cv::Mat();
+    r.height_fine_mm = cv::Mat();
+  };
+  if (cfg.seed_rule != "soil_height") no_heights();
   r.bin_width_mm = cfg.level_step_mm;
   // Written whole by the comparison below (or zeroed where there is none): no memset here.
   r.binary.create(depth.size(), CV_8U);
@@ -289,6 +710,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     r.components.create(depth.size(), CV_32S);
     r.components.setTo(0);
     r.component_area_px = {static_cast<int>(depth.total())};
+    no_heights();
     keep();
     return r;
   }
@@ -367,23 +789,40 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     const double median_mm = dmin + std::min(mid, bins - 1) * step;
     r.threshold_mm = std::numeric_limits<double>::quiet_NaN();
     no_contrast = !fit_soil_plane(depth, median_mm, step, r);
-    if (no_contrast) r.binary.setTo(0);
-    if (!no_contrast) {
-      follow_local_soil(r.height_mm, cfg.soil_window_px);
-      r.height_smooth_mm = smooth_valid(r.height_mm, 3.0);
-      r.height_fine_mm = smooth_valid(r.height_mm, 1.5);
-      cv::compare(r.height_smooth_mm, cfg.min_seed_height_mm, r.binary, cv::CMP_GT);  // NaN -> 0
-      if (cfg.jump_mm > 0) {
-        const cv::Mat jumps = depth_jumps(depth, cfg.jump_mm);
-        r.binary.setTo(0, jumps);
+    int64_t kept = 0;
+    if (no_contrast) {
+      r.binary.setTo(0);
+      r.height_smooth_mm = cv::Mat();
+      r.height_fine_mm = cv::Mat();
+    } else {
+      // The intermediate images live in per-thread scratch buffers (SoilScratch).
+      SoilScratch& s = soil_scratch();
+      valid_parts(r.height_mm, s);
+      follow_local_soil(r.height_mm, cfg.soil_window_px, s);
+      smooth_valid(s, 3.0, r.height_smooth_mm);
+      smooth_valid(s, 1.5, r.height_fine_mm);
+      const bool jumps = cfg.jump_mm > 0;
+      if (jumps) depth_jumps_into(depth, cfg.jump_mm, s, s.jumps);
+      // binary = smoothed height > min_seed_height_mm (NaN compares false), without the depth steps.
+      const float t = static_cast<float>(cfg.min_seed_height_mm);
+      for (int y = 0; y < rows; ++y) {
+        const float* hs = r.height_smooth_mm.ptr<float>(y);
+        const uint8_t* j = jumps ? s.jumps.ptr<uint8_t>(y) : nullptr;
+        uint8_t* b = r.binary.ptr<uint8_t>(y);
+        for (int x = 0; x < cols; ++x) {
+          const bool on = hs[x] > t && !(j && j[x]);
+          b[x] = on ? 255 : 0;
+          kept += on;
+        }
+      }
+      if (jumps) {
         // The smoothing must not carry an object's height over its silhouette onto the soil:
         // within 2 px of a depth step the relief is the height itself.
-        cv::Mat near;
-        cv::dilate(jumps, near, cv::Mat::ones(5, 5, CV_8U));
-        r.height_mm.copyTo(r.height_fine_mm, near);
+        cv::dilate(s.jumps, s.near, cv::Mat::ones(5, 5, CV_8U));
+        r.height_mm.copyTo(r.height_fine_mm, s.near);
       }
     }
-    r.kept_fraction = static_cast<double>(cv::countNonZero(r.binary)) / static_cast<double>(n_valid);
+    r.kept_fraction = static_cast<double>(kept) / static_cast<double>(n_valid);
   } else if (last == bins - 1) {
     cv::compare(depth, depth, r.binary, cv::CMP_EQ);  // every valid pixel (NaN compares false)
   } else {
@@ -411,35 +850,28 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
       left(0, box.y, box.x, box.height), right(box.x + box.width, box.y, cols - box.x - box.width, box.height);
   for (const cv::Rect& outside : {above, below, left, right})
     if (outside.area() > 0) r.components(outside).setTo(0);
-  cv::Mat stats, centroids, cc = r.components(box);
-  const uchar* const cc_data = cc.data;
-  const int nc = cv::connectedComponentsWithStats(r.binary(box), cc, stats, centroids, cfg.connectivity, CV_32S);
-  if (cc.data != cc_data) cc.copyTo(r.components(box));  // (OpenCV reallocated: never seen, kept safe)
-  for (int c = 0; c < nc; ++c) {
-    stats.at<int>(c, cv::CC_STAT_LEFT) += box.x;
-    stats.at<int>(c, cv::CC_STAT_TOP) += box.y;
-    centroids.at<double>(c, 0) += box.x;
-    centroids.at<double>(c, 1) += box.y;
-  }
-  stats.at<int>(0, cv::CC_STAT_AREA) += static_cast<int>(depth.total()) - box.area();  // background outside
-  r.component_area_px.resize(nc);
-  for (int c = 0; c < nc; ++c) r.component_area_px[c] = stats.at<int>(c, cv::CC_STAT_AREA);
+  cv::Mat cc = r.components(box);
+  Components comp;
+  label_components(r.binary(box), cc, cfg.connectivity, comp);
+  const int nc = comp.n;
+  r.component_area_px = comp.area;
+  r.component_area_px[0] += static_cast<int>(depth.total()) - box.area();  // background outside
   // When the threshold keeps every valid pixel (constant depth, or a depth range inside one bin)
   // nothing stands out of the rest: no seeds.
   for (int c = 1; c < nc && !no_contrast; ++c) {
     if (r.component_area_px[c] <= cfg.min_seed_area_px) continue;
-    const cv::Point2d g(centroids.at<double>(c, 0), centroids.at<double>(c, 1));
+    const cv::Point2d g(comp.cx[c] + box.x, comp.cy[c] + box.y);
     cv::Point s(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));
     s.x = std::clamp(s.x, 0, depth.cols - 1);
     s.y = std::clamp(s.y, 0, depth.rows - 1);
     if (r.components.at<int32_t>(s) != c) {
       // The centre of gravity is off the component: take its nearest pixel (raster order on ties).
-      const cv::Rect box(stats.at<int>(c, cv::CC_STAT_LEFT), stats.at<int>(c, cv::CC_STAT_TOP),
-                         stats.at<int>(c, cv::CC_STAT_WIDTH), stats.at<int>(c, cv::CC_STAT_HEIGHT));
+      const cv::Rect cbox(comp.left[c] + box.x, comp.top[c] + box.y, comp.right[c] - comp.left[c] + 1,
+                          comp.bottom[c] - comp.top[c] + 1);
       double best = INFINITY;
-      for (int y = box.y; y < box.y + box.height; ++y) {
+      for (int y = cbox.y; y < cbox.y + cbox.height; ++y) {
         const int32_t* cr = r.components.ptr<int32_t>(y);
-        for (int x = box.x; x < box.x + box.width; ++x) {
+        for (int x = cbox.x; x < cbox.x + cbox.width; ++x) {
           if (cr[x] != c) continue;
           const double d2 = (x - g.x) * (x - g.x) + (y - g.y) * (y - g.y);
           if (d2 < best) {

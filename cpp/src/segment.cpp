@@ -2,6 +2,7 @@
 #include "excavision/segment.hpp"
 
 #include <opencv2/core.hpp>
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -23,9 +24,11 @@ namespace {
 // Seeds + Vincent & Soille (1991) flooding of the depth from the seed components and a
 // background marker, for comparison with the paper's dynamic threshold.
 cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv::Mat& valid, const SegmentConfig& cfg) {
-  cv::Mat markers(depth.size(), CV_32S, cv::Scalar(0));
   const int k_objects = static_cast<int>(seeds.seed_component.size());
-  if (k_objects == 0) return markers;
+  if (k_objects == 0) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
+  // The markers, flooded in place, do not leave this call: one buffer per thread (written whole).
+  thread_local cv::Mat markers;
+  markers.create(depth.size(), CV_32S);
   std::vector<int32_t> marker_of(seeds.component_area_px.size(), 0);
   for (int k = 0; k < k_objects; ++k) marker_of[seeds.seed_component[k]] = k + 1;
   // The background marker: the soil fills most of the view, so it is the histogram's mode; its
@@ -46,36 +49,42 @@ cv::Mat segment_markers(const cv::Mat& depth, const SeedResult& seeds, const cv:
     bg_mm = zref - cfg.background_height_mm;
   }
   const int32_t background = k_objects + 1;
-  for (int y = 0; y < depth.rows; ++y) {
+  for (int y = 0, rows = depth.rows, cols = depth.cols; y < rows; ++y) {
     const float* z = depth.ptr<float>(y);
     const int32_t* c = seeds.components.ptr<int32_t>(y);
     int32_t* m = markers.ptr<int32_t>(y);
-    for (int x = 0; x < depth.cols; ++x) {
-      if (!std::isfinite(z[x])) continue;
-      if (marker_of[c[x]]) m[x] = marker_of[c[x]];
-      else if (z[x] >= bg_mm) m[x] = background;
+    for (int x = 0; x < cols; ++x) {
+      int32_t v = 0;
+      if (std::isfinite(z[x])) {
+        if (marker_of[c[x]]) v = marker_of[c[x]];
+        else if (z[x] >= bg_mm) v = background;
+      }
+      m[x] = v;
     }
   }
   // One hierarchical queue on the relief quantised to a tenth of the level step (Vincent & Soille
   // 1991); the flood visits only the pixels that no marker holds.
-  cv::Mat flooded = flood_levels(depth, markers, 0.1 * cfg.level_step_mm, cfg.connectivity);
-  flooded.setTo(0, flooded == background);
-  return smooth_and_filter_regions(flooded, valid, cfg);
+  flood_levels_in_place(depth, markers, 0.1 * cfg.level_step_mm, cfg.connectivity);
+  const int rows = depth.rows, cols = depth.cols;  // (locals: the int32 stores could alias the Mat's)
+  for (int y = 0; y < rows; ++y) {
+    int32_t* m = markers.ptr<int32_t>(y);
+    for (int x = 0; x < cols; ++x) m[x] = m[x] == background ? 0 : m[x];
+  }
+  return smooth_and_filter_regions(markers, valid, cfg);
 }
 
 // seed_rule "soil_height": the depth with the local soil removed (zref - height, zref = the plane's
 // depth at the image centre), so that the water level is a height above the soil; positive for
 // validate_depth.
-cv::Mat soil_relief(const SeedResult& seeds, const cv::Mat& height) {
+void soil_relief(const SeedResult& seeds, const cv::Mat& height, cv::Mat& relief) {
   const double zref = seeds.soil_plane[2] > 0 ? 1.0 / seeds.soil_plane[2] : 1000.0;
-  cv::Mat relief(height.size(), CV_32F);
-  for (int y = 0; y < relief.rows; ++y) {
+  relief.create(height.size(), CV_32F);
+  for (int y = 0, rows = relief.rows, cols = relief.cols; y < rows; ++y) {
     const float* h = height.ptr<float>(y);
     float* o = relief.ptr<float>(y);
-    for (int x = 0; x < relief.cols; ++x)
+    for (int x = 0; x < cols; ++x)
       o[x] = std::isfinite(h[x]) ? static_cast<float>(std::max(zref - h[x], 1e-3)) : h[x];
   }
-  return relief;
 }
 
 // seed_rule "soil_height": drop the labels that nowhere reach min_height_mm above the soil (soil
@@ -138,12 +147,30 @@ void merge_enclosed(cv::Mat& labels) {
     if (b > 0) ++boundary[b];
     if (a > 0 && b > 0) ++shared[{std::min(a, b), std::max(a, b)}];
   };
-  for (int y = 0; y < labels.rows; ++y) {
+  const int rows = labels.rows, cols = labels.cols;
+  for (int y = 0; y < rows; ++y) {
     const int32_t* l = labels.ptr<int32_t>(y);
-    const int32_t* d = y + 1 < labels.rows ? labels.ptr<int32_t>(y + 1) : nullptr;
-    for (int x = 0; x < labels.cols; ++x) {
-      if (x + 1 < labels.cols) pair_up(l[x], l[x + 1]);
+    const int32_t* d = y + 1 < rows ? labels.ptr<int32_t>(y + 1) : nullptr;
+    int x = 0;
+#if CV_SIMD128
+    if (d)  // four pixels a step where a pixel equals its right and lower neighbours (no pair)
+      while (x + 5 <= cols) {
+        const cv::v_int32x4 a = cv::v_load(l + x);
+        if (!cv::v_check_all((a == cv::v_load(l + x + 1)) & (a == cv::v_load(d + x)))) break;
+        x += 4;
+      }
+#endif
+    for (; x < cols; ++x) {
+      if (x + 1 < cols) pair_up(l[x], l[x + 1]);
       if (d) pair_up(l[x], d[x]);
+#if CV_SIMD128
+      if (d && (x & 3) == 3)  // back to the fast run when the next four pixels have no pair
+        while (x + 6 <= cols) {
+          const cv::v_int32x4 a = cv::v_load(l + x + 1);
+          if (!cv::v_check_all((a == cv::v_load(l + x + 2)) & (a == cv::v_load(d + x + 1)))) break;
+          x += 4;
+        }
+#endif
     }
   }
   std::vector<int32_t> parent(k + 1);
@@ -178,14 +205,16 @@ void merge_enclosed(cv::Mat& labels) {
 // on the soil; the nearest valid pixel tells which half).
 void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
   if (max_px <= 0 || cv::countNonZero(labels) == 0) return;
-  cv::Mat invalid = valid == 0;
+  // Full-image masks and the distance images kept per thread (fresh, they page-fault per call).
+  thread_local cv::Mat invalid, labelled, dist, nearest;
+  cv::compare(valid, 0, invalid, cv::CMP_EQ);
   if (cv::countNonZero(invalid) == 0) return;
   // Only the neighbourhood of the labels matters: the bounding box of the labels, padded.
-  cv::Rect box = cv::boundingRect(labels > 0);
+  cv::compare(labels, 0, labelled, cv::CMP_GT);
+  cv::Rect box = cv::boundingRect(labelled);
   const int pad = max_px + 1;
   box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
         cv::Rect(0, 0, labels.cols, labels.rows);
-  cv::Mat dist, nearest;
   cv::distanceTransform(invalid(box), dist, nearest, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
   // nearest: index of the nearest zero (valid) pixel, numbered in raster order of the zero pixels.
   std::vector<int32_t> label_of(1, 0);
@@ -231,21 +260,24 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   // The full-image buffers that do not leave this call (seed binary and components, the grown
   // regions) are kept per thread: allocating them anew page-faults some 2.7 MB per 640 x 480 call.
   thread_local SeedWorkspace seed_buffers;
-  thread_local cv::Mat grown_buffer;
+  thread_local cv::Mat grown_buffer, relief_buffer, valid_buffer;
   const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   // The markers flood the smoothed height (its background marker is a height threshold); the
   // dynamic watershed the height itself (its stop rule counts pixels per level).
-  const cv::Mat relief =
-      !soil ? depth : soil_relief(seeds, cfg.method == "markers" ? seeds.height_fine_mm : seeds.height_mm);
-  if (cfg.method == "markers") {
-    cv::Mat valid(depth.size(), CV_8U);
+  if (soil) soil_relief(seeds, cfg.method == "markers" ? seeds.height_fine_mm : seeds.height_mm, relief_buffer);
+  const cv::Mat relief = !soil ? depth : relief_buffer;
+  cv::Mat& valid = valid_buffer;  // 1 where the depth is finite
+  if (cfg.method == "markers" || soil) {
+    valid.create(depth.size(), CV_8U);
     for (int y = 0; y < depth.rows; ++y) {
       const float* z = depth.ptr<float>(y);
       uint8_t* v = valid.ptr<uint8_t>(y);
       for (int x = 0; x < depth.cols; ++x) v[x] = std::isfinite(z[x]) ? 1 : 0;
     }
+  }
+  if (cfg.method == "markers") {
     cv::Mat out = segment_markers(relief, seeds, valid, cfg);
     if (!soil) return out;
     out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
@@ -257,13 +289,21 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   if (!soil) return dynamic_watershed(relief, seeds.seeds, cfg, &grown_buffer).labels;
   // seed_rule "soil_height": the regions grow on the pixels above the background height only
   // (the soil is no part of any region; the paper's rule stops a region there anyway).
-  cv::Mat grown_on = relief.clone();
-  grown_on.setTo(std::numeric_limits<float>::quiet_NaN(), seeds.height_fine_mm < cfg.background_height_mm);
-  for (const cv::Point& p : seeds.seeds) grown_on.at<float>(p) = relief.at<float>(p);
+  // (In place in the relief buffer: the relief is not needed after this.)
+  cv::Mat grown_on = relief_buffer;
+  std::vector<float> at_seed;
+  for (const cv::Point& p : seeds.seeds) at_seed.push_back(relief.at<float>(p));
+  const float bg = static_cast<float>(cfg.background_height_mm), nan = std::numeric_limits<float>::quiet_NaN();
+  for (int y = 0; y < grown_on.rows; ++y) {
+    const float* f = seeds.height_fine_mm.ptr<float>(y);
+    float* g = grown_on.ptr<float>(y);
+    for (int x = 0; x < grown_on.cols; ++x) g[x] = f[x] < bg ? nan : g[x];
+  }
+  for (size_t i = 0; i < seeds.seeds.size(); ++i) grown_on.at<float>(seeds.seeds[i]) = at_seed[i];
   cv::Mat out = dynamic_watershed(grown_on, seeds.seeds, cfg, &grown_buffer).labels;
   out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
                           cfg.border_band_px);
-  fill_invalid(out, depth == depth, cfg.fill_invalid_px);
+  fill_invalid(out, valid, cfg.fill_invalid_px);
   if (cfg.jump_mm > 0) merge_enclosed(out);
   return out;
 }
