@@ -8,7 +8,11 @@ the 10 ms goal. Asserts nothing.
     .venv/bin/python bench/bench_identify.py --dump DIR   # writes DIR/cond<c>/ for bench/cpp/bench_identify
 
 The stage times inside `stage_ms` are wall times of the best (lowest CPU) repeat; on a loaded
-machine they can exceed the CPU time.
+machine they can exceed the CPU time. `visible` is the visible-pixel labelling and the stack
+check after the fits (`Result.object_labels`); `other` is the whole call's CPU time less every
+timed stage (segment, backproject, fit_and_match, visible): input checks, label compaction,
+bounding boxes, the protrusion gate, the result's conversion to Python (on a loaded machine the
+stages' wall times can push it below zero).
 """
 from __future__ import annotations
 
@@ -66,10 +70,11 @@ def main() -> None:
             (out / "camera.txt").write_text(" ".join(repr(float(x)) if i > 1 else str(int(x)) for i, x in enumerate(nums)) + "\n")
             print(f"wrote {out}")
         return
-    stages = ("segment", "backproject", "fit_and_match", "fit_cylinder", "slide", "refine")
+    stages = ("segment", "backproject", "fit_and_match", "fit_cylinder", "slide", "refine", "visible")
+    outer = ("segment", "backproject", "fit_and_match", "visible")  # disjoint; the rest is "other"
     print(f"ev.identify, 640x480, {args.model}, seed {args.seed}, CPU ms best of {args.repeat} (stages: wall ms)")
     print(f"{'scene':34s} {'labels':6s} {'objs':>4s} {'found':>5s} "
-          + " ".join(f"{s:>13s}" for s in stages) + f" {'whole (CPU)':>11s} {'/ 10 ms':>7s}")
+          + " ".join(f"{s:>13s}" for s in stages) + f" {'other':>7s} {'whole (CPU)':>11s} {'/ 10 ms':>7s}")
     for cond in (1, 7, 8):
         scene, r, depth = scene_depth(cond, args.model, args.seed)
         assert depth.shape == (480, 640), depth.shape
@@ -80,8 +85,9 @@ def main() -> None:
             c = cfg if labels is not None else ev.Config()
             cpu, res = best_of(lambda: ev.identify(depth, scene.camera, config=c, labels=labels), args.repeat)
             cells = " ".join(f"{res.stage_ms.get(s, float('nan')):13.2f}" for s in stages)
+            other = cpu - sum(res.stage_ms.get(s, 0.0) for s in outer)
             name = f"cond {cond}: {ev.sim.PAPER_CONDITIONS[cond][0]}"[:34]
-            print(f"{name:34s} {labels_name:6s} {n_obj:4d} {len(res.detections):5d} {cells} {cpu:11.2f} "
+            print(f"{name:34s} {labels_name:6s} {n_obj:4d} {len(res.detections):5d} {cells} {other:7.2f} {cpu:11.2f} "
                   f"{cpu / GOAL_MS:6.2f}x")
 
 

@@ -1,0 +1,126 @@
+"""Bit-for-bit record of `ev.identify`'s output, to check that a speed change leaves every number
+as it was. Scenes: paper conditions 1..9 for both shells, seeds 0 and 1, and random scenes
+0..49; each on exact depth and with the stereo-like range noise (`apply_range_noise`), each
+identified with its true labels (match.min_protrusion_mm = 5, as bench/_calib.py) and with the
+default segmentation. Recorded per call: every field of every detection (candidates and
+covariance included) as exact float hex, the notes, and SHA-256 digests of `labels` and
+`object_labels`. Asserts nothing; `--check` prints the calls that differ.
+
+    .venv/bin/python bench/identify_equality.py --write /tmp/before.json [--cache DIR]
+    .venv/bin/python bench/identify_equality.py --check /tmp/before.json [--cache DIR]
+
+`--cache DIR` keeps the rendered inputs (npz) between runs, so that only `identify` is rerun.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import excavision as ev
+
+F_PX = 513.5  # the paper rig's focal length (the simulator's range noise model)
+
+
+def scenes():
+    for cond in sorted(ev.sim.PAPER_CONDITIONS):
+        for model in ("shell-75", "shell-90"):
+            for seed in (0, 1):
+                yield f"paper{cond}-{model}-s{seed}", lambda c=cond, m=model, s=seed: ev.sim.paper_scene(c, m, seed=s), seed
+    for seed in range(50):
+        yield f"random-s{seed}", lambda s=seed: ev.sim.random_scene(s), seed
+
+
+def inputs(name, make, seed, cache: Path | None):
+    f = cache / f"{name}.npz" if cache else None
+    if f is not None and f.exists():
+        z = np.load(f, allow_pickle=True)
+        return z["camera"].item(), z["exact"], z["noisy"], z["labels"]
+    try:
+        scene = make()
+    except ev.InvalidInputError:
+        return None
+    r = scene.render_depth()
+    noisy = ev.sim.apply_range_noise(r.depth_mm, F_PX, np.random.default_rng(seed))
+    out = (scene.camera, np.asarray(r.depth_mm, dtype=np.float32), np.asarray(noisy, dtype=np.float32),
+           np.asarray(r.labels, dtype=np.int32))
+    if f is not None:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(f, camera=np.array(out[0], dtype=object), exact=out[1], noisy=out[2], labels=out[3])
+    return out
+
+
+def hexes(a) -> list[str]:
+    return [float(x).hex() for x in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def digest(a) -> str:
+    if a is None:
+        return "none"
+    a = np.ascontiguousarray(a)
+    return f"{a.dtype}{a.shape}:" + hashlib.sha256(a.tobytes()).hexdigest()
+
+
+def record(res) -> dict:
+    dets = []
+    for d in res.detections:
+        dets.append({
+            "obj_id": d.obj_id, "name": d.name, "score": hexes([d.score]),
+            "R": hexes(d.pose_m2c.R), "t": hexes(d.pose_m2c.t), "position": hexes(d.position_mm),
+            "axis": hexes(d.axis), "cov": hexes(d.covariance),
+            "observable": [bool(d.observable.axial), bool(d.observable.nose_sign)],
+            "axial": hexes([d.axial_min_mm, d.axial_max_mm]), "conf": hexes([d.type_confidence]),
+            "runner_up": [d.runner_up_obj_id, *hexes([d.runner_up_confidence])],
+            "segment_label": d.segment_label, "pixels": d.pixels, "rms": hexes([d.rms_mm]),
+            "candidates": [[c.obj_id, *hexes(c.position_mm), *hexes(c.axis), *hexes([c.weight])] for c in d.candidates],
+        })
+    return {"detections": dets, "notes": list(res.notes), "labels": digest(res.labels),
+            "object_labels": digest(res.object_labels)}
+
+
+def run(cache: Path | None) -> dict:
+    out = {}
+    for name, make, seed in scenes():
+        got = inputs(name, make, seed, cache)
+        if got is None:
+            continue
+        camera, exact, noisy, labels = got
+        for noise_name, depth in (("exact", exact), ("noisy", noisy)):
+            true_cfg = ev.Config()
+            true_cfg.match.min_protrusion_mm = 5.0
+            out[f"{name}/{noise_name}/true"] = record(ev.identify(depth, camera, config=true_cfg, labels=labels))
+            out[f"{name}/{noise_name}/own"] = record(ev.identify(depth, camera, config=ev.Config()))
+        print(f"{name}", file=sys.stderr, flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--write")
+    g.add_argument("--check")
+    ap.add_argument("--cache")
+    args = ap.parse_args()
+    out = run(Path(args.cache) if args.cache else None)
+    n_det = sum(len(v["detections"]) for v in out.values())
+    if args.write:
+        Path(args.write).write_text(json.dumps(out, indent=0, sort_keys=True))
+        print(f"wrote {len(out)} calls, {n_det} detections to {args.write}")
+        return
+    ref = json.loads(Path(args.check).read_text())
+    bad = [k for k in sorted(set(ref) | set(out)) if ref.get(k) != out.get(k)]
+    for k in bad[:20]:
+        a, b = ref.get(k), out.get(k)
+        parts = [f for f in ("detections", "notes", "labels", "object_labels") if (a or {}).get(f) != (b or {}).get(f)]
+        print(f"DIFFERS {k}: {', '.join(parts)}")
+    print(f"{len(out)} calls, {n_det} detections: {len(bad)} differ from {args.check}"
+          + (" (bit-identical)" if not bad else ""))
+    sys.exit(1 if bad else 0)
+
+
+if __name__ == "__main__":
+    main()
