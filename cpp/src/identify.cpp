@@ -382,6 +382,7 @@ struct ProfileFunctor {
     const double nb = b.norm();
     const Eigen::Vector3d da0 = (e1 - a * a.dot(e1)) / nb, da1 = (e2 - a * a.dot(e2)) / nb;
     const double ae1 = a.dot(e1), ae2 = a.dot(e2), L = m->L;
+    const Eigen::Vector3d me1 = -e1, me2 = -e2;  // d v / d shift
     for (size_t i = 0; i < X->size(); ++i) {
       const Eigen::Vector3d v = (*X)[i] - p;
       const double s = v.dot(a);
@@ -410,19 +411,30 @@ struct ProfileFunctor {
           const double G = floored ? 0.3 * m->grad[k] : std::abs(inner), sg = inner < 0 ? -1.0 : 1.0;
           const double N = rho - m->at(z);
           const Eigen::Vector3d gg = radial / rho;
-          const Eigen::Vector3d dav[5] = {da0, da1, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(),
-                                          Eigen::Vector3d::Zero()};
-          const Eigen::Vector3d dvv[5] = {Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), -e1, -e2,
-                                          Eigen::Vector3d::Zero()};
-          for (int j = 0; j < 5; ++j) {
-            const double dsj = v.dot(dav[j]) + dvv[j].dot(a);
-            const Eigen::Vector3d drad = dvv[j] - dsj * a - s * dav[j];
+          // Per parameter j, with da_j = d a / d x_j and dv_j = d v / d x_j: ds = v.da + dv.a,
+          // d radial = dv - ds a - s da. Tilts (j = 0, 1) have dv = 0, shifts (2, 3) da = 0 and the
+          // slide (4) both, so their zero terms are left out (the same sums less exact zeros).
+          const auto entry = [&](double dN, double dG) { return w[i] * (dN / G - N * dG / (G * G)); };
+          const Eigen::Index row = static_cast<Eigen::Index>(i);
+          for (int j = 0; j < 2; ++j) {  // tilts
+            const Eigen::Vector3d& da = j == 0 ? da0 : da1;
+            const double dsj = v.dot(da);
+            const Eigen::Vector3d drad = -dsj * a - s * da;
             const double drho = gg.dot(drad);
-            const double dz = sign * (dsj - (j == 4 ? 1.0 : 0.0));
-            const double dN = drho + cz * dz;
-            const double dG = floored ? 0.0 : sg * ((drad.dot(ray) - rr * drho) / rho - sign * m->slope[k] * dav[j].dot(ray));
-            J(static_cast<Eigen::Index>(i), j) = w[i] * (dN / G - N * dG / (G * G));
+            const double dN = drho + cz * (sign * dsj);
+            const double dG = floored ? 0.0 : sg * ((drad.dot(ray) - rr * drho) / rho - sign * m->slope[k] * da.dot(ray));
+            J(row, j) = entry(dN, dG);
           }
+          for (int j = 2; j < 4; ++j) {  // shifts
+            const Eigen::Vector3d& dv = j == 2 ? me1 : me2;
+            const double dsj = dv.dot(a);
+            const Eigen::Vector3d drad = dv - dsj * a;
+            const double drho = gg.dot(drad);
+            const double dN = drho + cz * (sign * dsj);
+            const double dG = floored ? 0.0 : sg * ((drad.dot(ray) - rr * drho) / rho);
+            J(row, j) = entry(dN, dG);
+          }
+          J(row, 4) = w[i] * ((cz * (sign * (0.0 - 1.0))) / G);  // the slide: d radial = 0
           continue;
         }
       }
