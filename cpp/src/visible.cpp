@@ -61,13 +61,24 @@ cv::Vec3d soil_ring_plane(const cv::Mat& depth, const cv::Mat& segments, int lab
     cv::Matx33d A = cv::Matx33d::zeros();
     cv::Vec3d b(0, 0, 0);
     size_t m = 0;
+    // A += a a^T, b += a / z for a = (x, y, 1): the upper triangle formed as cv::Matx forms
+    // a * a.t() (0 + a_i a_j), mirrored.
+    double a00 = 0, a01 = 0, a02 = 0, a11 = 0, a12 = 0, a22 = 0;
     for (size_t i = 0; i < n; ++i) {
       if (!keep[i]) continue;
-      const cv::Vec3d a(xs[i], ys[i], 1.0);
-      A += a * a.t();
-      b += a * (1.0 / zs[i]);
+      const double x = xs[i], y = ys[i], iz = 1.0 / zs[i];
+      a00 += 0.0 + x * x;
+      a01 += 0.0 + x * y;
+      a02 += 0.0 + x * 1.0;
+      a11 += 0.0 + y * y;
+      a12 += 0.0 + y * 1.0;
+      a22 += 0.0 + 1.0 * 1.0;
+      b[0] += x * iz;
+      b[1] += y * iz;
+      b[2] += 1.0 * iz;
       ++m;
     }
+    A = cv::Matx33d(a00, a01, a02, a01, a11, a12, a02, a12, a22);
     if (m < static_cast<size_t>(kMinRingPx) || !cv::solve(A, b, p, cv::DECOMP_CHOLESKY)) return cv::Vec3d(0, 0, 0);
     absr.clear();
     std::vector<double> res(n);
@@ -192,20 +203,14 @@ cv::Rect box_of(const std::vector<cv::Rect>& boxes, int label) {
   return label > 0 && static_cast<size_t>(label) < boxes.size() ? boxes[label] : cv::Rect();
 }
 
-}  // namespace
-
-VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
-                             const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog) {
-  if (depth.empty() || depth.type() != CV_32FC1) throw InvalidInput("visible_labels: depth must be CV_32FC1");
-  if (depth.cols != cam.width || depth.rows != cam.height)
-    throw InvalidInput("visible_labels: depth and camera sizes differ");
-  if (segments.size() != depth.size() || segments.type() != CV_32SC1)
-    throw InvalidInput("visible_labels: segments must be CV_32SC1 of the depth image's size");
+// visible_labels with the segments' label_boxes given (identify_segments has them).
+VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
+                                const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog,
+                                const std::vector<cv::Rect>& boxes) {
   VisibleLabels out;
   out.labels = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   out.model_depth_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(kNaN));
   const Eigen::Matrix3d Kinv = cam.K.inverse();
-  const std::vector<cv::Rect> boxes = label_boxes(segments);
   for (size_t k = 0; k < detections.size(); ++k) {
     const Detection& d = detections[k];
     const BodyOfRevolution& model = model_of(catalog, d.obj_id);
@@ -258,6 +263,18 @@ VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::
   return out;
 }
 
+}  // namespace
+
+VisibleLabels visible_labels(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
+                             const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog) {
+  if (depth.empty() || depth.type() != CV_32FC1) throw InvalidInput("visible_labels: depth must be CV_32FC1");
+  if (depth.cols != cam.width || depth.rows != cam.height)
+    throw InvalidInput("visible_labels: depth and camera sizes differ");
+  if (segments.size() != depth.size() || segments.type() != CV_32SC1)
+    throw InvalidInput("visible_labels: segments must be CV_32SC1 of the depth image's size");
+  return visible_labels_in(depth, cam, segments, detections, catalog, label_boxes(segments));
+}
+
 // Fit the segments, then fit again what the fitted bodies leave unexplained in a segment that
 // produced a detection (one segment over a stack of shells: the first fit explains the nearer
 // shell, the rest is the other one), and label the visible pixels of every body.
@@ -287,7 +304,9 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   const size_t n_ok = out.detections.size();
   std::vector<Detection> first = out.detections;
   for (const auto& p : partial) first.push_back(p.detection);
-  VisibleLabels vis = visible_labels(depth, cam, out.labels, first, catalog);
+  // (out.labels is the checked input: visible_labels' own checks hold.)
+  const std::vector<cv::Rect> seg_boxes = label_boxes(out.labels);
+  VisibleLabels vis = visible_labels_in(depth, cam, out.labels, first, catalog, seg_boxes);
   std::vector<char> partial_ok(partial.size(), 0);
   if (refit && !first.empty()) {
     // The unexplained part: segment pixels with depth, not visible pixels of a body, and more than
@@ -296,7 +315,6 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     cv::dilate(vis.labels > 0, explained, cv::Mat::ones(7, 7, CV_8U));
     cv::Mat residual_labels(depth.size(), CV_32S, cv::Scalar(0));
     std::vector<size_t> source;  // residual label - max_label - 1 -> index in `first`
-    const std::vector<cv::Rect> seg_boxes = label_boxes(out.labels);
     // The largest label (labels are >= 0: fit_segments checked): the last box's, from the same pass.
     const double max_label = seg_boxes.empty() ? 0.0 : double(seg_boxes.size() - 1);
     int32_t next = static_cast<int32_t>(max_label);
