@@ -626,6 +626,17 @@ struct SharedCylinder {
   Cylinder cyl;
   double radius = 0.0;
   std::string why;
+  // The segment's radius-free start data, computed by the first type and reused by the others
+  // (the same values: they depend on the points only): the PCA, the steep start's highest point
+  // and lowest fifth, the two line-complex axes.
+  bool starts_done = false;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d pca = Eigen::Matrix3d::Identity();  ///< eigenvectors, ascending eigenvalues
+  Eigen::Vector3d low = Eigen::Vector3d::Zero();      ///< sum of the lowest fifth
+  int nl = 0;
+  size_t top = 0;
+  bool lc_ok[2] = {false, false};
+  Eigen::Vector3d lc_axis[2], lc_point[2];
 };
 
 // One catalog type's starts after the screening (slide, quick refinement, slide), by ascending
@@ -680,18 +691,40 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
       why = "cylinder fit is concave towards the camera";
     }
   }
-  // PCA of the visible points.
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& x : sd.seg) mean += x;
-  mean /= double(sd.seg.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const auto& x : sd.seg) cov += (x - mean) * (x - mean).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+  if (!shared.starts_done) {
+    shared.starts_done = true;
+    // PCA of the visible points.
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (const auto& x : sd.seg) mean += x;
+    mean /= double(sd.seg.size());
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    for (const auto& x : sd.seg) cov += (x - mean) * (x - mean).transpose();
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+    shared.mean = mean;
+    shared.pca = es.eigenvectors();
+    // The steep start's highest point and lowest fifth.
+    std::vector<double> z;
+    for (const auto& x : sd.seg) z.push_back(x.z());
+    std::vector<double> zs = z;
+    std::nth_element(zs.begin(), zs.begin() + zs.size() / 5, zs.end());
+    const double z20 = zs[zs.size() / 5];
+    for (size_t i = 0; i < sd.seg.size(); ++i) {
+      if (z[i] <= z20) {
+        shared.low += sd.seg[i];
+        ++shared.nl;
+      }
+      if (z[i] > z[shared.top]) shared.top = i;
+    }
+    // The line complex from the normals over +-k px, and over +-3k px.
+    for (int j = 0; j < 2; ++j)
+      shared.lc_ok[j] = line_complex_axis(sd, j == 0 ? sd.normal : sd.normal_wide, shared.lc_axis[j], shared.lc_point[j]);
+  }
+  const Eigen::Vector3d& mean = shared.mean;
   const Eigen::Vector3d towards_cam = (cam.center_world() - mean).normalized();
   {
     // Major axis, the body's axis one radius behind the visible surface.
     TypeFit f;
-    f.cyl.axis = es.eigenvectors().col(2);
+    f.cyl.axis = shared.pca.col(2);
     Eigen::Vector3d back = -towards_cam;
     back -= back.dot(f.cyl.axis) * f.cyl.axis;
     f.cyl.point = mean + (back.norm() > 1e-6 ? back.normalized() : Eigen::Vector3d(-Eigen::Vector3d::UnitZ())) *
@@ -701,28 +734,16 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   {
     // Normal of the visible patch, through its centroid.
     TypeFit f;
-    f.cyl.axis = es.eigenvectors().col(0);
+    f.cyl.axis = shared.pca.col(0);
     f.cyl.point = mean;
     starts.push_back(f);
   }
   {
     // Steep bodies: the highest visible point (the nose or base sticking out) to the centroid of
     // the lowest fifth, one radius behind the surface towards the far side from the camera.
-    std::vector<double> z;
-    for (const auto& x : sd.seg) z.push_back(x.z());
-    std::vector<double> zs = z;
-    std::nth_element(zs.begin(), zs.begin() + zs.size() / 5, zs.end());
-    const double z20 = zs[zs.size() / 5];
-    Eigen::Vector3d low = Eigen::Vector3d::Zero();
-    int nl = 0;
-    size_t top = 0;
-    for (size_t i = 0; i < sd.seg.size(); ++i) {
-      if (z[i] <= z20) {
-        low += sd.seg[i];
-        ++nl;
-      }
-      if (z[i] > z[top]) top = i;
-    }
+    const Eigen::Vector3d& low = shared.low;
+    const int nl = shared.nl;
+    const size_t top = shared.top;
     if (nl > 0 && (sd.seg[top] - low / nl).norm() > radius) {
       TypeFit f;
       f.cyl.axis = (sd.seg[top] - low / nl).normalized();
@@ -733,12 +754,11 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   // The line complex from the normals over +-k px, and over +-3k px: under stereo-like noise
   // the short baseline's normals scatter by ~0.3 rad, which can move the axis of a shallow,
   // partly exposed body into the wrong basin (random seed 59); the wide one needs a larger patch.
-  for (const auto* normal : {&sd.normal, &sd.normal_wide}) {
-    Eigen::Vector3d a, q;
-    if (line_complex_axis(sd, *normal, a, q)) {
+  for (int j = 0; j < 2; ++j) {
+    if (shared.lc_ok[j]) {
       TypeFit f;
-      f.cyl.axis = a;
-      f.cyl.point = q;
+      f.cyl.axis = shared.lc_axis[j];
+      f.cyl.point = shared.lc_point[j];
       starts.push_back(f);
     }
   }
@@ -1257,24 +1277,26 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     // normals from central differences over +-k px within the segment (for the line-complex start).
     const int W = wclip.width, H = wclip.height;
     std::vector<Eigen::Vector3d> grid(size_t(W) * H, Eigen::Vector3d::Constant(NAN));
+    std::vector<char> mine(size_t(W) * H, 0);  // the pixel is the segment's, with depth
     std::vector<double> soil_z;  // world z of the window's unlabelled points (the protrusion's reference)
     for (int v = wclip.y; v < wclip.br().y; ++v)
       for (int u = wclip.x; u < wclip.br().x; ++u) {
         const float z = depth.at<float>(v, u);
         if (std::isnan(z)) continue;
         const Eigen::Vector3d X = cam.camera_to_world(cam.backproject(u, v, z));
-        grid[size_t(v - wclip.y) * W + (u - wclip.x)] = X;
+        const size_t gi = size_t(v - wclip.y) * W + (u - wclip.x);
+        grid[gi] = X;
         const int lv = labels.at<int>(v, u);
         (lv == l ? sd.seg : sd.around).push_back(X);
         if (lv == 0) soil_z.push_back(X.z());
+        mine[gi] = lv == l && !std::isnan(X.x());
       }
     const Eigen::Vector3d C = cam.center_world();
     const int k = mc.normal_half_window_px;
     auto at = [&](int u, int v) -> const Eigen::Vector3d* {
-      if (u < wclip.x || v < wclip.y || u >= wclip.br().x || v >= wclip.br().y || labels.at<int>(v, u) != l)
-        return nullptr;
-      const Eigen::Vector3d& X = grid[size_t(v - wclip.y) * W + (u - wclip.x)];
-      return std::isnan(X.x()) ? nullptr : &X;
+      if (u < wclip.x || v < wclip.y || u >= wclip.br().x || v >= wclip.br().y) return nullptr;
+      const size_t gi = size_t(v - wclip.y) * W + (u - wclip.x);
+      return mine[gi] ? &grid[gi] : nullptr;
     };
     sd.normal.reserve(sd.seg.size());
     sd.normal_wide.reserve(sd.seg.size());
