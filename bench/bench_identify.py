@@ -6,6 +6,7 @@ the 10 ms goal. Asserts nothing.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_identify.py [--repeat 7] [--seed 0] [--model shell-75]
     .venv/bin/python bench/bench_identify.py --dump DIR   # writes DIR/cond<c>/ for bench/cpp/bench_identify
+                                                          # and bench/cpp/bench_axis_pcl
 
 The stage times inside `stage_ms` are wall times of the best (lowest CPU) repeat; on a loaded
 machine they can exceed the CPU time. `visible` is the visible-pixel labelling and the stack
@@ -68,6 +69,9 @@ def main() -> None:
             c = scene.camera
             nums = [c.width, c.height, *np.asarray(c.K).ravel(), *np.asarray(c.R_w2c).ravel(), *np.asarray(c.t_w2c).ravel()]
             (out / "camera.txt").write_text(" ".join(repr(float(x)) if i > 1 else str(int(x)) for i, x in enumerate(nums)) + "\n")
+            # per label k + 1 (true labels): the true axis (world), for bench/cpp/bench_axis_pcl
+            (out / "truth.txt").write_text("".join(f"{k + 1} " + " ".join(repr(float(a)) for a in g["info"]["axis"]) + "\n"
+                                                   for k, g in enumerate(scene.ground_truth(r))))
             print(f"wrote {out}")
         return
     stages = ("segment", "backproject", "fit_and_match", "fit_cylinder", "slide", "refine", "visible")

@@ -7,3 +7,9 @@ target_compile_definitions(bench_cylinder PRIVATE ${PCL_DEFINITIONS})
 # identify_segments on a stored image (bench/bench_identify.py --dump DIR writes it): CPU time, profiling.
 add_executable(bench_identify bench_identify.cpp)
 target_link_libraries(bench_identify PRIVATE excavision::excavision)
+# Axis + matching per object vs PCL normals + SACSegmentationFromNormals on the same segment points
+# (the --dump directories of bench/bench_identify.py).
+add_executable(bench_axis_pcl bench_axis_pcl.cpp)
+target_link_libraries(bench_axis_pcl PRIVATE excavision::excavision ${PCL_LIBRARIES})
+target_include_directories(bench_axis_pcl SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(bench_axis_pcl PRIVATE ${PCL_DEFINITIONS})
