@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <algorithm>
 #include <filesystem>
 #include <map>
@@ -136,6 +137,23 @@ TEST(Depth, ValidateRejectsInfNegativeWrongType) {
   EXPECT_THROW(validate_depth(d), InvalidInput);
   EXPECT_THROW(validate_depth(cv::Mat()), InvalidInput);
   EXPECT_THROW(validate_depth(cv::Mat(4, 4, CV_64FC1, cv::Scalar(1.0))), InvalidInput);
+  // Zero, -inf and the largest float on a row long enough for the vectorised test; the message
+  // names the first bad pixel in row order.
+  cv::Mat w(3, 40, CV_32FC1, cv::Scalar(500.0f));
+  w.at<float>(0, 5) = std::numeric_limits<float>::max();
+  w.at<float>(0, 6) = std::nanf("");
+  EXPECT_NO_THROW(validate_depth(w));
+  for (const float bad : {0.0f, -0.0f, -INFINITY, INFINITY, -1e-30f}) {
+    cv::Mat x = w.clone();
+    x.at<float>(1, 37) = bad;
+    x.at<float>(2, 2) = -5.0f;
+    try {
+      validate_depth(x);
+      ADD_FAILURE() << "no error for " << bad;
+    } catch (const InvalidInput& e) {
+      EXPECT_NE(std::string(e.what()).find("(u=37, v=1)"), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(Io, DepthPngRoundTripAndOverwrite) {
