@@ -18,30 +18,13 @@
 #include <string>
 #include <vector>
 
-#include <pcl/features/normal_3d.h>
 #include <pcl/point_types.h>
-#include <pcl/sample_consensus/method_types.h>
-#include <pcl/sample_consensus/model_types.h>
-#include <pcl/search/kdtree.h>
-#include <pcl/segmentation/sac_segmentation.h>
 
+#include "bench_common.hpp"
 #include "excavision/excavision.hpp"
+#include "pcl_baseline.hpp"
 
 namespace ev = excavision;
-
-static double cpu_ms() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return 1e3 * t.tv_sec + 1e-6 * t.tv_nsec;
-}
-
-static cv::Mat read_raw(const std::string& path, int rows, int cols, int type) {
-  cv::Mat m(rows, cols, type);
-  std::ifstream f(path, std::ios::binary);
-  f.read(reinterpret_cast<char*>(m.data), static_cast<std::streamsize>(m.total() * m.elemSize()));
-  if (!f) throw ev::InvalidInput("cannot read " + path);
-  return m;
-}
 
 static double angle_deg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   return std::acos(std::min(1.0, std::abs(a.normalized().dot(b.normalized())))) * 180.0 / M_PI;
@@ -112,26 +95,7 @@ int main(int argc, char** argv) {
       }
       for (int k = 0; k < repeat; ++k) {
         const double c0 = cpu_ms();
-        pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
-        pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
-        pcl::PointCloud<pcl::Normal>::Ptr normals(new pcl::PointCloud<pcl::Normal>);
-        ne.setSearchMethod(tree);
-        ne.setInputCloud(cloud);
-        ne.setKSearch(30);
-        ne.compute(*normals);
-        pcl::SACSegmentationFromNormals<pcl::PointXYZ, pcl::Normal> seg;
-        seg.setOptimizeCoefficients(true);
-        seg.setModelType(pcl::SACMODEL_CYLINDER);
-        seg.setMethodType(pcl::SAC_RANSAC);
-        seg.setNormalDistanceWeight(0.1);
-        seg.setMaxIterations(10000);
-        seg.setDistanceThreshold(1.5);
-        seg.setRadiusLimits(r_lo - 2.0, r_hi + 2.0);  // any catalog type
-        seg.setInputCloud(cloud);
-        seg.setInputNormals(normals);
-        pcl::PointIndices inl;
-        pcl::ModelCoefficients coef;
-        seg.segment(inl, coef);
+        const pcl::ModelCoefficients coef = pcl_cylinder(cloud, r_lo - 2.0, r_hi + 2.0);  // any catalog type
         best_pcl = std::min(best_pcl, cpu_ms() - c0);
         e_pcl = coef.values.size() == 7 ? angle_deg(Eigen::Vector3d(coef.values[3], coef.values[4], coef.values[5]),
                                                     axis_true)

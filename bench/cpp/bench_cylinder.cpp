@@ -9,26 +9,17 @@
 #include <cstdio>
 #include <random>
 
-#include <pcl/features/normal_3d.h>
 #include <pcl/point_types.h>
-#include <pcl/sample_consensus/method_types.h>
-#include <pcl/sample_consensus/model_types.h>
-#include <pcl/search/kdtree.h>
-#include <pcl/segmentation/sac_segmentation.h>
 
+#include "bench_common.hpp"
 #include "excavision/cylinder_fit.hpp"
+#include "pcl_baseline.hpp"
 
 using namespace excavision;
 using Clock = std::chrono::steady_clock;
 
 static double ms(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
-}
-
-static double cpu_ms() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return 1e3 * t.tv_sec + 1e-6 * t.tv_nsec;
 }
 
 int main() {
@@ -67,26 +58,7 @@ int main() {
     for (Eigen::Index i = 0; i < P.rows(); ++i) cloud->push_back(pcl::PointXYZ(P(i, 0), P(i, 1), P(i, 2)));
     c0 = cpu_ms();
     a = Clock::now();
-    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
-    pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
-    pcl::PointCloud<pcl::Normal>::Ptr normals(new pcl::PointCloud<pcl::Normal>);
-    ne.setSearchMethod(tree);
-    ne.setInputCloud(cloud);
-    ne.setKSearch(30);
-    ne.compute(*normals);
-    pcl::SACSegmentationFromNormals<pcl::PointXYZ, pcl::Normal> seg;
-    seg.setOptimizeCoefficients(true);
-    seg.setModelType(pcl::SACMODEL_CYLINDER);
-    seg.setMethodType(pcl::SAC_RANSAC);
-    seg.setNormalDistanceWeight(0.1);
-    seg.setMaxIterations(10000);
-    seg.setDistanceThreshold(1.5);
-    seg.setRadiusLimits(r - 2, r + 2);
-    seg.setInputCloud(cloud);
-    seg.setInputNormals(normals);
-    pcl::PointIndices inl;
-    pcl::ModelCoefficients coef;
-    seg.segment(inl, coef);
+    const pcl::ModelCoefficients coef = pcl_cylinder(cloud, r - 2, r + 2);
     b = Clock::now();
     pcl_cpu += cpu_ms() - c0;
     pcl_ms += ms(a, b);

@@ -9,23 +9,10 @@
 #include <fstream>
 #include <string>
 
+#include "bench_common.hpp"
 #include "excavision/excavision.hpp"
 
 namespace ev = excavision;
-
-static double cpu_ms() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return 1e3 * t.tv_sec + 1e-6 * t.tv_nsec;
-}
-
-static cv::Mat read_raw(const std::string& path, int rows, int cols, int type) {
-  cv::Mat m(rows, cols, type);
-  std::ifstream f(path, std::ios::binary);
-  f.read(reinterpret_cast<char*>(m.data), static_cast<std::streamsize>(m.total() * m.elemSize()));
-  if (!f) throw ev::InvalidInput("cannot read " + path);
-  return m;
-}
 
 int main(int argc, char** argv) {
   if (argc < 2) {
