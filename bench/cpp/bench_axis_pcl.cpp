@@ -54,16 +54,8 @@ int main(int argc, char** argv) {
   double sum_ours = 0, sum_pcl = 0, sum_eo = 0, sum_ep = 0;
   int n_obj = 0;
   for (const auto& dir : dirs) {
-    std::ifstream cf(dir + "/camera.txt");
-    int W = 0, H = 0;
-    cf >> W >> H;
-    Eigen::Matrix3d K, R;
-    Eigen::Vector3d t;
-    for (int i = 0; i < 9; ++i) cf >> K(i / 3, i % 3);
-    for (int i = 0; i < 9; ++i) cf >> R(i / 3, i % 3);
-    for (int i = 0; i < 3; ++i) cf >> t[i];
-    if (!cf) throw ev::InvalidInput("cannot read camera.txt");
-    ev::Camera cam(K, W, H, R, t);
+    const ev::Camera cam = read_camera_txt(dir);
+    const int W = cam.width, H = cam.height;
     std::map<int, Eigen::Vector3d> truth;
     std::ifstream tf(dir + "/truth.txt");
     for (int l; tf >> l;) {

@@ -21,21 +21,8 @@ int main(int argc, char** argv) {
   }
   const std::string dir = argv[1];
   const int repeat = argc > 2 ? std::stoi(argv[2]) : 10;
-  std::ifstream cf(dir + "/camera.txt");
-  int W = 0, H = 0;
-  cf >> W >> H;
-  Eigen::Matrix3d K, R;
-  Eigen::Vector3d t;
-  for (int i = 0; i < 9; ++i) cf >> K(i / 3, i % 3);
-  for (int i = 0; i < 9; ++i) cf >> R(i / 3, i % 3);
-  for (int i = 0; i < 3; ++i) cf >> t[i];
-  if (!cf) throw ev::InvalidInput("cannot read camera.txt");
-  ev::Camera cam;
-  cam.K = K;
-  cam.width = W;
-  cam.height = H;
-  cam.R_w2c = R;
-  cam.t_w2c = t;
+  const ev::Camera cam = read_camera_txt(dir);
+  const int W = cam.width, H = cam.height;
   const cv::Mat depth = read_raw(dir + "/depth.f32", H, W, CV_32FC1);
   const cv::Mat labels = read_raw(dir + "/labels.i32", H, W, CV_32SC1);
   ev::Config cfg;
