@@ -259,6 +259,23 @@ cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConf
   return out;
 }
 
+
+// The flood's queue entry and per-thread memory (see dynamic_watershed).
+constexpr int32_t kBlocked = std::numeric_limits<int32_t>::min();  // invalid pixel or border
+struct QEntry {
+  int32_t pixel;   // padded index
+  int32_t region;  // < 0: the start of region -region - 1 (its minimum)
+  int32_t x, y;    // carried along: no division per pixel
+  int32_t next;    // the next entry of the same level, -1 = none yet
+};
+struct FloodScratch {
+  std::vector<int32_t> state;  // padded (rows + 2) x (cols + 2)
+  std::vector<QEntry> queue;
+  std::vector<int32_t> head, tail;
+  std::vector<std::vector<int32_t>> added, claimed;
+  std::vector<int32_t> released;
+};
+
 }  // namespace
 
 DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
@@ -379,12 +396,15 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   if (depth_in.empty() || depth_in.type() != CV_32FC1)
     throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   check_config(cfg);
-  if (static_cast<int64_t>(depth_in.rows) * depth_in.cols > INT32_MAX)
+  if (static_cast<int64_t>(depth_in.rows + 2) * (depth_in.cols + 2) > INT32_MAX)
     throw InvalidInput("dynamic_watershed: image too large");
   const cv::Mat depth = depth_in.isContinuous() ? depth_in : depth_in.clone();
   check_seeds(depth, seeds);
   DynamicWatershedResult res;
-  init_result(res, depth.size(), seeds, grown_buffer);
+  res.minima = seeds;
+  res.kept.assign(seeds.size(), false);
+  res.level_mm.assign(seeds.size(), std::numeric_limits<double>::quiet_NaN());
+  res.grown_area_px.assign(seeds.size(), 0);
   const int rows = depth.rows, cols = depth.cols;
   const float* z = depth.ptr<float>(0);
   const double inv_step = 1.0 / cfg.level_step_mm;
@@ -392,21 +412,40 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   const int K = static_cast<int>(seeds.size());
   const StopRule rule(cfg);
 
-  // One state per pixel, kept in the output image itself: 0 free, k + 1 in region k, -(k + 1)
-  // queued for region k. Only the pixels the flood reaches (objects and a ring of soil) are
-  // ever touched; no pass over the whole image is needed.
-  int32_t* state = res.grown.ptr<int32_t>(0);
+  // The flood's memory is kept per thread (written before it is read in every call).
+  thread_local FloodScratch S;
+  // One state per pixel, in an image padded by one pixel on every side: 0 free, k + 1 in region
+  // k, -(k + 1) queued for region k, kBlocked for an invalid (NaN) pixel or the border. A
+  // neighbour is then one load and one test, without bounds checks or a look at its depth.
+  const int W = cols + 2;
+  S.state.resize(static_cast<size_t>(rows + 2) * W);
+  int32_t* const state = S.state.data();
+  std::fill(state, state + W, kBlocked);
+  std::fill(state + static_cast<size_t>(rows + 1) * W, state + static_cast<size_t>(rows + 2) * W, kBlocked);
+  {
+    const uint32_t* zb = reinterpret_cast<const uint32_t*>(z);
+    for (int y = 0; y < rows; ++y) {
+      int32_t* s = state + static_cast<size_t>(y + 1) * W;
+      const uint32_t* zr = zb + static_cast<size_t>(y) * cols;
+      s[0] = kBlocked;
+      s[cols + 1] = kBlocked;
+      // isfinite from the bits (exponent not all ones), so that the loop vectorises.
+      for (int x = 0; x < cols; ++x) s[x + 1] = (zr[x] & 0x7f800000u) == 0x7f800000u ? kBlocked : 0;
+    }
+  }
+  auto padded = [W](int x, int y) { return (y + 1) * W + x + 1; };
 
-  // The hierarchical queue: one FIFO per level (Vincent & Soille 1991), so a level shared by two
-  // fronts is split by geodesic distance. A pixel is queued in the bucket of its own level, or of
-  // the current level when it is lower (it was reached over a pass). Buckets are indexed from the
-  // lowest seed minimum: nothing is ever queued below it.
-  struct Entry {
-    int32_t pixel;
-    int32_t region;  // < 0: the start of region -region - 1 (its minimum)
-    int32_t x, y;    // carried along: no division per pixel
-  };
-  std::vector<std::vector<Entry>> bucket;
+  // The hierarchical queue (Vincent & Soille 1991): one FIFO per level, so a level shared by two
+  // fronts is split by geodesic distance. All entries live in one flat array in push order; each
+  // level's FIFO is a chain through it (head and tail per level). A pixel is queued at its own
+  // level, or at the current level when it is lower (it was reached over a pass). Levels are
+  // counted from the lowest seed minimum: nothing is ever queued below it, and a level once
+  // flooded is never pushed to again.
+  std::vector<QEntry>& queue = S.queue;
+  std::vector<int32_t>& head = S.head;
+  std::vector<int32_t>& tail = S.tail;
+  queue.clear();
+  int64_t n_buckets = 0;
   int64_t base = std::numeric_limits<int64_t>::max();
   std::vector<int32_t> minimum(K, -1);
   std::map<int32_t, int> first_at;
@@ -417,47 +456,63 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     minimum[k] = p;
     base = std::min(base, grid_level(z[p], inv_step));
   }
-  // The storage of a flooded level's FIFO is handed on to the next level opened (instead of
-  // being freed, and grown again from nothing by push_back).
-  std::vector<std::vector<Entry>> spare;
-  auto push = [&](int64_t level, Entry e) {
+  auto push = [&](int64_t level, int32_t pp, int32_t region, int32_t x, int32_t y) {
     const int64_t b = level - base;
-    if (b >= kMaxLevels)
-      throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
-    if (b >= static_cast<int64_t>(bucket.size())) bucket.resize(static_cast<size_t>(b) + 1);
-    std::vector<Entry>& q = bucket[b];
-    if (q.capacity() == 0 && !spare.empty()) {
-      q.swap(spare.back());
-      spare.pop_back();
+    if (b >= n_buckets) {
+      if (b >= kMaxLevels)
+        throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
+      if (static_cast<int64_t>(head.size()) <= b) {
+        head.resize(static_cast<size_t>(b) + 1);
+        tail.resize(static_cast<size_t>(b) + 1);
+      }
+      std::fill(head.begin() + n_buckets, head.begin() + b + 1, -1);
+      n_buckets = b + 1;
     }
-    q.push_back(e);
+    const int32_t idx = static_cast<int32_t>(queue.size());
+    queue.push_back({pp, region, x, y, -1});
+    if (head[b] < 0)
+      head[b] = idx;
+    else
+      queue[tail[b]].next = idx;
+    tail[b] = idx;
   };
   for (int k = 0; k < K; ++k)
-    if (minimum[k] >= 0)
-      push(grid_level(z[minimum[k]], inv_step), {minimum[k], -k - 1, minimum[k] % cols, minimum[k] / cols});
+    if (minimum[k] >= 0) {
+      const int x = minimum[k] % cols, y = minimum[k] / cols;
+      push(grid_level(z[minimum[k]], inv_step), padded(x, y), -k - 1, x, y);
+    }
 
   int32_t offset[8];
-  for (int j = 0; j < 8; ++j) offset[j] = kDy[j] * cols + kDx[j];
+  for (int j = 0; j < 8; ++j) offset[j] = kDy[j] * W + kDx[j];
   std::vector<uint8_t> active(K, 0);
   std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
   std::vector<int32_t> area(K, 0);
-  std::vector<std::vector<int32_t>> added(K), claimed(K);
+  // Per region: the pixels it added at the current level, and every pixel it ever queued (in
+  // queue order), both as padded indices; storage kept per thread.
+  if (S.added.size() < static_cast<size_t>(K)) {
+    S.added.resize(K);
+    S.claimed.resize(K);
+  }
+  for (int k = 0; k < K; ++k) {
+    S.added[k].clear();
+    S.claimed[k].clear();
+  }
+  std::vector<std::vector<int32_t>>& added = S.added;
+  std::vector<std::vector<int32_t>>& claimed = S.claimed;
   std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
 
+  // The raster index of padded pixel pp at (x, y) is pp - W - 1 - 2 y.
   auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
     state[q] = -(k + 1);
     claimed[k].push_back(q);
-    push(std::max(grid_level(z[q], inv_step), cur), {q, k, x, y});
+    push(std::max(grid_level(z[q - W - 1 - 2 * y], inv_step), cur), q, k, x, y);
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
   auto reoffer = [&](int32_t p, int64_t level) {
-    const int y = p / cols, x = p % cols;
     for (int j = 0; j < nn; ++j) {
-      const int yy = y + kDy[j], xx = x + kDx[j];
-      if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
-      const int32_t owner = state[yy * cols + xx];
+      const int32_t owner = state[p + offset[j]];
       if (owner > 0 && active[owner - 1]) {
-        claim(p, owner - 1, level, x, y);
+        claim(p, owner - 1, level, p % W - 1, p / W - 1);
         return;
       }
     }
@@ -465,7 +520,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // Paper 4.3 (2): this level's step has added >= max_area_step_px pixels, so the water reached
   // the soil: the region is frozen at the previous level and gives back what it took in this step
   // (at once: the outcome cannot change, and the soil is never flooded further).
-  std::vector<int32_t> released;
+  std::vector<int32_t>& released = S.released;
   auto freeze = [&](int k, int64_t cur) {
     active[k] = 0;
     stop_level[k] = cur;
@@ -480,15 +535,15 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         released.push_back(p);
       }
     added[k].clear();
-    std::vector<int32_t>().swap(claimed[k]);
+    claimed[k].clear();
     for (int32_t p : released)
       if (state[p] == 0) reoffer(p, cur + 1);
   };
 
-  for (size_t b = 0; b < bucket.size(); ++b) {
-    const int64_t cur = base + static_cast<int64_t>(b);
-    for (size_t i = 0; i < bucket[b].size(); ++i) {
-      const Entry e = bucket[b][i];
+  for (int64_t b = 0; b < n_buckets; ++b) {
+    const int64_t cur = base + b;
+    for (int32_t i = head[b]; i >= 0; i = queue[i].next) {
+      const QEntry e = queue[i];  // by value: pushes below may move the queue
       int k = e.region;
       if (k < 0) {
         k = -k - 1;
@@ -511,40 +566,35 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[1] = std::min(box[1], y);
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
-      if (x > 0 && y > 0 && x + 1 < cols && y + 1 < rows) {  // interior: no bounds checks
-        // Constant trip counts (the same neighbour order), so that the loop is unrolled.
-        auto visit = [&](int j) {
-          const int32_t q = e.pixel + offset[j];
-          if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, x + kDx[j], y + kDy[j]);  // no merging
-        };
-        if (nn == 8) {
-          for (int j = 0; j < 8; ++j) visit(j);
-        } else {
-          for (int j = 0; j < 4; ++j) visit(j);
-        }
+      // Constant trip counts (the same neighbour order), so that the loop is unrolled.
+      auto visit = [&](int j) {
+        const int32_t q = e.pixel + offset[j];
+        if (state[q] == 0) claim(q, k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
+      };
+      if (nn == 8) {
+        for (int j = 0; j < 8; ++j) visit(j);
       } else {
-        for (int j = 0; j < nn; ++j) {
-          const int yy = y + kDy[j], xx = x + kDx[j];
-          if (yy < 0 || yy >= rows || xx < 0 || xx >= cols) continue;
-          const int32_t q = yy * cols + xx;
-          if (state[q] == 0 && std::isfinite(z[q])) claim(q, k, cur, xx, yy);  // regions do not merge
-        }
+        for (int j = 0; j < 4; ++j) visit(j);
       }
-    }
-    if (spare.size() < 4) {
-      bucket[b].clear();
-      spare.emplace_back().swap(bucket[b]);
-    } else {
-      std::vector<Entry>().swap(bucket[b]);
     }
     for (int k = 0; k < K; ++k) {
       area[k] += static_cast<int32_t>(added[k].size());
       added[k].clear();
     }
   }
-  for (int k = 0; k < K; ++k)
-    for (int32_t p : claimed[k])
-      if (state[p] < 0) state[p] = 0;  // queued but never reached (cannot happen once the queue is empty)
+
+  // The region image: members keep k + 1; free, queued and invalid pixels are 0.
+  if (grown_buffer) {
+    grown_buffer->create(depth.size(), CV_32S);  // kept when the size matches
+    res.grown = *grown_buffer;
+  } else {
+    res.grown = cv::Mat(depth.size(), CV_32S);
+  }
+  for (int y = 0; y < rows; ++y) {
+    const int32_t* s = state + static_cast<size_t>(y + 1) * W + 1;
+    int32_t* g = res.grown.ptr<int32_t>(y);
+    for (int x = 0; x < cols; ++x) g[x] = s[x] > 0 ? s[x] : 0;
+  }
 
   for (int k = 0; k < K; ++k) {
     if (!res.kept[k]) continue;
