@@ -17,7 +17,11 @@
 // pixel (tested). Only the objects and one ring of soil per object are ever visited.
 #include "excavision/dynamic_watershed.hpp"
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <array>
 
 #include <cmath>
 #include <cstdint>
@@ -272,8 +276,7 @@ struct FloodScratch {
   std::vector<int32_t> state;  // padded (rows + 2) x (cols + 2)
   std::vector<QEntry> queue;
   std::vector<int32_t> head, tail;
-  std::vector<std::vector<int32_t>> added, claimed;
-  std::vector<int32_t> released;
+  std::vector<int32_t> released, pending;
 };
 
 }  // namespace
@@ -418,10 +421,10 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // k, -(k + 1) queued for region k, kBlocked for an invalid (NaN) pixel or the border. A
   // neighbour is then one load and one test, without bounds checks or a look at its depth.
   const int W = cols + 2;
-  S.state.resize(static_cast<size_t>(rows + 2) * W);
+  S.state.resize(static_cast<size_t>(rows + 2) * W + 4);  // + 4: the 4-lane loads of the last row
   int32_t* const state = S.state.data();
   std::fill(state, state + W, kBlocked);
-  std::fill(state + static_cast<size_t>(rows + 1) * W, state + static_cast<size_t>(rows + 2) * W, kBlocked);
+  std::fill(state + static_cast<size_t>(rows + 1) * W, state + S.state.size(), kBlocked);
   {
     const uint32_t* zb = reinterpret_cast<const uint32_t*>(z);
     for (int y = 0; y < rows; ++y) {
@@ -487,24 +490,14 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   std::vector<uint8_t> active(K, 0);
   std::vector<int64_t> first_level(K, 0), stop_level(K, -1);
   std::vector<int32_t> area(K, 0);
-  // Per region: the pixels it added at the current level, and every pixel it ever queued (in
-  // queue order), both as padded indices; storage kept per thread.
-  if (S.added.size() < static_cast<size_t>(K)) {
-    S.added.resize(K);
-    S.claimed.resize(K);
-  }
-  for (int k = 0; k < K; ++k) {
-    S.added[k].clear();
-    S.claimed[k].clear();
-  }
-  std::vector<std::vector<int32_t>>& added = S.added;
-  std::vector<std::vector<int32_t>>& claimed = S.claimed;
+  // Per region: pixels added at the current level, and the count at which this level's step is
+  // too large (INT32_MAX while the rule does not apply yet).
+  std::vector<int32_t> added(K, 0), limit(K, INT32_MAX);
   std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
 
   // The raster index of padded pixel pp at (x, y) is pp - W - 1 - 2 y.
   auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
     state[q] = -(k + 1);
-    claimed[k].push_back(q);
     push(std::max(grid_level(z[q - W - 1 - 2 * y], inv_step), cur), q, k, x, y);
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
@@ -520,28 +513,62 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // Paper 4.3 (2): this level's step has added >= max_area_step_px pixels, so the water reached
   // the soil: the region is frozen at the previous level and gives back what it took in this step
   // (at once: the outcome cannot change, and the soil is never flooded further).
+  // A pixel is queued at most once for a region, so the queue itself says what to give back: the
+  // pixels the region added at this level are its entries in this level's FIFO up to entry `at`
+  // that it holds, in flooding order; the ones it still has queued are its entries, at this level
+  // after `at` or at a later level, that are still marked queued for it, in queueing order (the
+  // flat array's order).
   std::vector<int32_t>& released = S.released;
-  auto freeze = [&](int k, int64_t cur) {
+  std::vector<int32_t>& pending = S.pending;
+  auto freeze = [&](int k, int64_t b, int32_t at) {
     active[k] = 0;
-    stop_level[k] = cur;
+    added[k] = 0;
+    stop_level[k] = base + b;
     released.clear();
-    for (int32_t p : added[k]) {
-      state[p] = 0;
-      released.push_back(p);
+    pending.clear();
+    const int32_t member = k + 1, queued = -(k + 1);
+    int32_t i = head[b];
+    for (;; i = queue[i].next) {
+      const QEntry& e = queue[i];
+      if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
+      if (i == at) break;
     }
-    for (int32_t p : claimed[k])
-      if (state[p] == -(k + 1)) {
-        state[p] = 0;
-        released.push_back(p);
-      }
-    added[k].clear();
-    claimed[k].clear();
+    for (i = queue[at].next; i >= 0; i = queue[i].next)
+      if (queue[i].region == k && state[queue[i].pixel] == queued) pending.push_back(i);
+    for (int64_t c = b + 1; c < n_buckets; ++c)
+      for (i = head[c]; i >= 0; i = queue[i].next)
+        if (queue[i].region == k && state[queue[i].pixel] == queued) pending.push_back(i);
+    std::sort(pending.begin(), pending.end());
+    for (int32_t p : released) state[p] = 0;
+    for (int32_t j : pending) {
+      state[queue[j].pixel] = 0;
+      released.push_back(queue[j].pixel);
+    }
     for (int32_t p : released)
-      if (state[p] == 0) reoffer(p, cur + 1);
+      if (state[p] == 0) reoffer(p, base + b + 1);
   };
+
+#if CV_SIMD128
+  // 8-neighbourhood by three 4-lane compares: bit j of kFreeOrder[index] says whether neighbour j
+  // (in kDx/kDy order) is free, for the index built from the rows above, at and below the pixel.
+  static const std::array<uint8_t, 512> kFreeOrder = [] {
+    std::array<uint8_t, 512> t{};
+    for (int idx = 0; idx < 512; ++idx) {
+      const int a = idx & 7, m = (idx >> 3) & 7, c = (idx >> 6) & 7;
+      const int bit[8] = {(m >> 2) & 1, m & 1, (c >> 1) & 1, (a >> 1) & 1, (c >> 2) & 1, a & 1, (a >> 2) & 1, c & 1};
+      for (int j = 0; j < 8; ++j) t[idx] |= static_cast<uint8_t>(bit[j] << j);
+    }
+    return t;
+  }();
+  const cv::v_int32x4 zero = cv::v_setzero_s32();
+#endif
 
   for (int64_t b = 0; b < n_buckets; ++b) {
     const int64_t cur = base + b;
+    for (int k = 0; k < K; ++k)
+      limit[k] = active[k] && cur > first_level[k] && cur - first_level[k] >= rule.wait_levels
+                     ? static_cast<int32_t>(std::min<int64_t>(rule.max_step_px, INT32_MAX))
+                     : INT32_MAX;
     for (int32_t i = head[b]; i >= 0; i = queue[i].next) {
       const QEntry e = queue[i];  // by value: pushes below may move the queue
       int k = e.region;
@@ -551,13 +578,12 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         active[k] = 1;
         res.kept[k] = true;
         first_level[k] = cur;
-      } else if (!active[k] || state[e.pixel] != -(k + 1)) {
-        continue;  // stale: frozen region, or re-owned
+      } else if (state[e.pixel] != -(k + 1)) {
+        continue;  // stale: re-owned, or given back by its frozen region
       }
       state[e.pixel] = k + 1;
-      added[k].push_back(e.pixel);
-      if (rule.too_large(static_cast<int64_t>(added[k].size()), cur, first_level[k])) {
-        freeze(k, cur);
+      if (++added[k] >= limit[k]) {
+        freeze(k, b, i);
         continue;
       }
       const int y = e.y, x = e.x;
@@ -566,20 +592,28 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[1] = std::min(box[1], y);
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
-      // Constant trip counts (the same neighbour order), so that the loop is unrolled.
-      auto visit = [&](int j) {
-        const int32_t q = e.pixel + offset[j];
-        if (state[q] == 0) claim(q, k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
-      };
       if (nn == 8) {
-        for (int j = 0; j < 8; ++j) visit(j);
+#if CV_SIMD128
+        const int32_t* s = state + e.pixel;
+        const int a = cv::v_signmask(cv::v_load(s - W - 1) == zero) & 7;
+        const int m = cv::v_signmask(cv::v_load(s - 1) == zero) & 5;
+        const int c = cv::v_signmask(cv::v_load(s + W - 1) == zero) & 7;
+        for (unsigned free = kFreeOrder[a | m << 3 | c << 6]; free; free &= free - 1) {
+          const int j = __builtin_ctz(free);
+          claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
+        }
+#else
+        for (int j = 0; j < 8; ++j)
+          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
+#endif
       } else {
-        for (int j = 0; j < 4; ++j) visit(j);
+        for (int j = 0; j < 4; ++j)
+          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
       }
     }
     for (int k = 0; k < K; ++k) {
-      area[k] += static_cast<int32_t>(added[k].size());
-      added[k].clear();
+      area[k] += added[k];
+      added[k] = 0;
     }
   }
 
