@@ -432,8 +432,15 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       const uint32_t* zr = zb + static_cast<size_t>(y) * cols;
       s[0] = kBlocked;
       s[cols + 1] = kBlocked;
-      // isfinite from the bits (exponent not all ones), so that the loop vectorises.
-      for (int x = 0; x < cols; ++x) s[x + 1] = (zr[x] & 0x7f800000u) == 0x7f800000u ? kBlocked : 0;
+      // isfinite from the bits: the exponent is not all ones.
+      int x = 0;
+#if CV_SIMD128
+      const cv::v_uint32x4 exponent = cv::v_setall_u32(0x7f800000u);
+      const cv::v_int32x4 blocked = cv::v_setall_s32(kBlocked);
+      for (; x + 4 <= cols; x += 4)
+        cv::v_store(s + x + 1, cv::v_reinterpret_as_s32((cv::v_load(zr + x) & exponent) == exponent) & blocked);
+#endif
+      for (; x < cols; ++x) s[x + 1] = (zr[x] & 0x7f800000u) == 0x7f800000u ? kBlocked : 0;
     }
   }
   auto padded = [W](int x, int y) { return (y + 1) * W + x + 1; };
@@ -447,7 +454,9 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   std::vector<QEntry>& queue = S.queue;
   std::vector<int32_t>& head = S.head;
   std::vector<int32_t>& tail = S.tail;
-  queue.clear();
+  if (queue.size() < 4096) queue.resize(4096);  // grown by doubling, kept between calls
+  QEntry* qd = queue.data();
+  int32_t qn = 0;  // entries used
   int64_t n_buckets = 0;
   int64_t base = std::numeric_limits<int64_t>::max();
   std::vector<int32_t> minimum(K, -1);
@@ -471,13 +480,16 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       std::fill(head.begin() + n_buckets, head.begin() + b + 1, -1);
       n_buckets = b + 1;
     }
-    const int32_t idx = static_cast<int32_t>(queue.size());
-    queue.push_back({pp, region, x, y, -1});
+    if (static_cast<size_t>(qn) == queue.size()) {
+      queue.resize(2 * queue.size());
+      qd = queue.data();
+    }
+    qd[qn] = {pp, region, x, y, -1};
     if (head[b] < 0)
-      head[b] = idx;
+      head[b] = qn;
     else
-      queue[tail[b]].next = idx;
-    tail[b] = idx;
+      qd[tail[b]].next = qn;
+    tail[b] = qn++;
   };
   for (int k = 0; k < K; ++k)
     if (minimum[k] >= 0) {
@@ -528,21 +540,21 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     pending.clear();
     const int32_t member = k + 1, queued = -(k + 1);
     int32_t i = head[b];
-    for (;; i = queue[i].next) {
-      const QEntry& e = queue[i];
+    for (;; i = qd[i].next) {
+      const QEntry& e = qd[i];
       if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
       if (i == at) break;
     }
-    for (i = queue[at].next; i >= 0; i = queue[i].next)
-      if (queue[i].region == k && state[queue[i].pixel] == queued) pending.push_back(i);
+    for (i = qd[at].next; i >= 0; i = qd[i].next)
+      if (qd[i].region == k && state[qd[i].pixel] == queued) pending.push_back(i);
     for (int64_t c = b + 1; c < n_buckets; ++c)
-      for (i = head[c]; i >= 0; i = queue[i].next)
-        if (queue[i].region == k && state[queue[i].pixel] == queued) pending.push_back(i);
+      for (i = head[c]; i >= 0; i = qd[i].next)
+        if (qd[i].region == k && state[qd[i].pixel] == queued) pending.push_back(i);
     std::sort(pending.begin(), pending.end());
     for (int32_t p : released) state[p] = 0;
     for (int32_t j : pending) {
-      state[queue[j].pixel] = 0;
-      released.push_back(queue[j].pixel);
+      state[qd[j].pixel] = 0;
+      released.push_back(qd[j].pixel);
     }
     for (int32_t p : released)
       if (state[p] == 0) reoffer(p, base + b + 1);
@@ -569,8 +581,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       limit[k] = active[k] && cur > first_level[k] && cur - first_level[k] >= rule.wait_levels
                      ? static_cast<int32_t>(std::min<int64_t>(rule.max_step_px, INT32_MAX))
                      : INT32_MAX;
-    for (int32_t i = head[b]; i >= 0; i = queue[i].next) {
-      const QEntry e = queue[i];  // by value: pushes below may move the queue
+    for (int32_t i = head[b]; i >= 0; i = qd[i].next) {
+      const QEntry e = qd[i];  // by value: pushes below may move the queue
       int k = e.region;
       if (k < 0) {
         k = -k - 1;
@@ -627,7 +639,12 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   for (int y = 0; y < rows; ++y) {
     const int32_t* s = state + static_cast<size_t>(y + 1) * W + 1;
     int32_t* g = res.grown.ptr<int32_t>(y);
-    for (int x = 0; x < cols; ++x) g[x] = s[x] > 0 ? s[x] : 0;
+    int x = 0;
+#if CV_SIMD128
+    const cv::v_int32x4 zero = cv::v_setzero_s32();
+    for (; x + 4 <= cols; x += 4) cv::v_store(g + x, cv::v_max(cv::v_load(s + x), zero));
+#endif
+    for (; x < cols; ++x) g[x] = s[x] > 0 ? s[x] : 0;
   }
 
   for (int k = 0; k < K; ++k) {
