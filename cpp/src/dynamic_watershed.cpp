@@ -21,7 +21,6 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
-#include <array>
 
 #include <cmath>
 #include <cstdint>
@@ -421,7 +420,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // k, -(k + 1) queued for region k, kBlocked for an invalid (NaN) pixel or the border. A
   // neighbour is then one load and one test, without bounds checks or a look at its depth.
   const int W = cols + 2;
-  S.state.resize(static_cast<size_t>(rows + 2) * W + 4);  // + 4: the 4-lane loads of the last row
+  S.state.resize(static_cast<size_t>(rows + 2) * W);
   int32_t* const state = S.state.data();
   std::fill(state, state + W, kBlocked);
   std::fill(state + static_cast<size_t>(rows + 1) * W, state + S.state.size(), kBlocked);
@@ -560,20 +559,6 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       if (state[p] == 0) reoffer(p, base + b + 1);
   };
 
-#if CV_SIMD128
-  // 8-neighbourhood by three 4-lane compares: bit j of kFreeOrder[index] says whether neighbour j
-  // (in kDx/kDy order) is free, for the index built from the rows above, at and below the pixel.
-  static const std::array<uint8_t, 512> kFreeOrder = [] {
-    std::array<uint8_t, 512> t{};
-    for (int idx = 0; idx < 512; ++idx) {
-      const int a = idx & 7, m = (idx >> 3) & 7, c = (idx >> 6) & 7;
-      const int bit[8] = {(m >> 2) & 1, m & 1, (c >> 1) & 1, (a >> 1) & 1, (c >> 2) & 1, a & 1, (a >> 2) & 1, c & 1};
-      for (int j = 0; j < 8; ++j) t[idx] |= static_cast<uint8_t>(bit[j] << j);
-    }
-    return t;
-  }();
-  const cv::v_int32x4 zero = cv::v_setzero_s32();
-#endif
 
   for (int64_t b = 0; b < n_buckets; ++b) {
     const int64_t cur = base + b;
@@ -604,20 +589,12 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[1] = std::min(box[1], y);
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
+      // Constant trip counts (the same neighbour order), so that the loop is unrolled. (A 4-lane
+      // test of the three rows took fewer instructions but more time: its loads overlap the
+      // neighbours' states stored moments before, which defeats store-to-load forwarding.)
       if (nn == 8) {
-#if CV_SIMD128
-        const int32_t* s = state + e.pixel;
-        const int a = cv::v_signmask(cv::v_load(s - W - 1) == zero) & 7;
-        const int m = cv::v_signmask(cv::v_load(s - 1) == zero) & 5;
-        const int c = cv::v_signmask(cv::v_load(s + W - 1) == zero) & 7;
-        for (unsigned free = kFreeOrder[a | m << 3 | c << 6]; free; free &= free - 1) {
-          const int j = __builtin_ctz(free);
-          claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
-        }
-#else
         for (int j = 0; j < 8; ++j)
           if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
-#endif
       } else {
         for (int j = 0; j < 4; ++j)
           if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
