@@ -269,13 +269,14 @@ struct QEntry {
   int32_t pixel;   // padded index
   int32_t region;  // < 0: the start of region -region - 1 (its minimum)
   int32_t x, y;    // carried along: no division per pixel
-  int32_t next;    // the next entry of the same level, -1 = none yet
+  int32_t seq;     // push order (all levels)
 };
 struct FloodScratch {
   std::vector<int32_t> state;  // padded (rows + 2) x (cols + 2)
-  std::vector<QEntry> queue;
-  std::vector<int32_t> head, tail;
-  std::vector<int32_t> released, pending;
+  std::vector<std::vector<QEntry>> bucket;  // one FIFO per level, empty between calls
+  std::vector<std::vector<QEntry>> spare;   // storage of flooded levels, handed on to new ones
+  std::vector<int32_t> released;
+  std::vector<std::pair<int32_t, int32_t>> pending;  // (push order, pixel)
 };
 
 }  // namespace
@@ -445,17 +446,19 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   auto padded = [W](int x, int y) { return (y + 1) * W + x + 1; };
 
   // The hierarchical queue (Vincent & Soille 1991): one FIFO per level, so a level shared by two
-  // fronts is split by geodesic distance. All entries live in one flat array in push order; each
-  // level's FIFO is a chain through it (head and tail per level). A pixel is queued at its own
-  // level, or at the current level when it is lower (it was reached over a pass). Levels are
-  // counted from the lowest seed minimum: nothing is ever queued below it, and a level once
-  // flooded is never pushed to again.
-  std::vector<QEntry>& queue = S.queue;
-  std::vector<int32_t>& head = S.head;
-  std::vector<int32_t>& tail = S.tail;
-  if (queue.size() < 4096) queue.resize(4096);  // grown by doubling, kept between calls
-  QEntry* qd = queue.data();
-  int32_t qn = 0;  // entries used
+  // fronts is split by geodesic distance. A pixel is queued at its own level, or at the current
+  // level when it is lower (it was reached over a pass). Levels are counted from the lowest seed
+  // minimum: nothing is ever queued below it, and a level once flooded is never pushed to again.
+  // A flooded level's storage is handed on to the next level opened, so the queue's memory stays
+  // the size of the front (and in cache) instead of growing with the flood.
+  std::vector<std::vector<QEntry>>& bucket = S.bucket;
+  std::vector<std::vector<QEntry>>& spare = S.spare;
+  for (auto& q : bucket)  // left over only by an exception
+    if (!q.empty()) {
+      q.clear();
+      spare.emplace_back().swap(q);
+    }
+  int32_t seq = 0;
   int64_t n_buckets = 0;
   int64_t base = std::numeric_limits<int64_t>::max();
   std::vector<int32_t> minimum(K, -1);
@@ -472,24 +475,17 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     if (b >= n_buckets) {
       if (b >= kMaxLevels)
         throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
-      if (static_cast<int64_t>(head.size()) <= b) {
-        head.resize(static_cast<size_t>(b) + 1);
-        tail.resize(static_cast<size_t>(b) + 1);
-      }
-      std::fill(head.begin() + n_buckets, head.begin() + b + 1, -1);
+      if (static_cast<int64_t>(bucket.size()) <= b) bucket.resize(static_cast<size_t>(b) + 1);
       n_buckets = b + 1;
     }
-    if (static_cast<size_t>(qn) == queue.size()) {
-      queue.resize(2 * queue.size());
-      qd = queue.data();
+    std::vector<QEntry>& q = bucket[b];
+    if (q.capacity() == 0 && !spare.empty()) {
+      q.swap(spare.back());
+      spare.pop_back();
     }
-    qd[qn] = {pp, region, x, y, -1};
-    if (head[b] < 0)
-      head[b] = qn;
-    else
-      qd[tail[b]].next = qn;
-    tail[b] = qn++;
+    q.push_back({pp, region, x, y, seq++});
   };
+
   for (int k = 0; k < K; ++k)
     if (minimum[k] >= 0) {
       const int x = minimum[k] % cols, y = minimum[k] / cols;
@@ -527,33 +523,31 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // A pixel is queued at most once for a region, so the queue itself says what to give back: the
   // pixels the region added at this level are its entries in this level's FIFO up to entry `at`
   // that it holds, in flooding order; the ones it still has queued are its entries, at this level
-  // after `at` or at a later level, that are still marked queued for it, in queueing order (the
-  // flat array's order).
+  // after `at` or at a later level, that are still marked queued for it, in queueing order.
   std::vector<int32_t>& released = S.released;
-  std::vector<int32_t>& pending = S.pending;
-  auto freeze = [&](int k, int64_t b, int32_t at) {
+  std::vector<std::pair<int32_t, int32_t>>& pending = S.pending;
+  auto freeze = [&](int k, int64_t b, size_t at) {
     active[k] = 0;
     added[k] = 0;
     stop_level[k] = base + b;
     released.clear();
     pending.clear();
     const int32_t member = k + 1, queued = -(k + 1);
-    int32_t i = head[b];
-    for (;; i = qd[i].next) {
-      const QEntry& e = qd[i];
+    const std::vector<QEntry>& now = bucket[b];
+    for (size_t i = 0; i <= at; ++i) {
+      const QEntry& e = now[i];
       if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
-      if (i == at) break;
     }
-    for (i = qd[at].next; i >= 0; i = qd[i].next)
-      if (qd[i].region == k && state[qd[i].pixel] == queued) pending.push_back(i);
+    for (size_t i = at + 1; i < now.size(); ++i)
+      if (now[i].region == k && state[now[i].pixel] == queued) pending.emplace_back(now[i].seq, now[i].pixel);
     for (int64_t c = b + 1; c < n_buckets; ++c)
-      for (i = head[c]; i >= 0; i = qd[i].next)
-        if (qd[i].region == k && state[qd[i].pixel] == queued) pending.push_back(i);
+      for (const QEntry& e : bucket[c])
+        if (e.region == k && state[e.pixel] == queued) pending.emplace_back(e.seq, e.pixel);
     std::sort(pending.begin(), pending.end());
     for (int32_t p : released) state[p] = 0;
-    for (int32_t j : pending) {
-      state[qd[j].pixel] = 0;
-      released.push_back(qd[j].pixel);
+    for (const auto& sp : pending) {
+      state[sp.second] = 0;
+      released.push_back(sp.second);
     }
     for (int32_t p : released)
       if (state[p] == 0) reoffer(p, base + b + 1);
@@ -566,8 +560,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       limit[k] = active[k] && cur > first_level[k] && cur - first_level[k] >= rule.wait_levels
                      ? static_cast<int32_t>(std::min<int64_t>(rule.max_step_px, INT32_MAX))
                      : INT32_MAX;
-    for (int32_t i = head[b]; i >= 0; i = qd[i].next) {
-      const QEntry e = qd[i];  // by value: pushes below may move the queue
+    for (size_t i = 0; i < bucket[b].size(); ++i) {
+      const QEntry e = bucket[b][i];  // by value: pushes below may move the FIFO
       int k = e.region;
       if (k < 0) {
         k = -k - 1;
@@ -589,12 +583,18 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       box[1] = std::min(box[1], y);
       box[2] = std::max(box[2], x);
       box[3] = std::max(box[3], y);
-      // Constant trip counts (the same neighbour order), so that the loop is unrolled. (A 4-lane
-      // test of the three rows took fewer instructions but more time: its loads overlap the
-      // neighbours' states stored moments before, which defeats store-to-load forwarding.)
+      // The free neighbours as a bit mask first (no branch per neighbour: which ones are free is
+      // not predictable), then one claim per set bit in neighbour order. (A 4-lane test of the
+      // three rows took fewer instructions but more time: its loads overlap the neighbours'
+      // states stored moments before, which defeats store-to-load forwarding.)
       if (nn == 8) {
-        for (int j = 0; j < 8; ++j)
-          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
+        const int32_t* s = state + e.pixel;
+        unsigned free = 0;
+        for (int j = 0; j < 8; ++j) free |= static_cast<unsigned>(s[offset[j]] == 0) << j;
+        for (; free; free &= free - 1) {
+          const int j = __builtin_ctz(free);
+          claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
+        }
       } else {
         for (int j = 0; j < 4; ++j)
           if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
@@ -603,6 +603,10 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     for (int k = 0; k < K; ++k) {
       area[k] += added[k];
       added[k] = 0;
+    }
+    if (bucket[b].capacity() > 0) {
+      bucket[b].clear();
+      spare.emplace_back().swap(bucket[b]);
     }
   }
 
