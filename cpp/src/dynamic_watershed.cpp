@@ -248,7 +248,19 @@ cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConf
     std::vector<int32_t> new_label(nc, 0), piece_area(nc, 0);
     for (int y = 0; y < box.height; ++y) {
       const int32_t* cr = cc.ptr<int32_t>(y);
-      for (int x = 0; x < box.width; ++x) ++piece_area[cr[x]];
+      // Counted by runs: one add per run instead of an increment per pixel, which chains every
+      // pixel of a run through the same counter in memory.
+      int32_t label = cr[0], run = 0;
+      for (int x = 0; x < box.width; ++x) {
+        if (cr[x] == label) {
+          ++run;
+        } else {
+          piece_area[label] += run;
+          label = cr[x];
+          run = 1;
+        }
+      }
+      piece_area[label] += run;
     }
     for (int c = 1; c < nc; ++c)
       if (piece_area[c] >= cfg.min_region_area_px) new_label[c] = ++next;
