@@ -271,6 +271,33 @@ def test_dynamic_watershed_formulations_agree_on_isolated_objects():
     assert flood["kept"].all()
 
 
+def test_dynamic_watershed_recovers_after_an_error_inside_the_flood():
+    """The flood keeps its queue and state image per thread. An error raised in the middle of a
+    flood (a span of more than 2^20 levels) must leave nothing behind: before and after it the
+    flood equals the component tree (stateless) on isolated objects, and an image of another size
+    in between does not change that either."""
+    depth, _ = cylinders_scene()
+    cfg = SegmentConfig(nearest_fraction=0.1, seed_rule="nearest_fraction", method="paper")
+    pts = seeds(depth, cfg).points
+    tree = dynamic_watershed(depth, pts, cfg, formulation="tree")
+    ramp = np.tile(np.linspace(700.0, 900.0, 64, dtype=np.float32), (48, 1))
+    fine = SegmentConfig(level_step_mm=1e-4)
+    wide = np.tile(np.linspace(700.0, 799.0, 64, dtype=np.float32), (48, 1))
+    both_seeds, wide_cfg = [[0, 10], [0, 37]], SegmentConfig(level_step_mm=1e-4, max_area_step_px=10**6)
+    both = dynamic_watershed(wide, both_seeds, wide_cfg)["grown"]
+    assert set(np.unique(both)) == {1, 2}
+    for _ in range(2):
+        flood = dynamic_watershed(depth, pts, cfg)
+        np.testing.assert_array_equal(flood["grown"], tree["grown"])
+        np.testing.assert_array_equal(flood["labels"], tree["labels"])
+        with pytest.raises(ev.InvalidInputError, match="2\\^20 levels"):
+            dynamic_watershed(ramp, [[0, 10], [0, 30]], fine)
+        # Just under 2^20 levels at the same step: the levels the failed flood had queued are
+        # flooded here, with two fronts (whose meeting depends on the queue order): the same as
+        # before any error.
+        np.testing.assert_array_equal(dynamic_watershed(wide, both_seeds, wide_cfg)["grown"], both)
+
+
 def test_segment_config_defaults_match_native():
     native = _core.SegmentConfig()
     for key, value in SegmentConfig().model_dump().items():
