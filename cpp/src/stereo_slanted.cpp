@@ -49,6 +49,8 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     return m;
   };
 
+  auto matchable = [&](int x, int y) { return x >= r && x < W - r && y >= r && y < H - r && pair_mask(x, y) != 0; };
+
   // Discontinuities: a valid pixel next to a hole or to a neighbour more than jump_px away.
   cv::Mat edge(H, W, CV_8U, cv::Scalar(0));
 #pragma omp parallel for num_threads(threads) schedule(static)
@@ -62,7 +64,8 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
       for (int k = 0; k < 4 && !jump; ++k) {
         if (nx[k] < 0 || nx[k] >= W || ny[k] < 0 || ny[k] >= H) continue;
         const float q = disp.ptr<float>(ny[k])[nx[k]];
-        jump = !(q == q) || std::fabs(q - d[x]) > P.jump_px;
+        // A hole counts only where some pair could match (not the frame the window cannot reach).
+        jump = q == q ? std::fabs(q - d[x]) > P.jump_px : matchable(nx[k], ny[k]);
       }
       e[x] = jump ? 255 : 0;
     }
@@ -342,13 +345,37 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     std::nth_element(vc.begin(), vc.begin() + vc.size() / 2, vc.end());
     limit = P.fill_factor * vc[vc.size() / 2];
   }
+  // A hole takes its plane only where the plane stays on one side of the discontinuity: within
+  // jump_px of the nearest valid SAD pixel in at least one of the four directions, no further than
+  // the window half-width (a plane bridging the gap between a near and a far surface, the usual
+  // failure at occlusion edges, is within jump_px of neither).
+  auto supported = [&](int x, int y, float dc) {
+    static const int dir[4][2] = {{-1, 0}, {1, 0}, {0, -1}, {0, 1}};
+    for (const auto& o : dir) {
+      for (int k = 1; k <= r; ++k) {
+        const int u = x + k * o[0], v = y + k * o[1];
+        if (u < 0 || u >= W || v < 0 || v >= H) break;
+        if (!was_valid[v * W + u]) continue;
+        if (std::fabs(disp.ptr<float>(v)[u] - dc) <= P.jump_px) return true;
+        break;
+      }
+    }
+    return false;
+  };
+  std::vector<uint8_t> fill(N, 0);
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int y = r; y < H - r; ++y)
+    for (int x = r; x < W - r; ++x) {
+      const int i = y * W + x;
+      if (state[i] == kActive && !was_valid[i] && cost[i] <= limit && supported(x, y, plane[i].c)) fill[i] = 1;
+    }
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int y = r; y < H - r; ++y) {
     float* d = disp.ptr<float>(y);
     for (int x = r; x < W - r; ++x) {
       const int i = y * W + x;
       if (state[i] != kActive) continue;
-      if (was_valid[i] || cost[i] <= limit) d[x] = plane[i].c;
+      if (was_valid[i] || fill[i]) d[x] = plane[i].c;
     }
   }
 }
