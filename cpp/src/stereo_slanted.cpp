@@ -375,7 +375,10 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     for (int x = r; x < W - r; ++x) {
       const int i = y * W + x;
       if (state[i] != kActive) continue;
-      if (was_valid[i] || fill[i]) d[x] = plane[i].c;
+      // A valid pixel keeps its SAD value unless the plane moves it by more than keep_px (the
+      // SAD window's fattening errors are pixels; the plane's sub-pixel differences on smooth
+      // surfaces are mostly its own noise).
+      if (fill[i] || (was_valid[i] && std::fabs(plane[i].c - d[x]) > P.keep_px)) d[x] = plane[i].c;
     }
   }
 }

@@ -24,6 +24,7 @@ struct SlantedParams {
   float max_slope = 3.f;         ///< |dd/dx|, |dd/dy| bound (px/px)
   float jump_px = 1.f;           ///< neighbours further apart than this mark a discontinuity
   float fill_factor = 1.1f;      ///< a hole is filled when its cost <= this x the band's median cost
+  float keep_px = 0.5f;          ///< a valid pixel keeps its SAD value unless the plane moves it further
   int stride = 2;                ///< window sample step (2: 8 x 8 of the 15 x 15 window)
 };
 
