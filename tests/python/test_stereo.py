@@ -177,8 +177,8 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
 def test_slanted_refinement_on_shell_limbs_and_silhouettes(sim_scenes):
     # Paper scenes 7 and 8 (both types, one condition), against the exact render. Without the
     # refinement (measured): bad-1 4.15 / 3.64 %, silhouette bad pixels 321 + 393 against 358 + 492
-    # for the plain horizontal pair (0.84); with it: 0.49 / 0.27 %, 113 + 181 (0.35), shell cover
-    # up, median 0.62-0.66 -> 0.55-0.66 mm.
+    # for the plain horizontal pair (0.84); with it: 0.47 / 0.44 %, 174 + 208 (0.45), shell cover
+    # 0.964 / 0.971 -> 0.980 / 0.983, median 0.616 / 0.569 -> 0.635 / 0.550 mm.
     two = sim_scenes[6:8]
     old = sim_accuracy(two)
     new = sim_accuracy(two, ev.Config(stereo={"slanted_refinement": True}))
@@ -189,6 +189,49 @@ def test_slanted_refinement_on_shell_limbs_and_silhouettes(sim_scenes):
     assert new["cover"] >= old["cover"] and new["median_mm"] <= 0.65 and abs(new["bias_mm"]) < 0.15, (old, new)
     # Both pairs' costs at once help: the refined horizontal pair alone keeps more bad pixels.
     assert new_tri < 0.8 * (new["hor_missing"] + new["hor_wrong"]), new
+
+
+def test_slanted_refinement_fills_holes_only_next_to_their_own_surface(sim_scenes):
+    # Against the exact render of the 18 paper scenes. Filling a hole with a plane that bridges the
+    # gap between a near and a far surface (intermediate depths at an occlusion edge) raised the
+    # soil beside a shell into a false detection (paper preset scene 1 image 0); a fill must stay
+    # within 1 px of the nearest valid pixel in some direction. Measured: 3585 pixels filled, 6.3 %
+    # of them > 1 px off (before that rule: 5941, 12.1 %); the valid pixels it moves: 4574 -> 2025
+    # off by > 1 px.
+    on = ev.Config(stereo={"slanted_refinement": True})
+    off = ev.Config(stereo={"slanted_refinement": False})
+    filled = filled_bad = moved_bad_before = moved_bad_after = 0
+    for s in sim_scenes:
+        cams, depth = s["rig"], s["depth"]
+        fb = cams[0].K[0, 0] * 100.0
+        z0, _ = ev.stereo.range_from_trinocular(s["images"], cams, off)
+        z1, _ = ev.stereo.range_from_trinocular(s["images"], cams, on)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bad0, bad1 = np.abs(fb / z0 - fb / depth) > 1.0, np.abs(fb / z1 - fb / depth) > 1.0
+        fill = ~np.isfinite(z0) & np.isfinite(z1)
+        moved = np.isfinite(z0) & np.isfinite(z1) & (z0 != z1)
+        filled += int(fill.sum())
+        filled_bad += int((fill & bad1).sum())
+        moved_bad_before += int((moved & bad0).sum())
+        moved_bad_after += int((moved & bad1).sum())
+    assert filled > 2000 and filled_bad < 0.09 * filled, (filled, filled_bad)
+    assert moved_bad_after < 0.6 * moved_bad_before, (moved_bad_before, moved_bad_after)
+
+
+def test_slanted_refinement_leaves_a_plane_without_discontinuities_alone():
+    # A slanted textured plane, binocular, rendered exactly: its only holes are the image frame the
+    # window cannot match, which is no discontinuity, so the refinement must change no pixel (it
+    # used to refine a band along the frame: 7423 pixels moved, median error 0.034 -> 0.038 px).
+    from _stereo_scenes import Texture
+    tex = Texture(11, lo=4.0, hi=20.0)
+    h, w = 240, 320
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    left = np.clip(np.rint(tex(x, y)), 0, 255).astype(np.uint8)
+    right = np.clip(np.rint(tex((x + 20.0) / (1 - 16.0 / w), y)), 0, 255).astype(np.uint8)
+    plain = ev.stereo.match_multibaseline(left, [right], ["horizontal"], 0, 48)
+    refined = ev.stereo.match_multibaseline(left, [right], ["horizontal"], 0, 48, slanted_refinement=True)
+    assert np.isfinite(plain).mean() > 0.6 and np.isfinite(plain[8:h - 8, 60:w - 8]).all()  # holes: the frame only
+    np.testing.assert_array_equal(refined, plain)
 
 
 def test_slanted_refinement_keeps_middlebury_ahead_of_stereobm(cones):
