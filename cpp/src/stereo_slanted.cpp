@@ -279,24 +279,25 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
           float bc = cost[i];
           Plane tried[16];  // 12 neighbours + 3 perturbations
           int ntried = 0;
-          for (const auto& o : off) {
-            const int u = x + o[0], v = y + o[1];
-            if (u < 0 || u >= W || v < 0 || v >= H) continue;
-            const int j = v * W + u;
-            if (state[j] == kNone) continue;
-            const Plane& q = plane[j];
-            const Plane cand{q.a, q.b, q.c - q.a * o[0] - q.b * o[1]};
-            if (!admissible(cand) || (cand.a == best.a && cand.b == best.b && cand.c == best.c)) continue;
-            bool seen = false;
-            for (int t = 0; t < ntried && !seen; ++t)
-              seen = tried[t].a == cand.a && tried[t].b == cand.b && tried[t].c == cand.c;
-            if (seen) continue;
+          // A candidate not tried yet at this pixel (nor the current best) replaces the best when cheaper.
+          auto try_plane = [&](const Plane& cand) {
+            if (!admissible(cand) || (cand.a == best.a && cand.b == best.b && cand.c == best.c)) return;
+            for (int t = 0; t < ntried; ++t)
+              if (tried[t].a == cand.a && tried[t].b == cand.b && tried[t].c == cand.c) return;
             tried[ntried++] = cand;
             const float c = eval(x, y, pmask[i] | (was_valid[i] ? kSum : kPixelMin) << 2, cand, w.data(), ws, bc);
             if (c < bc) {
               bc = c;
               best = cand;
             }
+          };
+          for (const auto& o : off) {
+            const int u = x + o[0], v = y + o[1];
+            if (u < 0 || u >= W || v < 0 || v >= H) continue;
+            const int j = v * W + u;
+            if (state[j] == kNone) continue;
+            const Plane& q = plane[j];
+            try_plane(Plane{q.a, q.b, q.c - q.a * o[0] - q.b * o[1]});
           }
           float dz = 1.f, dn = 0.5f;
           for (int k = 0; k < 3; ++k, dz *= 0.5f, dn *= 0.5f) {
@@ -305,17 +306,7 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
             cand.c += sc * dz * hash_uniform(x, y, it, 3 * k);
             cand.a += sc * dn * hash_uniform(x, y, it, 3 * k + 1);
             cand.b += sc * dn * hash_uniform(x, y, it, 3 * k + 2);
-            if (!admissible(cand) || (cand.a == best.a && cand.b == best.b && cand.c == best.c)) continue;
-            bool seen = false;
-            for (int t = 0; t < ntried && !seen; ++t)
-              seen = tried[t].a == cand.a && tried[t].b == cand.b && tried[t].c == cand.c;
-            if (seen) continue;
-            tried[ntried++] = cand;
-            const float c = eval(x, y, pmask[i] | (was_valid[i] ? kSum : kPixelMin) << 2, cand, w.data(), ws, bc);
-            if (c < bc) {
-              bc = c;
-              best = cand;
-            }
+            try_plane(cand);
           }
           plane[i] = best;
           cost[i] = bc;
