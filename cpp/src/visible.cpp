@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <functional>
 #include <limits>
 #include <string>
 
@@ -327,6 +326,20 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     vis_ms += std::chrono::duration<double, std::milli>(now - t0).count();
     t0 = now;
   };
+  // fit_segments on one region (mask != 0) as a segment of its own, its time in the fit stages
+  // (not in "visible"); the detection when exactly one came out, labelled `label`.
+  auto fit_as_one = [&](const cv::Mat& mask, int label, Detection& d) {
+    lap();
+    cv::Mat alone(depth.size(), CV_32S, cv::Scalar(0));
+    alone.setTo(1, mask);
+    IdentifyResult again = fit_segments(depth, cam, catalog, config, alone);
+    for (auto& [stage, ms] : again.stage_ms) out.stage_ms[stage] += ms;
+    t0 = std::chrono::steady_clock::now();
+    if (again.detections.size() != 1) return false;
+    d = std::move(again.detections[0]);
+    d.segment_label = label;
+    return true;
+  };
   out.labels = labels.clone();
   // The first fits: accepted ones, then the partial ones.
   const size_t n_ok = out.detections.size();
@@ -427,13 +440,8 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
           if (cv::countNonZero(others) == 0) continue;
           cv::dilate(others, others, cv::Mat::ones(7, 7, CV_8U));
           const int l = first[k].segment_label;
-          cv::Mat alone(depth.size(), CV_32S, cv::Scalar(0));
-          alone.setTo(1, (out.labels == l) & (others == 0));
-          IdentifyResult again = fit_segments(depth, cam, catalog, config, alone);
-          for (auto& [stage, ms] : again.stage_ms) out.stage_ms[stage] += ms;
-          if (again.detections.size() != 1) continue;  // kept as it was: the tests below decide
-          Detection d = std::move(again.detections[0]);
-          d.segment_label = l;
+          Detection d;
+          if (!fit_as_one((out.labels == l) & (others == 0), l, d)) continue;  // kept as it was: the tests below decide
           d.pixels = first[k].pixels;
           first[k] = d;
           partial[p].detection = std::move(d);
@@ -494,7 +502,10 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   const size_t nd = out.detections.size();
   std::vector<int> group(nd);
   for (size_t k = 0; k < nd; ++k) group[k] = static_cast<int>(k);
-  std::function<int(int)> root = [&](int k) { return group[k] == k ? k : group[k] = root(group[k]); };
+  auto root = [&](int k) {
+    while (group[k] != k) k = group[k] = group[group[k]];
+    return k;
+  };
   bool any_overlap = false;
   for (size_t i = 0; i < nd; ++i)
     for (size_t j = i + 1; j < nd; ++j)
@@ -515,21 +526,18 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         kept.push_back(std::move(out.detections[i]));
         continue;
       }
-      cv::Mat uni(depth.size(), CV_32S, cv::Scalar(0));
+      cv::Mat uni(depth.size(), CV_8U, cv::Scalar(0));
       size_t largest = members[0];
       std::string ids;
       for (size_t j : members) {
-        uni.setTo(1, out.labels == out.detections[j].segment_label);
+        uni.setTo(255, out.labels == out.detections[j].segment_label);
         if (out.detections[j].pixels > out.detections[largest].pixels) largest = j;
         ids += (ids.empty() ? "" : ", ") + std::to_string(out.detections[j].segment_label);
       }
-      IdentifyResult again = fit_segments(depth, cam, catalog, config, uni);
-      for (auto& [stage, ms] : again.stage_ms) out.stage_ms[stage] += ms;
       const int l = out.detections[largest].segment_label;
-      if (again.detections.size() == 1) {
+      Detection d;
+      if (fit_as_one(uni, l, d)) {
         for (size_t j : members) out.labels.setTo(l, out.labels == out.detections[j].segment_label);
-        Detection d = std::move(again.detections[0]);
-        d.segment_label = l;
         out.notes.push_back("segments " + ids + ": their fits interpenetrate; fitted again as one segment");
         kept.push_back(std::move(d));
       } else {
