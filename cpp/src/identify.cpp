@@ -1588,10 +1588,11 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
   return out;
 }
 
-IdentifyResult identify(const cv::Mat& depth, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
-                        const Config& config) {
+IdentifyResult identify(const cv::Mat& depth_in, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
+                        const Config& config, const Roi& roi) {
   config.validate();
-  validate_depth(depth);
+  validate_depth(depth_in);
+  const cv::Mat depth = roi.kind == Roi::Kind::None ? depth_in : apply_roi(depth_in, roi);
   const auto t0 = Clock::now();
   const cv::Mat labels = segment(depth, config.segment);
   const double t_seg = ms_since(t0);

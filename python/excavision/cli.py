@@ -191,6 +191,29 @@ def _progress(label: str):
     return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=True)
 
 
+def _parse_roi(text: str | None):
+    """--roi: None, 'x,y,width,height', or a JSON file with [x, y, w, h] or [[x, y], ...]."""
+    import json
+    from pathlib import Path
+
+    from .errors import FileFormatError, InvalidInputError
+
+    if text is None:
+        return None
+    if Path(text).is_file():
+        try:
+            return json.loads(Path(text).read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise FileFormatError(f"{text}: not a JSON ROI ({e})") from None
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InvalidInputError(f"--roi {text!r}: expected 'x,y,width,height' or an existing JSON file") from None
+    if len(vals) != 4:
+        raise InvalidInputError(f"--roi {text!r}: expected 4 numbers x,y,width,height, got {len(vals)}")
+    return vals
+
+
 @app.command()
 def identify(
     dataset: str = typer.Argument(..., help="BOP dataset directory."),
@@ -201,6 +224,9 @@ def identify(
     config: str = typer.Option(None, "--config", help="Configuration TOML (default: built-in defaults)."),
     jobs: int = typer.Option(1, "--jobs", min=1, help="Worker processes."),
     force: bool = typer.Option(False, "--force", help="Overwrite --out / --report."),
+    roi: str = typer.Option(None, "--roi", help="Part of every image to use, e.g. to exclude the container: "
+                            "'x,y,width,height' in pixels, or a JSON file holding [x, y, width, height] or a "
+                            "polygon [[x, y], ...]. Default: the whole image."),
 ) -> None:
     """Identify every image: type, pose, covariance, observability, candidates."""
     from pathlib import Path
@@ -216,7 +242,8 @@ def identify(
     with _progress("identify") as bar:
         task = bar.add_task("images", total=None)
         rows, rep = identify_dataset(dataset, split, source, cfg, jobs,
-                                     progress=lambda done, total: bar.update(task, completed=done, total=total))
+                                     progress=lambda done, total: bar.update(task, completed=done, total=total),
+                                     roi=_parse_roi(roi))
     if out:
         io.write_results_csv(out, rows, overwrite=force)
     if report:
@@ -279,11 +306,12 @@ def show(
     source: str = typer.Option("depth", "--source", help="depth or stereo (trinocular range first)."),
     config: str = typer.Option(None, "--config", help="Configuration TOML (default: built-in defaults)."),
     force: bool = typer.Option(False, "--force", help="Replace figures already in --out."),
+    roi: str = typer.Option(None, "--roi", help="As identify's --roi."),
 ) -> None:
     """Figures of every stage of one image: range, seeds, segments, axes and profiles, fitted models."""
     from .config import Config
     from .figures import show_image
 
     cfg = Config.from_toml(config) if config else Config()
-    for p in show_image(dataset, scene, image, out, split, source, cfg, force):
+    for p in show_image(dataset, scene, image, out, split, source, cfg, force, roi=_parse_roi(roi)):
         typer.echo(str(p))

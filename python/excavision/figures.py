@@ -65,7 +65,7 @@ def _gt_poses_m2w(rec: io.ImageRecord) -> list:
 
 
 def show_image(dataset: str | Path, scene_id: int, im_id: int, out: str | Path, split: str = "test",
-               source: str = "depth", config: Config | None = None, force: bool = False) -> list[Path]:
+               source: str = "depth", config: Config | None = None, force: bool = False, roi=None) -> list[Path]:
     """Write the stage figures (FIGURES) of image `scene_id/im_id` to directory `out`; returns the
     paths. Existing figures are only replaced with `force`."""
     import matplotlib
@@ -102,7 +102,7 @@ def show_image(dataset: str | Path, scene_id: int, im_id: int, out: str | Path, 
     cam = rec.camera
     catalog = ds.catalog
     config = config.for_source(source)  # the stereo range's own segmentation height
-    result = identify(depth, cam, catalog, config)
+    result = identify(depth, cam, catalog, config, roi=roi)
     labels = result.labels
     title = f"scene {scene_id} image {im_id} ({source})"
 
@@ -121,7 +121,7 @@ def show_image(dataset: str | Path, scene_id: int, im_id: int, out: str | Path, 
     plt.close(fig)
 
     # 2. seeds: histogram + threshold, binary image, components and centres
-    s = find_seeds(depth, config)
+    s = find_seeds(depth, config, roi=roi)
     fig, ax = plt.subplots(1, 3, figsize=(17, 4.8))
     if np.isfinite(s.threshold_mm):  # paper 4.3 (1): histogram of depth, the nearest fraction kept
         edges = s.histogram_origin_mm + s.bin_width_mm * np.arange(len(s.histogram) + 1)

@@ -62,10 +62,14 @@ def detection_to_json(d: Detection, det_id: str, camera: Camera) -> dict:
 
 
 def identify(depth_mm: np.ndarray, camera: Camera, catalog: Catalog | None = None, config: Config | None = None,
-             labels: np.ndarray | None = None) -> Result:
+             labels: np.ndarray | None = None, roi=None) -> Result:
     """Identify every object in a depth image (mm, NaN invalid) seen by `camera`.
 
     `labels` (int, 0 = background) skips segmentation, e.g. for a segmentation of your own.
+    `roi` (as `ev.segment`'s: `(x, y, width, height)`, an `(N, 2)` polygon of `(x, y)` pixels or
+    an `ev.Roi`) keeps only that part of the image, e.g. to exclude the container's walls: the
+    pixels outside it are treated as unmeasured (NaN) by segmentation and by every fit, and
+    `labels` outside it as background. `depth_mm` and `labels` themselves are not changed.
     """
     depth_mm = np.asarray(depth_mm)
     if depth_mm.ndim != 2:
@@ -79,6 +83,16 @@ def identify(depth_mm: np.ndarray, camera: Camera, catalog: Catalog | None = Non
     if len(catalog) == 0:
         raise InvalidInputError("catalog is empty")
     native = config.to_native()
+    if roi is not None:
+        from .segment import roi_mask
+
+        inside = roi_mask(depth_mm.shape, roi)
+        depth_mm = np.where(inside, depth_mm, np.nan).astype(depth_mm.dtype, copy=False)
+        if labels is not None:
+            labels = np.asarray(labels)
+            if labels.shape != depth_mm.shape:
+                raise InvalidInputError(f"labels shape {labels.shape} does not match depth_mm {depth_mm.shape}")
+            labels = np.where(inside, labels, 0).astype(labels.dtype, copy=False)
     stage: dict[str, float] = {}
     if labels is None:
         from .segment import segment  # issue 4

@@ -19,7 +19,7 @@ __all__ = ["identify_dataset", "evaluate"]
 
 
 def _identify_one(args) -> tuple[list[io.ResultRow], dict]:
-    root, split, scene_id, im_id, source, config_dict, threads = args
+    root, split, scene_id, im_id, source, config_dict, threads, roi = args
     from .identify import identify
     from .stereo import range_from_trinocular
 
@@ -37,7 +37,7 @@ def _identify_one(args) -> tuple[list[io.ResultRow], dict]:
         stage["stereo"] = 1e3 * (time.perf_counter() - ts)
     else:
         depth = ds_rec.depth_mm
-    result = identify(depth, ds_rec.camera, catalog, config.for_source(source))
+    result = identify(depth, ds_rec.camera, catalog, config.for_source(source), roi=roi)
     elapsed = time.perf_counter() - t0
     result.stage_ms.update(stage)
     result.stage_ms["image_total"] = 1e3 * elapsed
@@ -54,19 +54,29 @@ def _record(root, split, scene_id, im_id) -> io.ImageRecord:
 
 
 def identify_dataset(root: str | Path, split: str = "test", source: str = "depth", config: Config | None = None,
-                     jobs: int = 1, progress: Callable[[int, int], None] | None = None
+                     jobs: int = 1, progress: Callable[[int, int], None] | None = None, roi=None
                      ) -> tuple[list[io.ResultRow], dict]:
-    """Identify every image; returns the results rows and the JSON report."""
+    """Identify every image; returns the results rows and the JSON report. `roi` (as
+    `ev.identify`'s, the same for every image) keeps only that part of each image; the report
+    then records it as `"roi"` (a list)."""
     if source not in ("depth", "stereo"):
         raise InvalidInputError(f"source must be 'depth' or 'stereo', got {source!r}")
     if jobs < 1:
         raise InvalidInputError("jobs must be >= 1")
     config = config or Config()
+    if roi is not None:
+        from .segment import Roi, _as_roi
+
+        if isinstance(roi, Roi):
+            raise InvalidInputError("identify_dataset: roi must be (x, y, width, height) or an (N, 2) polygon list, "
+                                    "not an ev.Roi (it goes to the worker processes and into the report)")
+        _as_roi(roi)  # a malformed ROI fails here, before any image is read
+        roi = np.asarray(roi).tolist()
     ds = io.read_dataset(root, split, load_images=False)
     # One matcher thread per worker process when the processes already fill the cores (measured:
     # two OpenMP threads per process under --jobs 2 are slower than one).
     threads = 1 if jobs > 1 else 0
-    tasks = [(str(root), split, r.scene_id, r.im_id, source, config.model_dump(), threads) for r in ds.images]
+    tasks = [(str(root), split, r.scene_id, r.im_id, source, config.model_dump(), threads, roi) for r in ds.images]
     rows: list[io.ResultRow] = []
     images: list[dict] = []
     if jobs == 1:
@@ -83,7 +93,10 @@ def identify_dataset(root: str | Path, split: str = "test", source: str = "depth
     finally:
         if jobs > 1:
             pool.shutdown()
-    return rows, {"images": images}
+    report: dict = {"images": images}
+    if roi is not None:
+        report["roi"] = roi
+    return rows, report
 
 
 def _angles(axis) -> tuple[float, float]:

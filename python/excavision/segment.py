@@ -62,7 +62,12 @@ def _as_roi(roi) -> "_core.segment.Roi":
         return Roi()
     if isinstance(roi, Roi):
         return roi
-    arr = np.asarray(roi)
+    try:
+        arr = np.asarray(roi, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"roi must be numbers (pixels), got {roi!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"roi has a non-finite value: {roi!r}")
     if arr.ndim == 1 and arr.shape[0] == 4:
         x, y, w, h = (int(v) for v in arr)
         return Roi.rectangle(x, y, w, h)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import excavision as ev
+from excavision.segment import Roi, roi_mask
 
 CAT = ev.Catalog.builtin()
 
@@ -136,6 +137,51 @@ def test_bad_input():
         ev.identify(np.zeros((0, 0), np.float32), cam, labels=np.zeros((0, 0), np.int32))
 
 
+def test_roi_keeps_only_its_part_of_the_image():
+    """Condition 7 (two shells side by side): an ROI around one shell's true pixels reports that
+    shell alone, with or without given labels; the caller's arrays are left as they were."""
+    scene = ev.sim.paper_scene(7, "shell-75", seed=0)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(0))
+    truth = scene.ground_truth(r)
+    whole = ev.identify(depth, scene.camera, CAT)
+    assert len(whole.detections) == 2
+    depth_before, labels_before = depth.copy(), r.labels.copy()
+    for k, g in enumerate(truth):
+        vs, us = np.nonzero(r.labels == k + 1)
+        box = (us.min() - 15, vs.min() - 15, us.max() - us.min() + 31, vs.max() - vs.min() + 31)
+        other = r.labels == (2 - k)
+        assert not roi_mask(depth.shape, box)[other].all()  # the ROI leaves the neighbour out
+        for labels in (None, r.labels):
+            res = ev.identify(depth, scene.camera, CAT, labels=labels, roi=box)
+            assert len(res.detections) == 1, (k, labels is None, res.notes)
+            d = res.detections[0]
+            assert np.abs(np.asarray(d.position_mm) - g["info"]["position_mm"]).max() < 3.0
+            outside = ~roi_mask(depth.shape, box)
+            assert not res.labels[outside].any()
+    np.testing.assert_array_equal(depth, depth_before)
+    np.testing.assert_array_equal(r.labels, labels_before)
+
+
+def test_roi_bad_input():
+    cam = ev.Camera.paper_rig()
+    d = np.full((480, 640), 700.0, np.float32)
+    with pytest.raises(ev.InvalidInputError, match="roi"):
+        ev.identify(d, cam, roi=(1, 2, 3))
+    with pytest.raises(ev.InvalidInputError, match="non-finite"):
+        ev.identify(d, cam, roi=(0, 0, np.nan, 10))
+    with pytest.raises(ev.InvalidInputError, match="numbers"):
+        ev.identify(d, cam, roi=("a", "b", "c", "d"))
+    with pytest.raises(ev.InvalidInputError):
+        ev.identify(d, cam, roi=(700, 0, 10, 10))  # entirely outside the image
+    with pytest.raises(ev.InvalidInputError, match="shape"):
+        ev.identify(d, cam, labels=np.zeros((48, 64), np.int32), roi=(0, 0, 10, 10))
+    from excavision.pipeline import identify_dataset
+
+    with pytest.raises(ev.InvalidInputError, match="Roi"):
+        identify_dataset("/nonexistent", roi=Roi.rectangle(0, 0, 10, 10))
+
+
 def _exe() -> str:
     return str(Path(sys.executable).with_name("excavision"))
 
@@ -165,6 +211,23 @@ def test_cli_simulate_identify_eval_round_trip(tmp_path):
     r = subprocess.run([_exe(), "identify", str(ds), "--out", str(tmp_path / "res.csv")], capture_output=True,
                        text=True)
     assert r.returncode != 0 and "exists" in r.stderr
+    # --roi: the whole image as a polygon file changes nothing and is recorded in the report;
+    # a strip of the left 200 columns keeps few of the shells (the Python test above checks
+    # what an ROI keeps).
+    (tmp_path / "roi.json").write_text("[[0, 0], [639, 0], [639, 479], [0, 479]]")
+    r = subprocess.run([_exe(), "identify", str(ds), "--report", str(tmp_path / "rep_roi.json"), "--roi",
+                        str(tmp_path / "roi.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rep_roi = ev.io.read_report(tmp_path / "rep_roi.json")
+    assert rep_roi["roi"] == [[0, 0], [639, 0], [639, 479], [0, 479]]
+    assert [len(i["detections"]) for i in rep_roi["images"]] == [len(i["detections"]) for i in report["images"]]
+    r = subprocess.run([_exe(), "identify", str(ds), "--report", str(tmp_path / "rep_left.json"), "--roi",
+                        "0,0,200,480"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    n_left = sum(len(i["detections"]) for i in ev.io.read_report(tmp_path / "rep_left.json")["images"])
+    assert n_left < 0.5 * sum(len(i["detections"]) for i in report["images"])
+    r = subprocess.run([_exe(), "identify", str(ds), "--roi", "0,0,200"], capture_output=True, text=True)
+    assert r.returncode != 0 and "4 numbers" in r.stderr
 
 
 def test_demo_runs_end_to_end(tmp_path):

@@ -10,6 +10,7 @@
 #include "excavision/body_of_revolution.hpp"
 #include "excavision/camera.hpp"
 #include "excavision/config.hpp"
+#include "excavision/roi.hpp"
 #include "excavision/types.hpp"
 
 namespace excavision {
@@ -55,8 +56,10 @@ IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
                                  const cv::Mat& labels);
 
 /// The whole robust pipeline on a range image: segment (config.segment) then identify_segments.
+/// `roi` (default: the whole image) keeps only that part, e.g. to exclude the container's walls:
+/// pixels outside it are unmeasured (NaN) for segmentation and for every fit.
 IdentifyResult identify(const cv::Mat& depth_mm, const Camera& camera, const std::vector<BodyOfRevolution>& catalog,
-                        const Config& config = Config());
+                        const Config& config = Config(), const Roi& roi = Roi());
 
 namespace detail {
 /// Tests only (this thread): run identify's reference implementations instead of the fast ones,
