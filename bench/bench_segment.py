@@ -29,7 +29,7 @@ import excavision as ev  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "python"))
-from test_segment import table_view_depth  # noqa: E402
+from test_segment import KINECT_SEGMENT, table_view_depth  # noqa: E402
 
 cv2.setNumThreads(1)
 
@@ -107,6 +107,7 @@ def quality(name: str, depth: np.ndarray, objects: np.ndarray) -> None:
         cfg = ev.Config()
         cfg.segment.method = method
         cfg.segment.seed_rule = rule
+        cfg.segment.soil_window_px = KINECT_SEGMENT["soil_window_px"]  # objects up to ~150 px wide
         labels = ev.segment(depth, cfg)
         ious, over = [], 0
         for j in ids:
@@ -137,7 +138,9 @@ def main() -> None:
     bench_speed("paper-rig scene 640x480", paper_scene(rng), cfg, args.repeat)
     shared = REPO.parent / "shared" / "data" / "pcl"
     clouds = {n: ev.io.read_cloud(shared / f"{n}.pcd") for n in ("learn33", "learn40")}
-    bench_speed("Kinect learn33 table view 640x480", table_view_depth(clouds["learn33"]), ev.Config(), args.repeat)
+    kcfg = ev.Config()
+    kcfg.segment.soil_window_px = KINECT_SEGMENT["soil_window_px"]
+    bench_speed("Kinect learn33 table view 640x480", table_view_depth(clouds["learn33"]), kcfg, args.repeat)
     print("== quality on mOSD Kinect clouds (objects = label // 10, > 500 px)")
     for n, cloud in clouds.items():
         labels = cloud.label_image().astype(np.int64)

@@ -315,6 +315,23 @@ void disc_morphology(const cv::Mat& src, cv::Mat& dst, const cv::Mat& kernel, bo
 
 namespace {
 
+// Cells of `m` (CV_32F) where `sites` (CV_8U) is 0 take the value of the nearest cell where it
+// is not (Euclidean, OpenCV's distance transform with per-pixel labels). False, and m untouched,
+// when there is no such cell.
+bool fill_from_nearest(cv::Mat& m, const cv::Mat& sites) {
+  if (cv::countNonZero(sites) == 0) return false;
+  cv::Mat dist, nearest;
+  cv::distanceTransform(~sites, dist, nearest, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+  std::vector<float> value(static_cast<size_t>(m.total()) + 1, 0.0f);
+  for (int y = 0; y < m.rows; ++y)
+    for (int x = 0; x < m.cols; ++x)
+      if (sites.at<uint8_t>(y, x)) value[static_cast<size_t>(nearest.at<int>(y, x))] = m.at<float>(y, x);
+  for (int y = 0; y < m.rows; ++y)
+    for (int x = 0; x < m.cols; ++x)
+      if (!sites.at<uint8_t>(y, x)) m.at<float>(y, x) = value[static_cast<size_t>(nearest.at<int>(y, x))];
+  return true;
+}
+
 // follow_local_soil on the scratch parts of h (valid_parts); afterwards s.hz is that of the
 // result (h - soil where valid, 0 elsewhere), as smooth_valid needs it.
 void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
@@ -334,14 +351,73 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
   // Padded by the disc's radius (replicated): a pit wall rising at the image border is a band
   // narrower than the disc inside the image, but continues beyond the border; discs centred
   // outside the image keep it.
-  cv::copyMakeBorder(s.hs, s.padded, r, r, r, r, cv::BORDER_REPLICATE);
+  // The pad replicates the nearest measured cell, not an unmeasured border (the stereo range's
+  // invalid margin): replicated unmeasured cells would leave discs centred outside the image
+  // only their cap inside it, and a shell crossing the border would fill such caps and be kept as
+  // soil (paper scene 16 image 0, stereo: 85 mm of shell taken for soil).
+  // And what the pad continues is each border line opened along itself over a quarter of its
+  // length (160 px along the top and bottom, 120 px along the sides): a container wall running
+  // along the border stays, a shell crossing the border at 30-90 deg (55-130 px of a border line)
+  // does not. Measured on the paper and random presets, depth and stereo: half the length also
+  // dropped a soil bump cut by the border, which became a detection (paper scene 12 image 1).
+  cv::Mat edge = s.hs.clone();
+  const cv::Mat measured = s.hs < 0.5f * kBig;
+  if (cv::countNonZero(measured) < static_cast<int>(s.hs.total())) fill_from_nearest(edge, measured);
+  auto open_line = [](cv::Mat line, int len) {  // in place; line is one row or one column
+    const bool row = line.rows == 1;
+    const cv::Mat k = cv::getStructuringElement(cv::MORPH_RECT, row ? cv::Size(len, 1) : cv::Size(1, len));
+    cv::Mat tmp;
+    cv::morphologyEx(line, tmp, cv::MORPH_OPEN, k, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+    tmp.copyTo(line);
+  };
+  const int len_row = std::max(3, (edge.cols / 4) | 1), len_col = std::max(3, (edge.rows / 4) | 1);
+  open_line(edge.row(0), len_row);
+  open_line(edge.row(edge.rows - 1), len_row);
+  open_line(edge.col(0), len_col);
+  open_line(edge.col(edge.cols - 1), len_col);
+  cv::copyMakeBorder(edge, s.padded, r, r, r, r, cv::BORDER_REPLICATE);
+  s.hs.copyTo(s.padded(cv::Rect(r, r, s.hs.cols, s.hs.rows)));
   disc_morphology(s.padded, s.er, disc, true);
   s.er.setTo(-kBig, s.er >= 0.5f * kBig);
   disc_morphology(s.er, s.op, disc, false);
-  const cv::Mat op = s.op(cv::Rect(r, r, s.hs.cols, s.hs.rows)).clone();
-  if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) return;  // no valid soil at all
+  cv::Mat op = s.op(cv::Rect(r, r, s.hs.cols, s.hs.rows)).clone();
+  if (!cv::checkRange(op, true, nullptr, -0.5f * kBig, 0.5f * kBig)) {
+    // Cells whose every disc is unmeasured (a large invalid area: the stereo range's corner that
+    // neither pair sees, a Kinect's shadow) take the opening of the nearest cell that has one.
+    // (Skipping the local soil for the whole image instead, as before, left the soil's relief in
+    // the heights of every stereo range: +-8 mm blobs that segments grew over.)
+    if (!fill_from_nearest(op, op > -0.5f * kBig)) return;  // no valid soil at all
+  }
+
   cv::resize(op, s.soil, h.size(), 0, 0, cv::INTER_LINEAR);
-  constexpr float kBand = 5.0f;  // mm: pixels this near the soil estimate are soil
+  // Pixels this near the soil estimate are soil: 5 mm, or 3 sigma of the soil about the opening
+  // when that is less (at least 2 mm). The opening is a lower envelope: a noisy depth image's soil
+  // lies 4.6 mm above it with sigma 2.7 mm (the paper preset's stereo-like noise), and 5 mm holds
+  // it; a stereo range's smooth soil lies 1.1 mm above it with sigma 0.95 mm, and there 5 mm also
+  // took in the flanks of low objects, so that the estimate crept up onto them (paper scene 18
+  // image 0: a mostly buried shell, 10 mm proud, lost to the soil; scene 11 image 1: the tip of
+  // an upright nose lowered from 16 to 11 mm).
+  float kBand = 5.0f;
+  {
+    thread_local std::vector<float> dev;
+    dev.clear();
+    for (int y = 0; y < h.rows; y += 4) {
+      const float* a = h.ptr<float>(y);
+      const float* so = s.soil.ptr<float>(y);
+      for (int x = 0; x < h.cols; x += 4) {
+        const float d = a[x] - so[x];
+        if (std::fabs(d) < 10.0f) dev.push_back(d);  // NaN compares false
+      }
+    }
+    if (dev.size() >= 100) {
+      auto mid = dev.begin() + dev.size() / 2;
+      std::nth_element(dev.begin(), mid, dev.end());
+      const float med = *mid;
+      for (float& d : dev) d = std::fabs(d - med);
+      std::nth_element(dev.begin(), mid, dev.end());
+      kBand = std::clamp(3.0f * 1.4826f * *mid, 2.0f, 5.0f);
+    }
+  }
   // A small window (0.15 of the disc; measured against 0.25 and 0.4 on the simulator, see
   // bench/bench_segment_sim.py) follows the steep foot of a pit wall and the soil's own slow
   // relief; inside an object there is no soil pixel near and the opening stays.

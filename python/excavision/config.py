@@ -43,7 +43,7 @@ class SegmentConfig(_Section):
     # "soil_height" only (see config.hpp): local soil window (0 = plane only), background marker
     # height, height a kept label must reach, depth step that splits seeds (0 = off), distance
     # within which NaN pixels take the nearest label (0 = never).
-    soil_window_px: int = Field(100, ge=0)
+    soil_window_px: int = Field(100, ge=0)  # wider than the objects in pixels (100: the paper rig's shells)
     background_height_mm: float = Field(3.5, allow_inf_nan=False)
     min_object_height_mm: float = Field(16.0, allow_inf_nan=False)
     min_elongated_height_mm: float = Field(10.0, ge=0.0, allow_inf_nan=False)  # ... or this when elongated (shell-shaped)
@@ -149,7 +149,9 @@ class Config(_Section):
         which range errors are correlated, match.correlation_px, is at least the SAD window,
         stereo.block_size squared: each range pixel is the best match of a whole window, so its
         neighbours' errors are not independent, and with 49 px the covariances and type
-        posteriors of stereo fits were over-confident). A copy; self is kept."""
+        posteriors of stereo fits were over-confident), and the segmentation's border_band_px
+        grows by the range's invalid frame, half the SAD window plus one (16 -> 24 px: a pit
+        wall's foot lies that much further in). A copy; self is kept."""
         if source == "depth":
             return self.model_copy(deep=True)
         if source != "stereo":
@@ -158,6 +160,8 @@ class Config(_Section):
         out.segment.min_object_height_mm = self.stereo.segment_min_object_height_mm
         out.match.min_elongated_protrusion_mm = self.stereo.match_min_elongated_protrusion_mm
         out.match.correlation_px = max(self.match.correlation_px, float(self.stereo.block_size) ** 2)
+        # The range's frame of invalid pixels (half the SAD window) moves the image border inward.
+        out.segment.border_band_px = self.segment.border_band_px + self.stereo.block_size // 2 + 1
         return out
 
     def to_toml(self) -> str:

@@ -535,6 +535,70 @@ TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
   EXPECT_LT(hi, 35.0);
 }
 
+// The same mound and block beside a 130 x 130 px unmeasured corner (a stereo range's corner that
+// neither pair sees): wider than the window, so some discs there hold no soil. The local soil
+// must still follow the mound everywhere else (it used to be skipped for the whole image then).
+TEST(Segment, LocalSoilFollowsTheMoundBesideALargeUnmeasuredCorner) {
+  const int rows = 240, cols = 320;
+  cv::Mat h(rows, cols, CV_32F), truth(rows, cols, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < rows; ++y)
+    for (int x = 0; x < cols; ++x) {
+      const double r2 = (x - 160.0) * (x - 160.0) + (y - 120.0) * (y - 120.0);
+      h.at<float>(y, x) = static_cast<float>(12.0 * std::exp(-r2 / (2 * 90.0 * 90.0)));
+    }
+  h(cv::Rect(170, 130, 60, 40)) += 30.0;
+  truth(cv::Rect(170, 130, 60, 40)).setTo(255);
+  const cv::Rect corner(0, 0, 130, 130);
+  h(corner).setTo(std::numeric_limits<float>::quiet_NaN());
+  cv::Mat local = h.clone();
+  follow_local_soil(local, 100);
+  cv::Mat soil = truth == 0;
+  soil(corner).setTo(0);
+  EXPECT_EQ(cv::countNonZero(local(corner) == local(corner)), 0);  // NaN stays NaN
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, soil);
+  EXPECT_LT(std::max(std::abs(lo), std::abs(hi)), 2.0);  // the mound is soil (it was up to 12 mm)
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, truth);
+  EXPECT_GT(lo, 25.0);
+  EXPECT_LT(hi, 35.0);
+}
+
+// At the image border, below an 8-row unmeasured margin (a stereo range's): a container wall
+// running along the whole top border (a 24 px ramp to 150 mm) is soil, but a shell crossing the
+// bottom border at 30 deg (a 70 px wide, 80 mm high strip) is not: it keeps its height right
+// up to the border (paper scene 16 image 0 lost 85 mm of such a shell to the soil). Without the
+// border lines' opening (or with a window shorter than the 140 px the shell covers of the
+// border line) the shell's end fails.
+TEST(Segment, LocalSoilKeepsAShellCrossingTheBorderButNotAWall) {
+  const int rows = 480, cols = 640;  // the full size: the border lines are opened over a quarter
+  cv::Mat h(rows, cols, CV_32F, cv::Scalar(0.0f)), strip(rows, cols, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < rows; ++y)
+    for (int x = 0; x < cols; ++x) {
+      if (y < 32) h.at<float>(y, x) = static_cast<float>(150.0 * (32 - y) / 24.0 > 150.0 ? 150.0 : 150.0 * (32 - y) / 24.0);
+      // the line through (60, 140) at 30 deg to the bottom border: 140 px of the border line
+      const double d = std::abs(0.5 * (x - 60.0) - 0.8660254 * (y - 140.0));
+      if (y > 140 && d < 35.0) {
+        h.at<float>(y, x) = 80.0f;
+        strip.at<uint8_t>(y, x) = 255;
+      }
+    }
+  h.rowRange(0, 8).setTo(std::numeric_limits<float>::quiet_NaN());
+  cv::Mat local = h.clone();
+  follow_local_soil(local, 100);
+  double lo = 0, hi = 0;
+  cv::Mat near_border = strip.clone();
+  near_border.rowRange(0, rows - 30).setTo(0);
+  ASSERT_GT(cv::countNonZero(near_border), 500);
+  cv::minMaxLoc(local, &lo, &hi, nullptr, nullptr, near_border);
+  EXPECT_GT(lo, 60.0);  // the shell's end at the border stands out
+  // The wall is soil: nowhere does it stand out by more than what 4 px cells resolve of a
+  // 6 mm/px ramp (away from the side borders, where this wall, unlike a container's, has no
+  // side walls to continue; at its foot the estimate overshoots, which leaves heights < 0).
+  for (int y = 8; y < 32; ++y)
+    for (int x = 100; x <= 540; ++x)
+      ASSERT_LT(local.at<float>(y, x), 0.3 * h.at<float>(y, x) + 5.0) << y << " " << x;
+}
+
 // disc_morphology against OpenCV's erode / dilate (the oracle) with the border replicated: random
 // images with plateaus, ellipses, rectangles and crosses of several sizes, images smaller than
 // the element included.

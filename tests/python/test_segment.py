@@ -326,6 +326,15 @@ def table_view_depth(cloud: ev.io.Cloud, camera_height_mm: float = 1000.0) -> np
     return (camera_height_mm - height).reshape(cloud.height, cloud.width)
 
 
+# The local soil's window must be wider than the objects (see SegmentConfig.soil_window_px): the
+# default 100 px is sized for the paper rig's shells (55-66 px wide at 700 mm); the mOSD objects
+# in this 1 m table view are up to ~150 px wide. With 100 px the local soil takes their tops for
+# soil (ARI learn33 0.940 / 0.903, learn40 0.863 / 0.837, paper / markers). Until session 6 the
+# local soil was skipped on these clouds by a defect (any image region without measured soil
+# within the window switched it off: their 42 % of NaN pixels), which is how 100 px passed.
+KINECT_SEGMENT = {"soil_window_px": 200}
+
+
 @pytest.fixture(scope="module", params=["learn33", "learn40"])
 def kinect(request, shared_data):
     cloud = ev.io.read_cloud(shared_data / "pcl" / f"{request.param}.pcd")
@@ -342,6 +351,7 @@ def test_kinect_every_object_found_by_a_method(kinect):
     for method in ("paper", "markers"):
         cfg = ev.Config()
         cfg.segment.method = method
+        cfg.segment.soil_window_px = KINECT_SEGMENT["soil_window_px"]
         labels = ev.segment(depth, cfg)
         assert labels.dtype == np.int32
         # NaN pixels are labelled only within fill_invalid_px of a valid pixel of the same label
@@ -376,13 +386,13 @@ def test_ari_oracle():
 def test_kinect_default_ari_and_no_over_or_under_segmentation(kinect):
     """The default (soil_height) on the mOSD clouds: every object of > 500 px is one segment
     (no second segment covering >= 10 % of it) and no segment covers >= 10 % of two objects;
-    ARI on the valid pixels >= 0.9 for both methods (measured: learn33 0.986 paper / 0.946
-    markers, learn40 0.981 / 0.954)."""
+    ARI on the valid pixels >= 0.9 for both methods (measured with KINECT_SEGMENT: learn33 0.983
+    paper / 0.944 markers, learn40 0.976 / 0.950)."""
     name, depth, objects = kinect
     valid = np.isfinite(depth)
     ids = [j for j in np.unique(objects[objects > 0]) if (objects == j).sum() > 500]
     for method in ("paper", "markers"):
-        labels = ev.segment(depth, SegmentConfig(method=method))
+        labels = ev.segment(depth, SegmentConfig(method=method, **KINECT_SEGMENT))
         for j in ids:
             m = objects == j
             ks, counts = np.unique(labels[m], return_counts=True)

@@ -508,13 +508,14 @@ def test_upright_nose_tips_are_found_on_the_stereo_range(seed):
     exact depth, under segment.min_object_height_mm (16), so identify --source stereo found
     neither (2 of 4 on condition 6). Config.for_source("stereo") segments with
     stereo.segment_min_object_height_mm (13); end to end, stereo 42 -> 44 of 48 with no false
-    detection, while 13 for the depth path too added two false ones there (clods)."""
+    detection, while 13 for the depth path too added two false ones there (clods). (Since
+    session 6 the local soil runs on stereo ranges, and the default 16 mm finds seed 1111's tip
+    too; the stereo settings are what this test holds.)"""
     from excavision.stereo import range_from_trinocular
 
     scene = ev.sim.paper_scene(6, 1, seed=seed)
     cfg = ev.Config()
     depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
-    assert not ev.identify(depth, scene.camera, config=cfg).detections
     st = cfg.for_source("stereo")
     assert st.segment.min_object_height_mm == cfg.stereo.segment_min_object_height_mm
     assert cfg.segment.min_object_height_mm == 16.0  # the caller's config is not changed
@@ -632,3 +633,34 @@ def test_interpenetrating_fits_that_do_not_fit_as_one_are_kept():
     for k in (0, 3):
         d = next(d for d in res.detections if d.segment_label == k + 1)
         assert np.abs(np.asarray(d.position_mm).ravel() - truth[k]["info"]["position_mm"]).max() < 2.0
+
+
+@pytest.mark.slow
+def test_stereo_segment_does_not_grow_over_the_soil():
+    """Random scene 23 * 100003 + 37 (image 37 of bench/e2e_audit.sh's dataset): a 99 %-exposed
+    shell. The stereo range leaves a corner that neither pair sees (the disparity range's
+    margins), wider than the local soil's window; that switched the local soil off for the whole
+    image, the heights kept the soil's relief (+-8 mm), and the shell's segment grew over a soil
+    rise to 33,547 px against its 14,475 (then "not a catalog object", 22 % explained). Now the
+    corner takes the nearest soil, the segment is the shell's, and the shell is found."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(23 * 100003 + 37)
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    st = cfg.for_source("stereo")
+    assert st.segment.border_band_px == cfg.segment.border_band_px + cfg.stereo.block_size // 2 + 1
+    corner = ~np.isfinite(depth[:100, :100])
+    assert corner.mean() > 0.95  # the unseen corner is there
+    r = scene.render_depth()
+    truth = scene.ground_truth(r)
+    k = int(np.argmax([g["info"]["exposed_ratio"] * (r.labels == i + 1).sum() for i, g in enumerate(truth)]))
+    obj = r.labels == k + 1
+    labels = ev.segment(depth, st)
+    ids, counts = np.unique(labels[obj & (labels > 0)], return_counts=True)
+    main = int(ids[np.argmax(counts)])
+    assert counts.max() >= 0.85 * obj.sum()
+    assert (labels == main).sum() <= 1.25 * obj.sum(), ((labels == main).sum(), obj.sum())
+    res = ev.identify(depth, scene.camera, config=st)
+    p = np.asarray(truth[k]["info"]["position_mm"])
+    assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 5.0

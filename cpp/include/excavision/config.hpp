@@ -35,7 +35,11 @@ struct SegmentConfig {
   // The fields below act with seed_rule "soil_height" only (the paper's rule is left as it is).
   /// Local soil: the plane's residual relief (mounds, a pit wall) is followed by an opening with a
   /// disc of this diameter (wider than any object, narrower than a mound or a wall), refined by
-  /// the mean of the soil pixels around; 0 = the plane alone.
+  /// the mean of the soil pixels around; 0 = the plane alone. In pixels: 100 suits the paper
+  /// rig's shells (55-66 px wide at 700 mm); wider objects in the image need a wider window (the
+  /// mOSD Kinect table views, objects up to ~150 px: 200). Parts of the image with no measured
+  /// soil within the window (a stereo range's unseen corner, a Kinect's shadows) take the nearest
+  /// measured part's soil.
   int soil_window_px = 100;
   /// Background (soil) marker: pixels whose height (smoothed, sigma 1.5 px) is below this.
   double background_height_mm = 3.5;
