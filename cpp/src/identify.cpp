@@ -21,6 +21,7 @@
 #include "excavision/cylinder_fit.hpp"
 #include "excavision/errors.hpp"
 #include "excavision/segment.hpp"
+#include "excavision/small_lm.hpp"
 
 namespace excavision {
 namespace {
@@ -447,6 +448,108 @@ struct ProfileFunctor {
       }
     }
     return 6;
+  }
+  // The same residuals and Jacobian summed into the normal equations for small_lm, point by
+  // point (row: one point's weighted residual, the return value, and its gradient J[5]), so the
+  // m x 5 Jacobian is never stored. row repeats df's per-point derivatives and returns
+  // w[i] * residual(...) exactly (df and operator() stay the reference of Eigen's LM).
+  struct State {
+    Eigen::Vector3d a, p, da0, da1;
+    double delta, ae1, ae2;
+  };
+  State state(const Eigen::Matrix<double, 5, 1>& x) const {
+    State st;
+    const Eigen::Vector3d b = a0 + x[0] * e1 + x[1] * e2;
+    const double nb = b.norm();
+    st.a = b / nb;
+    st.p = p0 + x[2] * e1 + x[3] * e2;
+    st.delta = x[4];
+    st.da0 = (e1 - st.a * st.a.dot(e1)) / nb;
+    st.da1 = (e2 - st.a * st.a.dot(e2)) / nb;
+    st.ae1 = st.a.dot(e1);
+    st.ae2 = st.a.dot(e2);
+    return st;
+  }
+  double row(size_t i, const State& st, double* J) const {
+    const Eigen::Vector3d& xi = (*X)[i];
+    const Eigen::Vector3d& a = st.a;
+    const Eigen::Vector3d v = xi - st.p;
+    const double s = v.dot(a);
+    const Eigen::Vector3d radial = v - s * a;
+    const double rho = radial.norm();
+    const double z = sign * (s - st.delta), L = m->L, wi = w[i];
+    if (z < 0.0 || z > L) {  // beyond an end: r = -z or z - L (cr = 0, cz = -1 or 1)
+      const double czs = (z < 0.0 ? -1.0 : 1.0) * sign * wi;
+      J[0] = czs * v.dot(st.da0);
+      J[1] = czs * v.dot(st.da1);
+      J[2] = -czs * st.ae1;
+      J[3] = -czs * st.ae2;
+      J[4] = -czs;
+      return wi * (z < 0.0 ? -z : z - L);
+    }
+    const int k = static_cast<int>(z * m->inv_step);
+    const double cz = -m->slope[k];
+    if (eye && rho > 1e-9) {  // along the line of sight, as df
+      const Eigen::Vector3d ray = rays ? (*rays)[i] : Eigen::Vector3d((xi - *eye).normalized());
+      const double rr = radial.dot(ray) / rho, ar = a.dot(ray);
+      const double inner = rr - sign * m->slope[k] * ar;
+      const bool floored = std::abs(inner) < 0.3 * m->grad[k];
+      const double G = floored ? 0.3 * m->grad[k] : std::abs(inner), sg = inner < 0 ? -1.0 : 1.0;
+      const double N = rho - m->at(z);
+      const Eigen::Vector3d gg = radial / rho;
+      const double wG = wi / G, wNG2 = wi * N / (G * G);
+      for (int j = 0; j < 2; ++j) {  // tilts
+        const Eigen::Vector3d& da = j == 0 ? st.da0 : st.da1;
+        const double dsj = v.dot(da);
+        const Eigen::Vector3d drad = -dsj * a - s * da;
+        const double drho = gg.dot(drad);
+        const double dN = drho + cz * (sign * dsj);
+        const double dG = floored ? 0.0 : sg * ((drad.dot(ray) - rr * drho) / rho - sign * m->slope[k] * da.dot(ray));
+        J[j] = dN * wG - dG * wNG2;
+      }
+      for (int j = 2; j < 4; ++j) {  // shifts
+        const Eigen::Vector3d dv = j == 2 ? Eigen::Vector3d(-e1) : Eigen::Vector3d(-e2);
+        const double dsj = j == 2 ? -st.ae1 : -st.ae2;
+        const Eigen::Vector3d drad = dv - dsj * a;
+        const double drho = gg.dot(drad);
+        const double dN = drho + cz * (sign * dsj);
+        const double dG = floored ? 0.0 : sg * ((drad.dot(ray) - rr * drho) / rho);
+        J[j] = dN * wG - dG * wNG2;
+      }
+      J[4] = (cz * (sign * (0.0 - 1.0))) * wG;
+      return wi * (N / G);
+    }
+    const Eigen::Vector3d g = rho > 1e-12 ? Eigen::Vector3d(radial / rho) : Eigen::Vector3d::Zero();
+    const double ds[5] = {v.dot(st.da0), v.dot(st.da1), -st.ae1, -st.ae2, 0.0};
+    const double drho[5] = {-s * g.dot(st.da0), -s * g.dot(st.da1), -g.dot(e1), -g.dot(e2), 0.0};
+    for (int j = 0; j < 5; ++j) J[j] = wi * (drho[j] + cz * (sign * (ds[j] - (j == 4 ? 1.0 : 0.0))));
+    return wi * residual(xi, a, st.p, st.delta, rays ? &(*rays)[i] : nullptr);
+  }
+  // small_lm's functor: the sum of squares (operator()'s residuals), and A = J'J, g = J'f.
+  double sum_sq(const Eigen::Matrix<double, 5, 1>& x) const {
+    const State st = state(x);
+    double ss = 0.0;
+    for (size_t i = 0; i < X->size(); ++i) {
+      const double r = w[i] * residual((*X)[i], st.a, st.p, st.delta, rays ? &(*rays)[i] : nullptr);
+      ss += r * r;
+    }
+    return ss;
+  }
+  void normal_equations(const Eigen::Matrix<double, 5, 1>& x, Eigen::Matrix<double, 5, 5>& A,
+                        Eigen::Matrix<double, 5, 1>& g) const {
+    const State st = state(x);
+    double a[15] = {}, b[5] = {}, J[5];
+    for (size_t i = 0; i < X->size(); ++i) {
+      const double r = row(i, st, J);
+      for (int j = 0, n = 0; j < 5; ++j) {
+        b[j] += J[j] * r;
+        for (int l = j; l < 5; ++l) a[n++] += J[j] * J[l];
+      }
+    }
+    for (int j = 0, n = 0; j < 5; ++j) {
+      g[j] = b[j];
+      for (int l = j; l < 5; ++l) A(j, l) = A(l, j) = a[n++];
+    }
   }
 };
 
@@ -908,9 +1011,21 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
       lm.minimize(x);
       continue;
     }
-    Eigen::LevenbergMarquardt<ProfileFunctor> lm(pf);
-    lm.parameters.maxfev = max_fev;
-    lm.minimize(x);
+    if (g_reference & 8) {  // the reference: Eigen's LM (QR of the m x 5 Jacobian)
+      Eigen::LevenbergMarquardt<ProfileFunctor> lm(pf);
+      lm.parameters.maxfev = max_fev;
+      lm.minimize(x);
+      continue;
+    }
+    // MINPACK's LM on the normal equations (small_lm.hpp): the same iterates up to rounding, at a
+    // fraction of the QR's cost. The Jacobian counts 6 evaluations, as df's return tells Eigen's.
+    if (sub.size() < 5) break;  // as Eigen's LM: fewer residuals than parameters, x unchanged
+    detail::SmallLmParameters prm;
+    prm.maxfev = max_fev;
+    prm.jacobian_fev = 6;
+    Eigen::Matrix<double, 5, 1> x5 = x;
+    detail::small_lm<5>(pf, x5, prm);
+    x = x5;
   }
   Eigen::Vector3d a, p;
   double delta;

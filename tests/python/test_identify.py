@@ -296,11 +296,21 @@ def test_fast_slide_search_and_analytic_jacobian_match_the_reference(cond, model
     # a catalog type far behind after the screening keeps its screened fit instead of the full
     # refinement; it carries no weight in the posterior, so the pose is the same and the
     # confidence and covariance agree to ~1e-9 (three of these four scenes leave a type screened).
+    # Bit 8: Eigen's LevenbergMarquardt (QR of the m x 5 Jacobian) instead of small_lm (the same
+    # MINPACK algorithm on the normal equations): the same fit up to rounding.
     fast = _detections_with_reference(0, cond, model, seed)
     slide_ref = _detections_with_reference(1, cond, model, seed)
     jac_ref = _detections_with_reference(2, cond, model, seed)
     type_ref = _detections_with_reference(4, cond, model, seed)
-    assert fast and len(fast) == len(slide_ref) == len(jac_ref) == len(type_ref)
+    lm_ref = _detections_with_reference(8, cond, model, seed)
+    assert fast and len(fast) == len(slide_ref) == len(jac_ref) == len(type_ref) == len(lm_ref)
+    for d, e in zip(fast, lm_ref):
+        assert d.obj_id == e.obj_id and d.runner_up_obj_id == e.runner_up_obj_id
+        np.testing.assert_allclose(d.position_mm, e.position_mm, rtol=0, atol=1e-6)
+        assert float(np.dot(d.axis, e.axis)) > math.cos(math.radians(1e-5))
+        np.testing.assert_allclose(d.covariance, e.covariance, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose([d.axial_min_mm, d.axial_max_mm, d.type_confidence],
+                                   [e.axial_min_mm, e.axial_max_mm, e.type_confidence], rtol=0, atol=1e-6)
     for d, t in zip(fast, type_ref):
         assert d.obj_id == t.obj_id and d.runner_up_obj_id == t.runner_up_obj_id
         np.testing.assert_array_equal(d.position_mm, t.position_mm)

@@ -64,7 +64,9 @@ namespace detail {
 /// the two-ended interval scan (same result exactly); bit 2: the profile refinement with forward
 /// differences instead of the analytic Jacobian (same within the LM tolerance); bit 4: every
 /// catalog type refined in full, none left at its screening (the same pose; the posterior and
-/// covariance the same to ~1e-9). 0 = fast.
+/// covariance the same to ~1e-9); bit 8: the profile refinement with Eigen's LevenbergMarquardt
+/// (QR of the m x 5 Jacobian) instead of small_lm's normal equations (the same algorithm: the
+/// same pose up to rounding amplified by the following stages). 0 = fast.
 void set_identify_reference(int flags);
 /// Labels are ids, not counts: when the largest label exceeds the pixel count (per-label tables
 /// would not fit), `compact` gets them renumbered 1..K in increasing order and `ids[k - 1]` the
