@@ -7,9 +7,13 @@ covariance included) as exact float hex, the notes, and SHA-256 digests of `labe
 `object_labels`. Asserts nothing; `--check` prints the calls that differ.
 
     .venv/bin/python bench/identify_equality.py --write /tmp/before.json [--cache DIR]
-    .venv/bin/python bench/identify_equality.py --check /tmp/before.json [--cache DIR]
+    .venv/bin/python bench/identify_equality.py --check /tmp/before.json [--cache DIR] [--save /tmp/after.json]
 
 `--cache DIR` keeps the rendered inputs (npz) between runs, so that only `identify` is rerun.
+`--check` also prints how far the outputs moved when they are not bit-identical (a change
+that alters numbers on purpose, e.g. another solver): calls whose detection count or types
+changed, and the largest moves over the detections paired in order (position mm, axis deg,
+covariance entries relative to sqrt(C_ii C_jj), type confidence, axial interval mm, flags).
 """
 from __future__ import annotations
 
@@ -82,6 +86,69 @@ def record(res) -> dict:
             "object_labels": digest(res.object_labels)}
 
 
+def floats(h: list[str]) -> np.ndarray:
+    return np.array([float.fromhex(x) for x in h])
+
+
+def moves(ref: dict, out: dict) -> dict:
+    """How far the detections moved between two records (see the module docstring)."""
+    m = {"calls": 0, "count_changed": [], "type_changed": [], "notes_changed": 0, "flags_changed": [],
+         "pos_mm": (0.0, ""), "axis_deg": (0.0, ""), "cov_rel": (0.0, ""), "conf": (0.0, ""), "axial_mm": (0.0, ""),
+         "n_paired": 0}
+
+    def worst(key, value, where):
+        if value > m[key][0]:
+            m[key] = (value, where)
+
+    for k in sorted(set(ref) | set(out)):
+        a, b = ref.get(k), out.get(k)
+        m["calls"] += 1
+        if a is None or b is None:
+            m["count_changed"].append(k)
+            continue
+        m["notes_changed"] += a["notes"] != b["notes"]
+        da, db = a["detections"], b["detections"]
+        if len(da) != len(db):
+            m["count_changed"].append(f"{k} ({len(da)} -> {len(db)})")
+        for i, (x, y) in enumerate(zip(da, db)):
+            where = f"{k}#{i}"
+            m["n_paired"] += 1
+            if (x["obj_id"], x["runner_up"][0]) != (y["obj_id"], y["runner_up"][0]):
+                m["type_changed"].append(f"{where} ({x['obj_id']} -> {y['obj_id']})")
+                continue
+            if x["observable"] != y["observable"]:
+                m["flags_changed"].append(f"{where} ({x['observable']} -> {y['observable']})")
+            worst("pos_mm", float(np.abs(floats(x["position"]) - floats(y["position"])).max()), where)
+            ax, ay = floats(x["axis"]), floats(y["axis"])
+            c = abs(float(ax @ ay)) / (np.linalg.norm(ax) * np.linalg.norm(ay))
+            worst("axis_deg", float(np.degrees(np.arccos(min(1.0, c)))), where)
+            ca, cb = floats(x["cov"]), floats(y["cov"])
+            n = int(round(np.sqrt(ca.size)))
+            ca, cb = ca.reshape(n, n), cb.reshape(n, n)
+            s = np.sqrt(np.outer(np.diag(ca), np.diag(ca)))
+            worst("cov_rel", float((np.abs(ca - cb) / np.where(s > 0, s, 1.0)).max()), where)
+            worst("conf", abs(floats(x["conf"])[0] - floats(y["conf"])[0]), where)
+            axa, axb = floats(x["axial"]), floats(y["axial"])
+            fin = np.isfinite(axa) & np.isfinite(axb)
+            if np.any(np.isfinite(axa) != np.isfinite(axb)):
+                m["flags_changed"].append(f"{where} (axial interval finiteness)")
+            if fin.any():
+                worst("axial_mm", float(np.abs(axa[fin] - axb[fin]).max()), where)
+    return m
+
+
+def print_moves(m: dict) -> None:
+    print(f"moves over {m['n_paired']} paired detections of {m['calls']} calls:")
+    print(f"  detection count changed in {len(m['count_changed'])} calls: {m['count_changed'][:10]}")
+    print(f"  type (or runner-up) changed: {len(m['type_changed'])}: {m['type_changed'][:10]}")
+    print(f"  observable flags / interval finiteness changed: {len(m['flags_changed'])}: {m['flags_changed'][:10]}")
+    print(f"  notes changed in {m['notes_changed']} calls")
+    for key, unit in (("pos_mm", "mm"), ("axis_deg", "deg"), ("cov_rel", "of sqrt(Cii Cjj)"), ("conf", ""),
+                      ("axial_mm", "mm")):
+        v, where = m[key]
+        print(f"  max {key:8s} {v:.3g} {unit} ({where})")
+
+
 def run(cache: Path | None) -> dict:
     out = {}
     for name, make, seed in scenes():
@@ -104,6 +171,7 @@ def main() -> None:
     g.add_argument("--write")
     g.add_argument("--check")
     ap.add_argument("--cache")
+    ap.add_argument("--save", help="with --check: also write this run's record here")
     args = ap.parse_args()
     out = run(Path(args.cache) if args.cache else None)
     n_det = sum(len(v["detections"]) for v in out.values())
@@ -112,6 +180,8 @@ def main() -> None:
         print(f"wrote {len(out)} calls, {n_det} detections to {args.write}")
         return
     ref = json.loads(Path(args.check).read_text())
+    if args.save:
+        Path(args.save).write_text(json.dumps(out, indent=0, sort_keys=True))
     bad = [k for k in sorted(set(ref) | set(out)) if ref.get(k) != out.get(k)]
     for k in bad[:20]:
         a, b = ref.get(k), out.get(k)
@@ -119,6 +189,8 @@ def main() -> None:
         print(f"DIFFERS {k}: {', '.join(parts)}")
     print(f"{len(out)} calls, {n_det} detections: {len(bad)} differ from {args.check}"
           + (" (bit-identical)" if not bad else ""))
+    if bad:
+        print_moves(moves(ref, out))
     sys.exit(1 if bad else 0)
 
 
