@@ -360,16 +360,44 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
       const int i = y * W + x;
       if (state[i] == kActive && !was_valid[i] && cost[i] <= limit && supported(x, y, plane[i].c)) fill[i] = 1;
     }
+  // Proposed values: the plane's where the pixel is filled or moved, the SAD value elsewhere.
+  // A valid pixel keeps its SAD value unless the plane moves it by more than keep_px (the SAD
+  // window's fattening errors are pixels; the plane's sub-pixel differences on smooth surfaces are
+  // mostly its own noise).
+  std::vector<float> prop(N);
+  std::vector<uint8_t> change(N, 0);
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int y = 0; y < H; ++y) {
+    const float* d = disp.ptr<float>(y);
+    for (int x = 0; x < W; ++x) {
+      const int i = y * W + x;
+      prop[i] = d[x];
+      if (state[i] == kActive && (fill[i] || (was_valid[i] && std::fabs(plane[i].c - d[x]) > P.keep_px))) {
+        prop[i] = plane[i].c;
+        change[i] = 1;
+      }
+    }
+  }
+  // A change is written only where its plane is the surface of its neighbourhood: at least
+  // support_min of the 8 neighbours' proposed values within support_px of the plane. A plane that
+  // lifts one pixel, or a one-pixel run along the propagation, off the surface around it (on a
+  // crease, a pit wall at the image frame, a textureless patch: 5-10 mm at 700 mm) is not; a
+  // corrected fattening band or a filled hole moves with its neighbours and is.
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int y = r; y < H - r; ++y) {
     float* d = disp.ptr<float>(y);
     for (int x = r; x < W - r; ++x) {
       const int i = y * W + x;
-      if (state[i] != kActive) continue;
-      // A valid pixel keeps its SAD value unless the plane moves it by more than keep_px (the
-      // SAD window's fattening errors are pixels; the plane's sub-pixel differences on smooth
-      // surfaces are mostly its own noise).
-      if (fill[i] || (was_valid[i] && std::fabs(plane[i].c - d[x]) > P.keep_px)) d[x] = plane[i].c;
+      if (!change[i]) continue;
+      const Plane& pl = plane[i];
+      int agree = 0;
+      for (int v = -1; v <= 1; ++v)
+        for (int u = -1; u <= 1; ++u) {
+          const float q = prop[i + v * W + u];  // r >= 1: the neighbours are inside the image
+          if ((u != 0 || v != 0) && std::fabs(q - (pl.c + pl.a * static_cast<float>(u) + pl.b * static_cast<float>(v))) <= P.support_px)
+            ++agree;  // NaN compares false
+        }
+      if (agree >= P.support_min) d[x] = pl.c;
     }
   }
 }

@@ -25,6 +25,8 @@ struct SlantedParams {
   float jump_px = 1.f;           ///< neighbours further apart than this mark a discontinuity
   float fill_factor = 1.1f;      ///< a hole is filled when its cost <= this x the band's median cost
   float keep_px = 0.5f;          ///< a valid pixel keeps its SAD value unless the plane moves it further
+  int support_min = 4;           ///< a changed pixel needs this many of its 8 neighbours on its plane ...
+  float support_px = 0.5f;       ///< ... within this (their proposed values: plane if changed, else SAD)
   int stride = 2;                ///< window sample step (2: 8 x 8 of the 15 x 15 window)
 };
 
