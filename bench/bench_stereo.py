@@ -10,7 +10,8 @@ the one-thread figures, wall time for the scaling).
 
 The slanted-plane refinement (stereo.slanted_refinement) works only near discontinuities and
 holes, which the fronto-parallel scene has none of: its cost is measured separately on one of the
-simulator's paper scenes (two shells on soil), range image with and without it.
+simulator's paper scenes (two shells on soil), range image with and without it (it is on by default
+in the range image, StereoConfig; the matcher figures above are without it).
 """
 from __future__ import annotations
 
@@ -74,7 +75,7 @@ def main() -> None:
     cam = ev.Camera.paper_rig()
     rig = ev.stereo.Rig.from_cameras([cam] + [ev.Camera(cam.K, cam.width, cam.height, cam.R_w2c, cam.t_w2c - o)
                                               for o in (np.array([100.0, 0, 0]), np.array([0, 100.0, 0]))])
-    cfg = ev.config.StereoConfig(min_depth_mm=51350.0 / 63.0, max_depth_mm=51350.0 / 2.0)
+    cfg = ev.config.StereoConfig(min_depth_mm=51350.0 / 63.0, max_depth_mm=51350.0 / 2.0, slanted_refinement=False)
     t_range1 = best_of(lambda: ev.stereo.range_from_trinocular([ref, horiz, vert], rig, cfg, threads=1),
                        args.repeats)
     t_bin1 = best_of(lambda: ev.stereo.match_pair(ref, horiz, 0, nd, block_size=block, threads=1), args.repeats)
@@ -97,8 +98,9 @@ def main() -> None:
         if k == 7:  # scene 8 of the paper preset
             break
     images, srig = sc.render_stereo(), sc.rig()
-    on = ev.Config(stereo={"slanted_refinement": True})
-    t_p0 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, None, threads=1), args.repeats)
+    on = ev.Config(stereo={"slanted_refinement": True})  # the default
+    off = ev.Config(stereo={"slanted_refinement": False})
+    t_p0 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, off, threads=1), args.repeats)
     t_p1 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, on, threads=1), args.repeats)
     w_p1 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, on, threads=1), args.repeats, time.perf_counter)
     w_p2 = best_of(lambda: ev.stereo.range_from_trinocular(images, srig, on, threads=2), args.repeats, time.perf_counter)

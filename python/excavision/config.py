@@ -81,8 +81,10 @@ class StereoConfig(_Section):
     speckle_range_px: float = Field(2.0, ge=0.0)
     window_correction: bool = True  # remove the window-average (curvature) bias of the SAD window
     window_correction_smoothing_px: int = Field(7, ge=1)  # ... and average over this odd window, bias-free
-    # slanted-plane (PatchMatch stereo) refinement in a band around discontinuities and holes
-    slanted_refinement: bool = False
+    # slanted-plane (PatchMatch stereo) refinement in a band around discontinuities and holes: the
+    # SAD window's fattening at occlusion edges and holes next to a surface (shell bad-1 on the
+    # simulator 2.5 -> 1.4 %); ~6-7x StereoBM's time per range image on top of the matcher's 0.8x
+    slanted_refinement: bool = True
     slanted_iterations: int = Field(3, ge=1, le=100)  # ... its red-black propagation sweeps
     # segment.min_object_height_mm on this matcher's range images (identify/show --source stereo):
     # its window rounds small peaks off (a nose tip 20 % out: 16-19 mm smoothed, 28-31 on exact depth)

@@ -9,6 +9,7 @@ import pytest
 from scipy import ndimage
 
 import excavision as ev
+from excavision import _core
 from _stereo_scenes import paper_trinocular, render, sim_accuracy, sim_paper_scenes
 
 # Middlebury 2014 motorcycle calibration (scikit-image's docstring).
@@ -103,6 +104,13 @@ def test_trinocular_depth_on_textured_shell(textured_scene):
     # Paper window (15 x 15): a convex shell biases the window average by ~ +0.3 mm.
     assert cover > 0.85 and med < 0.8 and bad1 < 0.04 and med_soil < 0.5, (cover, med, bad1, med_soil)
     # A 9 x 9 window on raw intensities meets the issue's 0.5 mm / 2 % on the shell.
+    # The default range image is refined (stereo.slanted_refinement); it must not lose accuracy
+    # against the plain SAD result on this smooth convex shell (measured: median 0.481 -> 0.462 mm,
+    # bad-1 2.59 -> 2.39 %; before the refinement's neighbour-support rule 0.609 mm and 3.90 %, its
+    # planes moved pixels one window half-width inside the silhouette off the shell).
+    plain, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"slanted_refinement": False}))
+    _, med0, bad10, _ = _shell_stats(plain, depth, label)
+    assert med <= med0 + 0.005 and bad1 <= bad10, (med0, med, bad10, bad1)
     cfg = ev.Config(stereo={"block_size": 9, "prefilter": "none"})
     z9, _ = ev.stereo.range_from_trinocular(images, ev.stereo.Rig.from_cameras(cams), cfg)
     cover, med, bad1, _ = _shell_stats(z9, depth, label)
@@ -154,16 +162,17 @@ def sim_scenes():
 
 
 def test_simulator_paper_scenes_accuracy(sim_scenes):
-    # Issue 7 acceptance on the simulator (pooled over the 18 scenes, against the exact render).
-    # Measured (bench/stereo_sim_accuracy.py): median 0.496 mm (plain Van Cittert step 0.529,
-    # no correction 0.631), bias +0.03 mm, bad-1 2.49 % (goal 2 %), cover 0.934, silhouette
-    # ratio 0.868 (goal 0.5): the last two are not met yet; the bounds below catch regressions.
+    # Issue 7 acceptance on the simulator (pooled over the 18 scenes, against the exact render),
+    # default settings (slanted refinement on). Measured (bench/stereo_sim_accuracy.py): median
+    # 0.490 mm (plain Van Cittert step 0.527), bias +0.03 mm, bad-1 1.39 % (goal 2 %; 2.49 % without
+    # the refinement), cover 0.942, silhouette ratio 0.804 (goal 0.5, not met; the horizontal pair
+    # alone with the same settings, refinement included); the bounds below catch regressions.
     r = sim_accuracy(sim_scenes)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
-    assert r["cover"] > 0.92 and r["bad1"] < 0.027, r
-    assert r["sil_ratio"] < 0.9, r  # the vertical pair helps at silhouettes, if not yet by half
+    assert r["cover"] > 0.93 and r["bad1"] < 0.017, r
+    assert r["sil_ratio"] < 0.85, r  # the vertical pair helps at silhouettes, if not yet by half
     # Keeping the pixels occluded in the horizontal view: fewer missing, few more wrong
-    # (measured 0.868 vs 0.935; 14720 vs 16340 missing, 3900 vs 3719 wrong).
+    # (measured 0.804 vs 0.876; 13097 vs 14569 missing, 2473 vs 2387 wrong).
     drop = sim_accuracy(sim_scenes, ev.Config(stereo={"lr_keep_occluded": False}))
     assert r["sil_ratio"] < drop["sil_ratio"] - 0.04, (r, drop)
     assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 1000, (r, drop)
@@ -177,10 +186,10 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
 def test_slanted_refinement_on_shell_limbs_and_silhouettes(sim_scenes):
     # Paper scenes 7 and 8 (both types, one condition), against the exact render. Without the
     # refinement (measured): bad-1 4.15 / 3.64 %, silhouette bad pixels 321 + 393 against 358 + 492
-    # for the plain horizontal pair (0.84); with it: 0.47 / 0.44 %, 174 + 208 (0.45), shell cover
-    # 0.964 / 0.971 -> 0.980 / 0.983, median 0.616 / 0.569 -> 0.635 / 0.550 mm.
+    # for the plain horizontal pair (0.84); with it: 1.02 / 0.59 %, 195 + 203 (0.47), shell cover
+    # 0.964 / 0.971 -> 0.977 / 0.981, median 0.616 / 0.569 -> 0.637 / 0.555 mm.
     two = sim_scenes[6:8]
-    old = sim_accuracy(two)
+    old = sim_accuracy(two, ev.Config(stereo={"slanted_refinement": False}))
     new = sim_accuracy(two, ev.Config(stereo={"slanted_refinement": True}))
     plain_hor = old["hor_missing"] + old["hor_wrong"]
     old_tri, new_tri = old["tri_missing"] + old["tri_wrong"], new["tri_missing"] + new["tri_wrong"]
@@ -195,9 +204,10 @@ def test_slanted_refinement_fills_holes_only_next_to_their_own_surface(sim_scene
     # Against the exact render of the 18 paper scenes. Filling a hole with a plane that bridges the
     # gap between a near and a far surface (intermediate depths at an occlusion edge) raised the
     # soil beside a shell into a false detection (paper preset scene 1 image 0); a fill must stay
-    # within 1 px of the nearest valid pixel in some direction. Measured: 3585 pixels filled, 6.3 %
-    # of them > 1 px off (before that rule: 5941, 12.1 %); the valid pixels it moves: 4574 -> 2025
-    # off by > 1 px.
+    # within 1 px of the nearest valid pixel in some direction, and (neighbour support) with at
+    # least 4 of its 8 neighbours on its plane. Measured: 2184 pixels filled, 2.4 % of them > 1 px
+    # off (before the support rule: 3585, 6.3 %; before both: 5941, 12.1 %); the valid pixels it
+    # moves: 2396 -> 438 off by > 1 px (before the support rule 4574 -> 2025).
     on = ev.Config(stereo={"slanted_refinement": True})
     off = ev.Config(stereo={"slanted_refinement": False})
     filled = filled_bad = moved_bad_before = moved_bad_after = 0
@@ -214,8 +224,8 @@ def test_slanted_refinement_fills_holes_only_next_to_their_own_surface(sim_scene
         filled_bad += int((fill & bad1).sum())
         moved_bad_before += int((moved & bad0).sum())
         moved_bad_after += int((moved & bad1).sum())
-    assert filled > 2000 and filled_bad < 0.09 * filled, (filled, filled_bad)
-    assert moved_bad_after < 0.6 * moved_bad_before, (moved_bad_before, moved_bad_after)
+    assert filled > 1800 and filled_bad < 0.04 * filled, (filled, filled_bad)
+    assert moved_bad_after < 0.3 * moved_bad_before, (moved_bad_before, moved_bad_after)
 
 
 def test_slanted_refinement_leaves_a_plane_without_discontinuities_alone():
@@ -244,7 +254,41 @@ def test_slanted_refinement_keeps_middlebury_ahead_of_stereobm(cones):
     n1, bad1 = _bad_rate(refined, gt, mask)
     n_bm, bad_bm = _bad_rate(_stereobm(left, right, 64, 15), gt, mask)
     assert n1 >= n0 >= n_bm and bad1 < bad0 - 0.003 and bad1 < bad_bm, (n0, bad0, n1, bad1, n_bm, bad_bm)
-    assert not ev.Config().stereo.slanted_refinement  # off by default (see StereoConfig)
+
+
+def test_slanted_refinement_is_the_range_image_default(textured_scene):
+    # On in the range image (StereoConfig, both sides), off in the bare matcher (MatchOptions,
+    # comparable to StereoBM): the default range is the refined one, not the plain one.
+    cams, images, _, _ = textured_scene
+    assert ev.Config().stereo.slanted_refinement and ev.Config().to_native().stereo.slanted_refinement
+    assert _core.Config().stereo.slanted_refinement and not _core.MatchOptions().slanted_refinement
+    default, _ = ev.stereo.range_from_trinocular(images, cams)
+    on, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"slanted_refinement": True}))
+    off, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"slanted_refinement": False}))
+    np.testing.assert_array_equal(default, on)
+    assert not np.array_equal(np.isfinite(default), np.isfinite(off)) or np.nanmax(np.abs(default - off)) > 0.1
+
+
+def test_slanted_refinement_leaves_creases_and_pit_walls_at_the_frame_alone():
+    # Random preset image (seed 23, image 28: a shell's nose near the left frame, pit-wall creases),
+    # against the exact render. The refinement's planes used to lift single pixels and one-pixel
+    # runs 5-10 mm (0.5-1 px) off creases and the pit wall at the frame, where the segmentation
+    # then cut strips into false detections (random preset stereo: 8 -> 12 false). A change now
+    # needs 4 of its 8 neighbours on its plane. Measured: pixels the refinement makes > 5 mm
+    # wrong / right 279 / 849 (before the rule 849 / 1283); > 5 mm wrong in all 2113 -> 1543.
+    from excavision.sim.presets import random_scene
+    sc = random_scene(23 * 100003 + 28)
+    exact = sc.render_depth().depth_mm
+    images, rig = sc.render_stereo(), sc.rig()
+    z0, _ = ev.stereo.range_from_trinocular(images, rig, ev.Config(stereo={"slanted_refinement": False}))
+    z1, _ = ev.stereo.range_from_trinocular(images, rig, ev.Config(stereo={"slanted_refinement": True}))
+    with np.errstate(invalid="ignore"):
+        bad0, bad1 = np.abs(z0 - exact) > 5.0, np.abs(z1 - exact) > 5.0  # False where NaN
+    changed = np.isfinite(z1) & ~(z0 == z1)  # moved or filled
+    made_bad = int((changed & bad1 & ~bad0).sum())  # right or missing before, > 5 mm wrong now
+    made_good = int((changed & ~bad1 & bad0).sum())  # > 5 mm wrong before, right now
+    assert made_good > 500 and made_bad < 0.45 * made_good, (made_bad, made_good)
+    assert bad1.sum() < 0.85 * bad0.sum(), (bad0.sum(), bad1.sum())
 
 
 def test_rotated_rig_is_rectified(textured_scene):

@@ -80,7 +80,7 @@ struct StereoConfig {
   double speckle_range_px = 2.0;     ///< max disparity step inside one region
   bool window_correction = true;     ///< remove the window-average (curvature) bias: d += B d - B B d
   int window_correction_smoothing_px = 7;  ///< ... and average the result over this window (odd; 1 = none), bias-free
-  bool slanted_refinement = false;   ///< slanted-plane (PatchMatch) refinement near discontinuities and holes
+  bool slanted_refinement = true;    ///< slanted-plane (PatchMatch) refinement near discontinuities and holes
   int slanted_iterations = 3;        ///< ... its propagation sweeps (>= 1)
   /// segment.min_object_height_mm for range images of this matcher (identify --source stereo):
   /// the SAD window rounds small peaks off, a 75 mm nose tip 20 % out of the soil smooths to

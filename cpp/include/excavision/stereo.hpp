@@ -54,7 +54,9 @@ struct MatchOptions {
   /// half-size around the SAD result's discontinuities and holes: per pixel the best plane
   /// d = c + a dx + b dy by warped, adaptive-support-weighted SAD over both pairs, from local plane
   /// fits, neighbours' planes and random perturbations; holes are filled where a plane explains the
-  /// window about as well as the band's valid pixels. Off by default in the matcher.
+  /// window about as well as the band's valid pixels; a filled or moved pixel is kept only where
+  /// at least 4 of its 8 neighbours lie on its plane (within 0.5 px). Off by default in the
+  /// matcher (comparable to StereoBM); on in the range image (StereoConfig).
   bool slanted_refinement = false;
   int slanted_iterations = 3;            ///< red-black propagation sweeps of that refinement
   int threads = 0;                       ///< OpenMP threads; 0 = runtime default
