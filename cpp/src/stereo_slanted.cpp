@@ -393,9 +393,10 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
       int agree = 0;
       for (int v = -1; v <= 1; ++v)
         for (int u = -1; u <= 1; ++u) {
+          if (u == 0 && v == 0) continue;
           const float q = prop[i + v * W + u];  // r >= 1: the neighbours are inside the image
-          if ((u != 0 || v != 0) && std::fabs(q - (pl.c + pl.a * static_cast<float>(u) + pl.b * static_cast<float>(v))) <= P.support_px)
-            ++agree;  // NaN compares false
+          const float on_plane = pl.c + pl.a * static_cast<float>(u) + pl.b * static_cast<float>(v);
+          if (std::fabs(q - on_plane) <= P.support_px) ++agree;  // NaN compares false
         }
       if (agree >= P.support_min) d[x] = pl.c;
     }
