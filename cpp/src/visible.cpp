@@ -550,6 +550,46 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     out.detections = std::move(kept);
     vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
   }
+  // A detection fitted again without the pixels of its segment that its fitted body does not
+  // show (match.refit_visible). The segment is a guess at the object's pixels; the fitted body
+  // is a better one. On the stereo range the segmentation takes blurred soil beside a shell into
+  // its segment (paper condition 4: 1,299 soil px of 6,625, which pulled the fit 7 mm / 3.7 deg
+  // off). Done when those pixels are kRefitVisibleDiff of the segment; the new fit replaces the
+  // old one when its RMS is below kRefitVisibleRms of the old one's, and the same is tried once
+  // more with the new fit's body. Soil in a fit raises its RMS far above the noise: leaving it
+  // out took the RMS to 0.52-0.69 of before (paper preset, stereo: conditions 2 and 4). Leaving
+  // out a fit's worst-explained pixels lowers the RMS anyway: by 0.89-0.94 on the upright noses
+  // of condition 6 (depth path), whose axes then moved within their noise (over 80 noise draws
+  // the axis RMS and the types were unchanged), so those fits are kept.
+  // Pixels the body shows outside the segment are not added: that mask is the winning type's
+  // silhouette, and fitting it again favours that type (condition 6, 80 noise draws: types
+  // right 69 -> 66, although the axis RMS improved by 5-12 %).
+  if (config.match.refit_visible && !out.detections.empty()) {
+    constexpr double kRefitVisibleDiff = 0.15, kRefitVisibleRms = 0.8;
+    std::vector<char> redo(out.detections.size(), 1);
+    const cv::Mat valid = depth == depth;
+    for (int pass = 0; pass < 2; ++pass) {
+      bool changed = false;
+      for (size_t k = 0; k < out.detections.size(); ++k) {
+        if (!redo[k]) continue;
+        redo[k] = 0;
+        Detection& d = out.detections[k];
+        const cv::Mat seg = (out.labels == d.segment_label) & valid;
+        const cv::Mat mine = seg & (vis.labels == static_cast<int32_t>(k) + 1);
+        const int nseg = cv::countNonZero(seg), nmine = cv::countNonZero(mine);
+        if (pass == 0 && (nseg == 0 || nseg - nmine < kRefitVisibleDiff * nseg)) continue;
+        Detection r;
+        if (!fit_as_one(mine, d.segment_label, r)) continue;
+        if (!(r.rms_mm < kRefitVisibleRms * d.rms_mm)) continue;
+        r.pixels = d.pixels;
+        d = std::move(r);
+        redo[k] = 1;
+        changed = true;
+      }
+      if (!changed) break;
+      vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+    }
+  }
   out.object_labels = vis.labels;
   lap();
   out.stage_ms["visible"] = vis_ms;  // the second fit's time is in the fit stages

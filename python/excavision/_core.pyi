@@ -404,6 +404,7 @@ class StereoConfig:
         ...
 class MatchConfig:
     refit_residual: bool
+    refit_visible: bool
     def __init__(self) -> None:
         ...
     @property

@@ -108,6 +108,10 @@ class MatchConfig(_Section):
     model_floor_deg: float = Field(1.0, ge=0.0)
     normal_half_window_px: int = Field(4, ge=1, le=50)
     refit_residual: bool = True  # fit again what the fitted bodies leave of a segment (stacks)
+    # Fit a detection again without its segment's pixels that its fitted body does not show, when
+    # they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
+    # one's (then once more): soil taken into a segment (stereo).
+    refit_visible: bool = True
     # A runner-up type with at least this posterior gets candidates of its own, tagged with its
     # obj_id, for the metal finder to settle the type; 1 keeps only the detection's type.
     type_candidate_min: float = Field(0.02, ge=0.0, le=1.0, allow_inf_nan=False)

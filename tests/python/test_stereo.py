@@ -3,6 +3,8 @@ shared Middlebury pairs, analytic trinocular renders, sub-pixel statistics, rect
 real OpenCV calibration, bad input."""
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -632,3 +634,39 @@ def test_interpenetrating_fits_that_do_not_fit_as_one_are_kept():
     for k in (0, 3):
         d = next(d for d in res.detections if d.segment_label == k + 1)
         assert np.abs(np.asarray(d.position_mm).ravel() - truth[k]["info"]["position_mm"]).max() < 2.0
+
+
+@pytest.mark.slow
+def test_soil_in_a_stereo_segment_is_left_out_of_the_fit():
+    """Paper condition 4, 90 mm (the end-to-end dataset's scene 8, image 1): on the stereo range
+    the segmentation takes 1,299 px of blurred soil beside the shell into its segment of 6,625,
+    and the fit on the whole segment was 7.1 / 2.5 / 6.2 mm and 3.7 deg off, beyond its
+    covariance (d2 22), where the true labels give 0.5 mm / 0.5 deg. match.refit_visible fits it
+    again without the segment pixels its body does not show (RMS 1.30 -> 0.89 mm)."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.paper_scene(4, 2, seed=809)
+    r = scene.render_depth()
+    info = scene.ground_truth(r)[0]["info"]
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), ev.Config())
+    st = ev.Config().for_source("stereo")
+    assert st.match.refit_visible
+
+    def fit(cfg):
+        res = ev.identify(depth, scene.camera, config=cfg)
+        assert len(res.detections) == 1, res.notes
+        d = res.detections[0]
+        e = np.asarray(d.position_mm) - info["position_mm"]
+        ang = math.degrees(math.acos(min(1.0, abs(float(np.dot(d.axis, info["axis"]))))))
+        return res, d, e, ang
+
+    off = st.model_copy(deep=True)
+    off.match.refit_visible = False
+    res, d, e, ang = fit(off)
+    seg = (res.labels == d.segment_label) & np.isfinite(depth)
+    assert (seg & (r.labels != 1)).sum() >= 0.15 * seg.sum()  # the segment holds soil (truth)
+    assert np.abs(e).max() > 5.0 and ang > 1.5  # the fit it pulled
+    _, d, e, ang = fit(st)
+    assert d.obj_id == 2 and float(np.dot(d.axis, info["axis"])) > 0
+    assert np.abs(e).max() <= 3.0 and ang <= 1.0, (e, ang)
+    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %

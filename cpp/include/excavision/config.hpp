@@ -110,6 +110,10 @@ struct MatchConfig {
   double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
   int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px
   bool refit_residual = true;        ///< fit again what the fitted bodies leave of a segment (stacks)
+  /// Fit a detection again without its segment's pixels that its fitted body does not show, when
+  /// they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
+  /// one's (then once more): soil taken into a segment (stereo).
+  bool refit_visible = true;
 };
 
 struct Config {

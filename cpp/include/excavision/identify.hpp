@@ -49,7 +49,9 @@ IdentifyResult fit_segments(const cv::Mat& depth_mm, const Camera& camera, const
 /// rest and the two together explain match.min_explained of the segment's pixels. `labels` of the result = the input labels
 /// with those parts relabelled (new labels above the input's maximum), so that every
 /// detection's segment_label names its pixels (the first fit's `pixels` stays the count of the
-/// whole segment it was fitted to).
+/// whole segment it was fitted to). Then (config.match.refit_visible) a detection whose body
+/// does not show 15 % of its segment's pixels is fitted again without them (soil taken into the
+/// segment), and the new fit kept when its RMS is below 0.8 of the old one's.
 IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
                                  const std::vector<BodyOfRevolution>& catalog, const Config& config,
                                  const cv::Mat& labels);
