@@ -55,6 +55,8 @@ def records(first: int, last: int, stats: dict | None = None, type_candidate_min
                 e1, e2 = ev._core.axis_tangent_basis(np.asarray(d.axis))
                 t = np.asarray(info["axis"]) * np.sign(np.dot(info["axis"], d.axis))
                 rec.e_pos = e
-                rec.e_5 = np.concatenate([e, [t @ e1, t @ e2]])
+                # Both parts reported minus true: the true axis's tangent components about the
+                # reported one are minus the reported axis's error (the covariance's sign).
+                rec.e_5 = np.concatenate([e, [-(t @ e1), -(t @ e2)]])
                 rec.nees5 = float(rec.e_5 @ np.linalg.solve(C, rec.e_5))
             yield rec

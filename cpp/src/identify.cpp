@@ -1105,13 +1105,16 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
   S(4, 4) = f.axial_var;
   // The axis components are reported in the tangent basis of the reported (nose) axis, which
   // for sign -1 differs from the fit axis's basis (e1 flips; e2 too when the axis is vertical).
+  // The nose moves by sign times the fit axis's tilt: without that factor the position-axis
+  // covariance had the wrong sign for sign -1 (upright noses, paper condition 6: the centre
+  // below the tip moves against the tilt, correlation -0.95, reported +0.95).
   Eigen::Vector3d n1, n2;
   axis_tangent_basis(f.sign * f.cyl.axis, n1, n2);
   Eigen::Matrix<double, 5, 5> T = Eigen::Matrix<double, 5, 5>::Identity();
-  T(3, 3) = n1.dot(e1);
-  T(3, 4) = n1.dot(e2);
-  T(4, 3) = n2.dot(e1);
-  T(4, 4) = n2.dot(e2);
+  T(3, 3) = f.sign * n1.dot(e1);
+  T(3, 4) = f.sign * n1.dot(e2);
+  T(4, 3) = f.sign * n2.dot(e1);
+  T(4, 4) = f.sign * n2.dot(e2);
   Eigen::Matrix<double, 5, 5> out = T * J * S * J.transpose() * T.transpose();
   return 0.5 * (out + out.transpose());
 }
@@ -1126,7 +1129,10 @@ Eigen::Matrix<double, 5, 5> world_covariance(const TypeFit& f, double lever_mm) 
 // mixtures), over random scenes 0-199 (bench/calibration.py 200): 0.7 mm 98.9 % / 97.9 %,
 // 0.5 mm 98.1 % / 97.0 %, 0.3 mm 96.2 % / 96.4 %, 0.15 mm 93.5 % / 95.6 % (all but 0.3 mm
 // measured with a Vuong-test floor on the posterior since removed; at 0.3 mm it moved the
-// position figure by 0.2 points).
+// position figure by 0.2 points). The position + axis figures above were measured while the
+// position-axis covariance had the wrong sign for fits with sign -1 (world_covariance) and the
+// NEES signed the axis error against the position's; with both corrected, 0.3 mm / 1 deg gives
+// 96.2 % / 97.9 % (the axis floor was not tuned again).
 void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
   const double p2 = mc.model_floor_mm * mc.model_floor_mm;
   const double a = mc.model_floor_deg * M_PI / 180.0;

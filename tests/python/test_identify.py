@@ -211,7 +211,9 @@ def _random_object(seed: int, k: int):
 
 
 def _nees5(det, info) -> float:
-    """Normalised error of the world centre (3) and the axis (2, tangent basis) against truth."""
+    """Normalised error of the world centre (3) and the axis (2, tangent basis) against truth,
+    both reported minus true (the true axis's tangent components about the reported one are
+    minus the reported axis's error), as the covariance's position-axis block is signed."""
     C = np.asarray(det.covariance)
     e = np.asarray(det.position_mm) - np.asarray(info["position_mm"])
     if not det.observable.axial:
@@ -219,7 +221,7 @@ def _nees5(det, info) -> float:
         e = e - a * np.clip(e @ a, det.axial_min_mm, det.axial_max_mm)
     e1, e2 = ev._core.axis_tangent_basis(np.asarray(det.axis))
     t = np.asarray(info["axis"]) * np.sign(np.dot(info["axis"], det.axis))
-    v = np.concatenate([e, [t @ e1, t @ e2]])
+    v = np.concatenate([e, [-(t @ e1), -(t @ e2)]])
     return float(v @ np.linalg.solve(C, v))
 
 
@@ -264,8 +266,8 @@ def test_condition_6_vertical_type_is_never_a_confident_wrong_answer(model):
     6.2 deg on one seed since the refinement fits line-of-sight residuals, 5.8 before, so
     asserted at 6.5; over 24 noise draws the axis RMS is 3.6 deg either way: the fit's
     cost at the truth is 240-500 units above its minimum, so the data, not the search, set
-    it). Still open: with the right type, seed 2 of the 90 mm shell has a covariance too small
-    for its 8 mm / 3.4 deg error (NEES 31)."""
+    it). (Seed 2 of the 90 mm shell, "NEES 31" until the position-axis covariance got its sign
+    right, is at 1.6: see the next test.)"""
     for seed in (0, 1, 2):
         scene, r, res = _run(6, model, seed)
         info = scene.ground_truth(r)[0]["info"]
@@ -275,6 +277,26 @@ def test_condition_6_vertical_type_is_never_a_confident_wrong_answer(model):
         if det.name != model:
             assert det.type_confidence < 0.9, (seed, det.type_confidence)
             assert _nees5(det, info) <= 20.5, seed
+
+
+def test_upright_nose_covariance_couples_centre_and_tilt_with_the_right_sign():
+    """Paper condition 6: only the nose tip is seen, so a tilt of the fitted axis pivots about the
+    tip and moves the centre, about 125 mm below it, against the tilt: in the tangent basis of
+    the reported axis the covariance's position-axis correlation must be close to -1 (geometry,
+    independent of the fit). For fits whose axis came out base-up (sign -1) it was +0.95 (3 of
+    these 12 views), and the 5-dof NEES of the right ones, with the axis error signed as the
+    position's, came out 14.9 and 43.9; now all are <= 4.6."""
+    for model in ("shell-75", "shell-90"):
+        for seed in range(6):
+            scene, r, res = _run(6, model, seed)
+            info = scene.ground_truth(r)[0]["info"]
+            det = [d for d in res.detections if d.segment_label == 1][0]
+            C = np.asarray(det.covariance)
+            n = ev._core.axis_tangent_basis(np.asarray(det.axis))
+            for k in range(2):
+                corr = (n[k] @ C[:3, 3 + k]) / math.sqrt((n[k] @ C[:3, :3] @ n[k]) * C[3 + k, 3 + k])
+                assert corr < -0.8, (model, seed, k, corr)
+            assert _nees5(det, info) <= 11.07, (model, seed)  # chi2(5) 95 %
 
 
 def _detections_with_reference(flags: int, cond: int, model: str, seed: int):
