@@ -321,6 +321,22 @@ double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, c
 // (tilt 2, shift 2) and the slide are refined together so that every segment point's distance
 // to the axis matches the profile radius at its axial position; points beyond the model's ends
 // are pulled in by their distance past the end. Cauchy-weighted, Eigen's LM, analytic Jacobian.
+// The line-of-sight residual r = N / G of a point inside the model's length, as df and row
+// differentiate it: rr = radial.ray / rho, the obliquity G = |rr - sign r'(z) a.ray| floored at
+// 0.3 grad (then fixed), its sign sg, N = rho - r(z) and the radial unit vector gg.
+struct SightTerms {
+  double rr, G, sg, N;
+  bool floored;
+  Eigen::Vector3d gg;
+};
+inline SightTerms sight_terms(const Profile& m, int k, double z, int sign, const Eigen::Vector3d& radial, double rho,
+                              const Eigen::Vector3d& a, const Eigen::Vector3d& ray) {
+  const double rr = radial.dot(ray) / rho, ar = a.dot(ray);
+  const double inner = rr - sign * m.slope[k] * ar;
+  const bool floored = std::abs(inner) < 0.3 * m.grad[k];
+  return {rr, floored ? 0.3 * m.grad[k] : std::abs(inner), inner < 0 ? -1.0 : 1.0, rho - m.at(z), floored, radial / rho};
+}
+
 struct ProfileFunctor {
   using Scalar = double;
   using InputType = Eigen::VectorXd;
@@ -406,12 +422,7 @@ struct ProfileFunctor {
           // G = |rr - sign r'(z) a.ray|, rr = radial.ray / rho (floored at 0.3 grad: then fixed).
           // dr = dN / G - N dG / G^2, d radial = dv - ds a - s da, d rr = (d radial.ray - rr d rho) / rho.
           const Eigen::Vector3d ray = rays ? (*rays)[i] : Eigen::Vector3d(((*X)[i] - *eye).normalized());
-          const double rr = radial.dot(ray) / rho, ar = a.dot(ray);
-          const double inner = rr - sign * m->slope[k] * ar;
-          const bool floored = std::abs(inner) < 0.3 * m->grad[k];
-          const double G = floored ? 0.3 * m->grad[k] : std::abs(inner), sg = inner < 0 ? -1.0 : 1.0;
-          const double N = rho - m->at(z);
-          const Eigen::Vector3d gg = radial / rho;
+          const auto [rr, G, sg, N, floored, gg] = sight_terms(*m, k, z, sign, radial, rho, a, ray);
           // Per parameter j, with da_j = d a / d x_j and dv_j = d v / d x_j: ds = v.da + dv.a,
           // d radial = dv - ds a - s da. Tilts (j = 0, 1) have dv = 0, shifts (2, 3) da = 0 and the
           // slide (4) both, so their zero terms are left out (the same sums less exact zeros).
@@ -491,12 +502,7 @@ struct ProfileFunctor {
     const double cz = -m->slope[k];
     if (eye && rho > 1e-9) {  // along the line of sight, as df
       const Eigen::Vector3d ray = rays ? (*rays)[i] : Eigen::Vector3d((xi - *eye).normalized());
-      const double rr = radial.dot(ray) / rho, ar = a.dot(ray);
-      const double inner = rr - sign * m->slope[k] * ar;
-      const bool floored = std::abs(inner) < 0.3 * m->grad[k];
-      const double G = floored ? 0.3 * m->grad[k] : std::abs(inner), sg = inner < 0 ? -1.0 : 1.0;
-      const double N = rho - m->at(z);
-      const Eigen::Vector3d gg = radial / rho;
+      const auto [rr, G, sg, N, floored, gg] = sight_terms(*m, k, z, sign, radial, rho, a, ray);
       const double wG = wi / G, wNG2 = wi * N / (G * G);
       for (int j = 0; j < 2; ++j) {  // tilts
         const Eigen::Vector3d& da = j == 0 ? st.da0 : st.da1;
