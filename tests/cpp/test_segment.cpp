@@ -509,19 +509,27 @@ TEST(Watershed, BucketFloodEqualsHeapFloodOnQuantisedReliefs) {
                InvalidInput);
 }
 
-// follow_local_soil against the construction: a broad mound (Gaussian, sigma 90 px, 12 mm) is
-// soil and goes, a 40 x 60 px block (30 mm) on it is an object and stays.
-TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
+// A 240 x 320 height image: a broad mound (Gaussian, sigma 90 px, 12 mm, centred) with a block
+// (30 mm) on it; truth = the block's pixels.
+static cv::Mat mound_with_block(const cv::Rect& block, cv::Mat& truth) {
   const int rows = 240, cols = 320;
-  cv::Mat h(rows, cols, CV_32F), truth(rows, cols, CV_8U, cv::Scalar(0));
+  cv::Mat h(rows, cols, CV_32F);
+  truth = cv::Mat(rows, cols, CV_8U, cv::Scalar(0));
   for (int y = 0; y < rows; ++y)
     for (int x = 0; x < cols; ++x) {
       const double r2 = (x - 160.0) * (x - 160.0) + (y - 120.0) * (y - 120.0);
       h.at<float>(y, x) = static_cast<float>(12.0 * std::exp(-r2 / (2 * 90.0 * 90.0)));
     }
-  cv::Mat block = h(cv::Rect(140, 100, 60, 40));
-  block += 30.0;
-  truth(cv::Rect(140, 100, 60, 40)).setTo(255);
+  h(block) += 30.0;
+  truth(block).setTo(255);
+  return h;
+}
+
+// follow_local_soil against the construction: a broad mound (Gaussian, sigma 90 px, 12 mm) is
+// soil and goes, a 40 x 60 px block (30 mm) on it is an object and stays.
+TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
+  cv::Mat truth;
+  cv::Mat h = mound_with_block(cv::Rect(140, 100, 60, 40), truth);
   h.at<float>(5, 5) = std::numeric_limits<float>::quiet_NaN();
   cv::Mat local = h.clone();
   follow_local_soil(local, 100);
@@ -539,15 +547,8 @@ TEST(Segment, LocalSoilFollowsAMoundAndKeepsAnObject) {
 // neither pair sees): wider than the window, so some discs there hold no soil. The local soil
 // must still follow the mound everywhere else (it used to be skipped for the whole image then).
 TEST(Segment, LocalSoilFollowsTheMoundBesideALargeUnmeasuredCorner) {
-  const int rows = 240, cols = 320;
-  cv::Mat h(rows, cols, CV_32F), truth(rows, cols, CV_8U, cv::Scalar(0));
-  for (int y = 0; y < rows; ++y)
-    for (int x = 0; x < cols; ++x) {
-      const double r2 = (x - 160.0) * (x - 160.0) + (y - 120.0) * (y - 120.0);
-      h.at<float>(y, x) = static_cast<float>(12.0 * std::exp(-r2 / (2 * 90.0 * 90.0)));
-    }
-  h(cv::Rect(170, 130, 60, 40)) += 30.0;
-  truth(cv::Rect(170, 130, 60, 40)).setTo(255);
+  cv::Mat truth;
+  cv::Mat h = mound_with_block(cv::Rect(170, 130, 60, 40), truth);
   const cv::Rect corner(0, 0, 130, 130);
   h(corner).setTo(std::numeric_limits<float>::quiet_NaN());
   cv::Mat local = h.clone();
