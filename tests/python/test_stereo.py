@@ -715,10 +715,14 @@ def test_stereo_segment_does_not_grow_over_the_soil():
 @pytest.mark.slow
 def test_soil_in_a_stereo_segment_is_left_out_of_the_fit():
     """Paper condition 4, 90 mm (the end-to-end dataset's scene 8, image 1): on the stereo range
-    the segmentation takes 1,299 px of blurred soil beside the shell into its segment of 6,625,
+    the segmentation took 1,299 px of blurred soil beside the shell into its segment of 6,625,
     and the fit on the whole segment was 7.1 / 2.5 / 6.2 mm and 3.7 deg off, beyond its
     covariance (d2 22), where the true labels give 0.5 mm / 0.5 deg. match.refit_visible fits it
-    again without the segment pixels its body does not show (RMS 1.30 -> 0.89 mm)."""
+    again without the segment pixels its body does not show (RMS 1.30 -> 0.89 mm). Since the
+    local-soil fix of session 6 the segmentation leaves that soil out (54 px), so the segment is
+    built here: the true pixels grown 8 or 14 px into the soil on the left."""
+    import cv2
+
     from excavision.stereo import range_from_trinocular
 
     scene = ev.sim.paper_scene(4, 2, seed=809)
@@ -727,22 +731,27 @@ def test_soil_in_a_stereo_segment_is_left_out_of_the_fit():
     depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), ev.Config())
     st = ev.Config().for_source("stereo")
     assert st.match.refit_visible
+    off = st.model_copy(deep=True)
+    off.match.refit_visible = False
+    obj = (r.labels == 1).astype(np.uint8)
+    mid = int(np.nonzero(obj)[1].mean())
 
-    def fit(cfg):
-        res = ev.identify(depth, scene.camera, config=cfg)
+    def fit(cfg, labels):
+        res = ev.identify(depth, scene.camera, config=cfg, labels=labels)
         assert len(res.detections) == 1, res.notes
         d = res.detections[0]
         e = np.asarray(d.position_mm) - info["position_mm"]
         ang = math.degrees(math.acos(min(1.0, abs(float(np.dot(d.axis, info["axis"]))))))
-        return res, d, e, ang
+        return d, e, ang
 
-    off = st.model_copy(deep=True)
-    off.match.refit_visible = False
-    res, d, e, ang = fit(off)
-    seg = (res.labels == d.segment_label) & np.isfinite(depth)
-    assert (seg & (r.labels != 1)).sum() >= 0.15 * seg.sum()  # the segment holds soil (truth)
-    assert np.abs(e).max() > 5.0 and ang > 1.5  # the fit it pulled
-    _, d, e, ang = fit(st)
-    assert d.obj_id == 2 and float(np.dot(d.axis, info["axis"])) > 0
-    assert np.abs(e).max() <= 3.0 and ang <= 1.0, (e, ang)
-    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+    for grow in (8, 14):
+        seg = cv2.dilate(obj, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
+        seg[:, mid:] = obj[:, mid:]
+        labels = ((seg > 0) & np.isfinite(depth)).astype(np.int32)
+        assert ((labels > 0) & (obj == 0)).sum() >= 0.15 * (labels > 0).sum()  # the segment holds soil (truth)
+        _, e, ang = fit(off, labels)
+        assert np.abs(e).max() > 5.0 and ang > 1.5, (grow, e, ang)  # the fit it pulled
+        d, e, ang = fit(st, labels)
+        assert d.obj_id == 2 and float(np.dot(d.axis, info["axis"])) > 0
+        assert np.abs(e).max() <= 3.0 and ang <= 1.0, (grow, e, ang)
+        assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
