@@ -179,24 +179,29 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
   // holes (with two pairs) per window pixel the better pair (one of them is often occluded there,
   // Kang, Szeliski & Chai 2001's view selection, here per pixel).
   constexpr int kSum = 0, kPixelMin = 2;
+  // The weighted window sum of cost(u, v, disparity) under plane pl, sampled every st pixels;
+  // infinity as soon as before + the sum passes stop (the costs are non-negative, so the
+  // candidate has lost).
+  auto window_sum = [&](int x, int y, const Plane& pl, const float* w, float before, float stop, auto&& cost) {
+    float a = 0.f;
+    const float* wr = w;
+    for (int j = -half; j <= half; ++j) {
+      const int v = y + j * st;
+      const float dy = static_cast<float>(j * st);
+      for (int i = -half; i <= half; ++i, ++wr) {
+        const int u = x + i * st;
+        a += *wr * cost(u, v, pl.c + pl.a * static_cast<float>(i * st) + pl.b * dy);
+      }
+      if (before + a > stop) return std::numeric_limits<float>::infinity();
+    }
+    return a;
+  };
   auto eval = [&](int x, int y, int mm, const Plane& pl, const float* w, float wsum, float bound) {
     const int m = mm & 3, mode = mm >> 2;
-    if (mode == kPixelMin && m == 3) {  // per window pixel, the better of the two pairs
-      const float stop = bound * wsum;
-      float a = 0.f;
-      const float* wr = w;
-      for (int j = -half; j <= half; ++j) {
-        const int v = y + j * st;
-        const float dy = static_cast<float>(j * st);
-        for (int i = -half; i <= half; ++i, ++wr) {
-          const int u = x + i * st;
-          const float dq = pl.c + pl.a * static_cast<float>(i * st) + pl.b * dy;
-          a += *wr * std::min(sample(pairs[0], u, v, dq), sample(pairs[1], u, v, dq));
-        }
-        if (a > stop) return std::numeric_limits<float>::infinity();
-      }
-      return a / wsum;
-    }
+    if (mode == kPixelMin && m == 3)  // per window pixel, the better of the two pairs
+      return window_sum(x, y, pl, w, 0.f, bound * wsum, [&](int u, int v, float dq) {
+               return std::min(sample(pairs[0], u, v, dq), sample(pairs[1], u, v, dq));
+             }) / wsum;
     float acc[2] = {0.f, 0.f};
     const int npm = (m & 1) + (m >> 1 & 1);
     // Early exit: the summed cost only grows, so once it passes the best so far the candidate loses.
@@ -205,17 +210,8 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     for (int k = 0; k < np; ++k) {
       if (!(m >> k & 1)) continue;
       const SlantedPair& sp = pairs[k];
-      float a = 0.f;
-      const float* wr = w;
-      for (int j = -half; j <= half; ++j) {
-        const int v = y + j * st;
-        const float dy = static_cast<float>(j * st);
-        for (int i = -half; i <= half; ++i, ++wr) {
-          const int u = x + i * st;
-          a += *wr * sample(sp, u, v, pl.c + pl.a * static_cast<float>(i * st) + pl.b * dy);
-        }
-        if (before + a > stop) return std::numeric_limits<float>::infinity();
-      }
+      const float a = window_sum(x, y, pl, w, before, stop, [&](int u, int v, float dq) { return sample(sp, u, v, dq); });
+      if (std::isinf(a)) return a;
       before += a;
       acc[k] = a / wsum;
     }
