@@ -128,19 +128,28 @@ cv::Mat drop_low_labels(cv::Mat labels, const cv::Mat& height, double min_height
   return labels;
 }
 
-// seed_rule "soil_height": a label that shares at least a quarter of its boundary with another
-// label is merged into it (the inside of a cup behind its rim, the far side of a steep face:
-// split from their object by the depth-step rule of the seeds). Two objects resting on one
-// another share a small part of their boundaries and stay apart (measured: <= 5 % for the
-// simulated stacks, 28-41 % for the mOSD bowl and cup split at their rims). 4-neighbour pairs;
-// the boundary with background or invalid pixels counts too. Labels renumbered 1..K in order.
+}  // namespace
+
+namespace detail {
+
+// seed_rule "soil_height": two labels are merged when their shared boundary is at least a quarter
+// of the boundary of each (the inside of a cup behind its rim, the far side of a steep face: split
+// from their object by the depth-step rule of the seeds; measured 28-41 % of each for the mOSD
+// bowl and cup split at their rims), or at least a quarter of the boundary of one that is a
+// fragment, at most a fifth of the other's area (soil strips the stereo window lifts along a
+// shell's side, 169-1,013 px beside shells of 11,000-17,000 px). Two objects resting on one another
+// share a small part of the boundary of at least one of them and stay apart: on the depth path
+// <= 5 % for the simulated stacks; on stereo ranges, which smooth the valley between them, up to
+// 26 % of the smaller one's boundary but <= 18 % of the other's (paper scene 17 image 0: 103 of 402
+// and 582 pairs; random scene 0: 29 % and 15 %). 4-neighbour pairs; the boundary with background
+// or invalid pixels counts too. Labels renumbered 1..K in order.
 void merge_enclosed(cv::Mat& labels) {
   double kmax = 0;
   cv::minMaxLoc(labels, nullptr, &kmax);
   const int k = static_cast<int>(kmax);
   if (k < 2) return;
   std::map<std::pair<int32_t, int32_t>, int64_t> shared;
-  std::vector<int64_t> boundary(k + 1, 0);
+  std::vector<int64_t> boundary(k + 1, 0), area(k + 1, 0);
   auto pair_up = [&](int32_t a, int32_t b) {
     if (a == b) return;
     if (a > 0) ++boundary[a];
@@ -173,6 +182,21 @@ void merge_enclosed(cv::Mat& labels) {
 #endif
     }
   }
+  if (shared.empty()) return;
+  for (int y = 0; y < rows; ++y) {  // areas by runs (one add per run)
+    const int32_t* l = labels.ptr<int32_t>(y);
+    int32_t label = l[0], run = 0;
+    for (int x = 0; x < cols; ++x) {
+      if (l[x] == label) {
+        ++run;
+      } else {
+        if (label > 0) area[label] += run;
+        label = l[x];
+        run = 1;
+      }
+    }
+    if (label > 0) area[label] += run;
+  }
   std::vector<int32_t> parent(k + 1);
   for (int i = 0; i <= k; ++i) parent[i] = i;
   auto root = [&](int32_t i) {
@@ -182,7 +206,9 @@ void merge_enclosed(cv::Mat& labels) {
   bool any = false;
   for (const auto& [ab, n] : shared) {
     const auto [a, b] = ab;
-    if (4 * n >= boundary[a] || 4 * n >= boundary[b]) {
+    const bool a_part = 4 * n >= boundary[a], b_part = 4 * n >= boundary[b];
+    const bool a_fragment = 5 * area[a] <= area[b], b_fragment = 5 * area[b] <= area[a];
+    if ((a_part && b_part) || (a_part && a_fragment) || (b_part && b_fragment)) {
       const int32_t ra = root(a), rb = root(b);
       if (ra != rb) parent[std::max(ra, rb)] = std::min(ra, rb);
       any = true;
@@ -199,6 +225,10 @@ void merge_enclosed(cv::Mat& labels) {
     for (int x = 0; x < labels.cols; ++x) l[x] = to[l[x]];
   }
 }
+
+}  // namespace detail
+
+namespace {
 
 // seed_rule "soil_height": an invalid pixel within max_px of a labelled pixel takes the label of
 // its nearest valid pixel (the silhouette dropouts of a range sensor lie half on the object, half
@@ -283,7 +313,7 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
     out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
                           cfg.border_band_px);
     fill_invalid(out, valid, cfg.fill_invalid_px);
-    if (cfg.jump_mm > 0) merge_enclosed(out);
+    if (cfg.jump_mm > 0) detail::merge_enclosed(out);
     return out;
   }
   if (!soil) return dynamic_watershed(relief, seeds.seeds, cfg, &grown_buffer).labels;
@@ -304,7 +334,7 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   out = drop_low_labels(out, seeds.height_smooth_mm, cfg.min_object_height_mm, cfg.min_elongated_height_mm,
                           cfg.border_band_px);
   fill_invalid(out, valid, cfg.fill_invalid_px);
-  if (cfg.jump_mm > 0) merge_enclosed(out);
+  if (cfg.jump_mm > 0) detail::merge_enclosed(out);
   return out;
 }
 

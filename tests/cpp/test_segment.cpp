@@ -643,3 +643,36 @@ TEST(Segment, IsElongatedClosedForms) {
   }
   EXPECT_FALSE(excavision::is_elongated(0, 0, 0, 1.0));
 }
+
+// merge_enclosed on rectangles in a 200 x 300 background: a 30 x 60 label beside a 100 x 60 one
+// along its 60 px side shares 60 pairs, a third of its own boundary (180) but under a fifth of the
+// other's (320), and is not a fragment (1,800 > 6,000 / 5): two objects, kept apart (the rule of
+// stop 6 merged them: stacked shells on a stereo range). A 40 x 60 label beside a 60 x 60 one (a
+// quarter of both boundaries: a cup's inside behind its rim) and a 10 x 60 fragment beside a
+// 100 x 60 label (a soil strip along a shell) are merged; labels renumbered in order.
+TEST(Segment, MergeEnclosedNeedsAQuarterOfBothBoundariesUnlessAFragment) {
+  auto two = [](int wa, int wb) {
+    cv::Mat l(200, 300, CV_32S, cv::Scalar(0));
+    l(cv::Rect(50, 70, wa, 60)).setTo(1);
+    l(cv::Rect(50 + wa, 70, wb, 60)).setTo(2);
+    return l;
+  };
+  cv::Mat stacked = two(30, 100);
+  detail::merge_enclosed(stacked);
+  EXPECT_EQ(cv::countNonZero(stacked == 1), 30 * 60);
+  EXPECT_EQ(cv::countNonZero(stacked == 2), 100 * 60);
+  cv::Mat cup = two(40, 60);
+  detail::merge_enclosed(cup);
+  EXPECT_EQ(cv::countNonZero(cup == 1), 100 * 60);
+  EXPECT_EQ(cv::countNonZero(cup == 2), 0);
+  cv::Mat strip = two(10, 100);
+  detail::merge_enclosed(strip);
+  EXPECT_EQ(cv::countNonZero(strip == 1), 110 * 60);
+  // A third label apart from both keeps its place in the order (renumbered 3 -> 2).
+  cv::Mat three = two(10, 100);
+  three(cv::Rect(200, 150, 50, 30)).setTo(3);
+  detail::merge_enclosed(three);
+  EXPECT_EQ(cv::countNonZero(three == 1), 110 * 60);
+  EXPECT_EQ(cv::countNonZero(three == 2), 50 * 30);
+  EXPECT_EQ(cv::countNonZero(three == 3), 0);
+}

@@ -755,3 +755,38 @@ def test_soil_in_a_stereo_segment_is_left_out_of_the_fit():
         assert d.obj_id == 2 and float(np.dot(d.axis, info["axis"])) > 0
         assert np.abs(e).max() <= 3.0 and ang <= 1.0, (grow, e, ang)
         assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("make, pair", [(lambda: ev.sim.paper_scene(9, 1, seed=1717), (0, 1)),
+                                        (lambda: ev.sim.random_scene(0), (0, 2))])
+def test_stacked_shells_stay_apart_on_the_stereo_range(make, pair):
+    """Paper preset scene 17 image 0 (condition 9: a 75 mm shell inclined on a lying one) and
+    random scene 0. The stereo window smooths the valley between two shells that touch, so their
+    labels meet; the lying shell's label shared 103 of its 402 boundary pairs with the upper one's
+    (582), over the quarter at which segmentation merged a label into its neighbour (for a cup's
+    inside behind its rim). Merged, the lying shell's fit slid 66 mm (flagged unobservable).
+    Now a merge needs a quarter of both boundaries (or a fragment): both shells are segments of
+    their own, and both are found within 5 mm (issue 7's end-to-end bound)."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = make()
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    st = cfg.for_source("stereo")
+    truth = scene.render_depth().labels
+    labels = ev.segment(depth, st)
+
+    def best(k):
+        seg, n = np.unique(labels[truth == k + 1], return_counts=True)
+        n[seg == 0] = 0
+        return int(seg[np.argmax(n)]), float(n.max() / (truth == k + 1).sum())
+
+    (la, fa), (lb, fb) = best(pair[0]), best(pair[1])
+    assert la != lb and fa > 0.5 and fb > 0.5, (la, fa, lb, fb)
+    res = ev.identify(depth, scene.camera, config=st)
+    gt = scene.ground_truth()
+    for k in pair:
+        p = np.asarray(gt[k]["info"]["position_mm"])
+        e = min((np.asarray(d.position_mm).ravel() - p for d in res.detections), key=lambda v: np.abs(v).max())
+        assert np.abs(e).max() <= 5.0, (k, e, res.notes)

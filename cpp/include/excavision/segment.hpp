@@ -18,8 +18,8 @@ namespace excavision {
 /// 2 px of a depth step), the dynamic watershed grows only above it; then labels that nowhere
 /// reach min_object_height_mm (min_elongated_height_mm when is_elongated in pixels) or lie
 /// wholly within border_band_px of the border are dropped,
-/// invalid pixels within fill_invalid_px take their nearest valid pixel's label, and a label
-/// sharing a quarter of its boundary with another is merged into it.
+/// invalid pixels within fill_invalid_px take their nearest valid pixel's label, and labels
+/// split at depth steps are merged again (detail::merge_enclosed).
 ///
 /// cfg.method "paper": ROI, seeds (4.3 (1)), dynamic-threshold watershed (4.3 (2)), smoothing,
 /// labelling, area filter. "markers": the same seeds, but every seed's component is a marker of a
@@ -53,5 +53,13 @@ struct PlanarMoments {
 /// the paper rig's scale (1.36 mm/px at 700 mm).
 constexpr double kElongatedMinLengthMm = 100.0;
 constexpr double kElongatedMinLengthPx = 70.0;
+
+namespace detail {
+/// seed_rule "soil_height", last step of segment: two labels are merged when their shared
+/// boundary (4-neighbour pairs; a label's boundary includes its pairs with background and invalid
+/// pixels) is at least a quarter of the boundary of each, or at least a quarter of the boundary of
+/// one that is a fragment (at most a fifth of the other's area). Labels renumbered 1..K in order.
+void merge_enclosed(cv::Mat& labels);
+}  // namespace detail
 
 }  // namespace excavision
