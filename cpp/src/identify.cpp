@@ -933,6 +933,15 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
   return best;
 }
 
+// The posterior weight of a fit's other nose direction: 0 when the nose is observable (chi2 of
+// the other direction's extra cost > 4) or the other direction has no finite fit, else the
+// logistic of half that chi2 (the candidates and the covariance use the same weight).
+double other_nose_weight(const TypeFit& g, double chi2_per_cost) {
+  if (!std::isfinite(g.other_sign_delta) || !std::isfinite(g.other_sign_cost)) return 0.0;
+  const double nose_chi2 = (g.other_sign_cost - g.cost) * chi2_per_cost;
+  return nose_chi2 > 4.0 ? 0.0 : 1.0 / (1.0 + std::exp(0.5 * nose_chi2));
+}
+
 // A type left at its screening (see types_to_finish): its best screened start as it is, with
 // its covariance; no interval (the type carries no weight in the posterior).
 TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScreen& ts) {
@@ -1574,24 +1583,34 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     d.rms_mm = f.cyl.rms_mm;
     d.segment_label = l;
     d.pixels = count[l];
-    // Covariance: the mixture over the catalog types weighted by their posterior, about the
-    // reported (best) pose. A runner-up type places the centre elsewhere along the axis (the
-    // types differ in length), so an undecided type widens the ellipsoid along the axis
-    // instead of leaving a confident wrong position.
+    // Covariance: the mixture over the catalog types weighted by their posterior, and over the
+    // nose directions each type's fit leaves open (as its candidates below), about the reported
+    // (best) pose. A runner-up type places the centre elsewhere along the axis (the types differ
+    // in length), and so does the other nose direction (the body then extends the other way from
+    // the end in view: random seed 74, 69 mm), so an undecided type or nose widens the ellipsoid
+    // along the axis instead of leaving a confident wrong position.
     d.covariance.setZero();
     Eigen::Vector3d n1, n2;
     axis_tangent_basis(nose, n1, n2);
     for (size_t k = 0; k < fits.size(); ++k) {
       if (w[k] <= 0.0) continue;
       const TypeFit& g = fits[k];
+      const double half = 0.5 * catalog[k].length_mm();
       const Eigen::Vector3d gnose = g.sign * g.cyl.axis;
-      const Eigen::Vector3d gpos = g.cyl.point + g.delta * g.cyl.axis + 0.5 * catalog[k].length_mm() * gnose;
+      const Eigen::Vector3d gpos = g.cyl.point + g.delta * g.cyl.axis + half * gnose;
       Eigen::Matrix<double, 5, 5> Ck = world_covariance(g, (gpos - g.cyl.point).dot(g.cyl.axis));
       add_model_floor(Ck, mc);
-      Eigen::Matrix<double, 5, 1> dv;
       const Eigen::Vector3d t = gnose.dot(nose) >= 0 ? gnose : Eigen::Vector3d(-gnose);
-      dv << gpos - d.position_mm, t.dot(n1), t.dot(n2);
-      d.covariance += (w[k] / wsum) * (Ck + dv * dv.transpose());
+      auto about_reported = [&](const Eigen::Vector3d& centre) {
+        Eigen::Matrix<double, 5, 1> dv;
+        dv << centre - d.position_mm, t.dot(n1), t.dot(n2);
+        return Eigen::Matrix<double, 5, 5>(Ck + dv * dv.transpose());
+      };
+      const double p_other = other_nose_weight(g, chi2_per_cost);
+      d.covariance += (w[k] / wsum) * (1.0 - p_other) * about_reported(gpos);
+      if (p_other > 0.0)
+        d.covariance += (w[k] / wsum) * p_other *
+                        about_reported(g.cyl.point + g.other_sign_delta * g.cyl.axis - half * gnose);
     }
     // Observability of the slide and of the nose direction, and the candidates they imply.
     d.axial_min_mm = f.sign * (f.lo - f.delta);
@@ -1632,9 +1651,8 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         return;
       }
       auto add = [&](double delta, int sign, double weight) { push(centre_at(delta, sign), sign, weight); };
-      const double nose_chi2 = (g.other_sign_cost - g.cost) * chi2_per_cost;
-      const bool nose_obs = nose_chi2 > 4.0;
-      const double p_other = nose_obs ? 0.0 : 1.0 / (1.0 + std::exp(0.5 * nose_chi2));
+      const double p_other = other_nose_weight(g, chi2_per_cost);
+      const bool nose_obs = p_other == 0.0;
       const double p_this = 1.0 - p_other;
       if ((g.hi - g.lo) <= mc.axial_observable_mm) {
         add(g.delta, g.sign, p_this);

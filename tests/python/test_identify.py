@@ -453,7 +453,10 @@ def test_undecided_nose_is_flagged_with_both_candidates(seed, k):
     """Random scenes where the nose direction is hard to tell (a lying 33 %-exposed 75 mm shell;
     a 62 deg 90 mm shell whose nose is hidden); either was reported nose-flipped on some
     version. A wrong nose must be flagged (observable.nose_sign false), and either way when the
-    sign is flagged the candidates must hold both directions, one within 10 mm of the truth."""
+    sign is flagged the candidates must hold both directions, one within 10 mm of the truth.
+    The reported pose's covariance must hold the truth too (NEES <= chi2(5) 99.9 %): seed 74's
+    pose is the flipped one, its centre 69 mm along the axis from the truth (the body extends the
+    other way from the end in view), and the covariance had only the type mixture (NEES 801)."""
     g, det = _random_object(seed, k)
     info = g["info"]
     assert det is not None
@@ -467,3 +470,4 @@ def test_undecided_nose_is_flagged_with_both_candidates(seed, k):
                    for c in det.candidates if np.dot(c.axis, a_t) > 0)
         assert near <= 10.0, near
         assert abs(sum(c.weight for c in det.candidates) - 1.0) < 1e-9
+    assert _nees5(det, info) <= 20.5, _nees5(det, info)
