@@ -107,7 +107,7 @@ class MatchConfig(_Section):
     min_protrusion_mm: float = 15.0
     min_elongated_protrusion_mm: float = Field(10.0, ge=0.0, allow_inf_nan=False)  # ... or this when elongated
     model_floor_mm: float = Field(0.3, ge=0.0)
-    model_floor_deg: float = Field(1.0, ge=0.0)
+    model_floor_deg: float = Field(0.3, ge=0.0)  # added in quadrature to each axis std (see config.hpp)
     normal_half_window_px: int = Field(4, ge=1, le=50)
     refit_residual: bool = True  # fit again what the fitted bodies leave of a segment (stacks)
     # Fit a detection again without its segment's pixels that its fitted body does not show, when

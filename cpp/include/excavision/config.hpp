@@ -111,7 +111,11 @@ struct MatchConfig {
   double type_candidate_min = 0.02;
   double min_elongated_protrusion_mm = 10.0;  ///< ... or this far when elongated (is_elongated); 0 = off
   double model_floor_mm = 0.3;       ///< model-error floor added to each position std (mm)
-  double model_floor_deg = 1.0;      ///< model-error floor added to each axis std (degrees)
+  /// Model-error floor added in quadrature to each axis std (degrees). Over random scenes 0-199
+  /// (true labels, stereo-like noise) the fit's own axis variance alone is right at the median
+  /// (axis NEES median 1.34, chi2(2) 1.39) but has tails (90.5 % inside the 95 % ellipse); 1.0
+  /// made it 40x too wide at the median (5-dof 98.3 % inside); 0.3: 96.4 % (5 dof), 98.9 % (axis).
+  double model_floor_deg = 0.3;
   int normal_half_window_px = 4;     ///< surface normals from differences over +-this many px
   bool refit_residual = true;        ///< fit again what the fitted bodies leave of a segment (stacks)
   /// Fit a detection again without its segment's pixels that its fitted body does not show, when
