@@ -156,25 +156,40 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
   // Cost of plane pl at pixel (x, y): per pair, the weighted mean of min(|ref - tgt(warped)|, T)
   // over the window, the target sampled linearly along the baseline at the plane's disparity of
   // each window pixel; pairs summed (or twice the smaller, per_pair_min).
-  auto sample = [&](const SlantedPair& sp, int u, int v, float dq) {
-    const float s = static_cast<float>(sp.scale);
+  // The pairs' images as plain pointers and steps, and the per-sample constants, hoisted out of
+  // the cost (cv::Mat::ptr reloads data and step through the Mat on every sample; the cost is 96 %
+  // of the refinement's instructions). The arithmetic is unchanged, so are the results.
+  struct Flat {
+    const uint8_t* ref;
+    const uint8_t* tgt;
+    std::ptrdiff_t ref_step, tgt_step;
+    float s;
+    bool vertical;
+  };
+  Flat flat[2] = {};
+  for (int k = 0; k < np && k < 2; ++k)
+    flat[k] = Flat{pairs[k].ref.ptr<uint8_t>(0), pairs[k].tgt.ptr<uint8_t>(0), static_cast<std::ptrdiff_t>(pairs[k].ref.step),
+                   static_cast<std::ptrdiff_t>(pairs[k].tgt.step), static_cast<float>(pairs[k].scale), pairs[k].vertical};
+  const float xmax = static_cast<float>(W - 1) - 1e-3f, ymax = static_cast<float>(H - 1) - 1e-3f, trunc = P.truncate;
+  auto sample = [&](const Flat& sp, int u, int v, float dq) {
+    const float s = sp.s;
     float t;
     if (!sp.vertical) {
       float xt = static_cast<float>(u) - s * dq;
-      xt = std::clamp(xt, 0.f, static_cast<float>(W - 1) - 1e-3f);
+      xt = std::clamp(xt, 0.f, xmax);
       const int x0 = static_cast<int>(xt);
       const float f = xt - static_cast<float>(x0);
-      const uint8_t* T = sp.tgt.ptr<uint8_t>(v);
+      const uint8_t* T = sp.tgt + v * sp.tgt_step;
       t = T[x0] + f * (static_cast<float>(T[x0 + 1]) - T[x0]);
     } else {
       float yt = static_cast<float>(v) - s * dq;
-      yt = std::clamp(yt, 0.f, static_cast<float>(H - 1) - 1e-3f);
+      yt = std::clamp(yt, 0.f, ymax);
       const int y0 = static_cast<int>(yt);
       const float f = yt - static_cast<float>(y0);
-      const float t0 = sp.tgt.ptr<uint8_t>(y0)[u], t1 = sp.tgt.ptr<uint8_t>(y0 + 1)[u];
+      const float t0 = sp.tgt[y0 * sp.tgt_step + u], t1 = sp.tgt[(y0 + 1) * sp.tgt_step + u];
       t = t0 + f * (t1 - t0);
     }
-    return std::min(std::fabs(static_cast<float>(sp.ref.ptr<uint8_t>(v)[u]) - t), P.truncate);
+    return std::min(std::fabs(static_cast<float>(sp.ref[v * sp.ref_step + u]) - t), trunc);
   };
   // Cost functions: valid pixels the mean of the two pairs' window costs (both see the point);
   // holes (with two pairs) per window pixel the better pair (one of them is often occluded there,
@@ -201,7 +216,7 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     const int m = mm & 3, mode = mm >> 2;
     if (mode == kPixelMin && m == 3)  // per window pixel, the better of the two pairs
       return window_sum(x, y, pl, w, 0.f, bound * wsum, [&](int u, int v, float dq) {
-               return std::min(sample(pairs[0], u, v, dq), sample(pairs[1], u, v, dq));
+               return std::min(sample(flat[0], u, v, dq), sample(flat[1], u, v, dq));
              }) / wsum;
     float acc[2] = {0.f, 0.f};
     const int npm = (m & 1) + (m >> 1 & 1);
@@ -210,7 +225,7 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     float before = 0.f;
     for (int k = 0; k < np; ++k) {
       if (!(m >> k & 1)) continue;
-      const SlantedPair& sp = pairs[k];
+      const Flat& sp = flat[k];
       const float a = window_sum(x, y, pl, w, before, stop, [&](int u, int v, float dq) { return sample(sp, u, v, dq); });
       if (std::isinf(a)) return a;
       before += a;
