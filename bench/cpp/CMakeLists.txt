@@ -13,3 +13,6 @@ add_executable(bench_axis_pcl bench_axis_pcl.cpp)
 target_link_libraries(bench_axis_pcl PRIVATE excavision::excavision ${PCL_LIBRARIES})
 target_include_directories(bench_axis_pcl SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(bench_axis_pcl PRIVATE ${PCL_DEFINITIONS})
+# ev.segment on a stored raw float32 depth: CPU time per call, and the driver for callgrind.
+add_executable(bench_segment bench_segment.cpp)
+target_link_libraries(bench_segment PRIVATE excavision::excavision)
