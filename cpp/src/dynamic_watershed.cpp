@@ -291,6 +291,13 @@ struct FloodScratch {
   std::vector<std::pair<int32_t, int32_t>> pending;  // (push order, pixel)
 };
 
+// This thread's flood memory, reached once per call: a thread_local named in the loop is looked up
+// again (__tls_get_addr in a shared library) at every use, some 200,000 times per Kinect image.
+__attribute__((noinline)) FloodScratch& flood_scratch() {
+  thread_local FloodScratch s;
+  return s;
+}
+
 }  // namespace
 
 DynamicWatershedResult dynamic_watershed_tree(const cv::Mat& depth, const std::vector<cv::Point>& seeds,
@@ -428,7 +435,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   const StopRule rule(cfg);
 
   // The flood's memory is kept per thread (written before it is read in every call).
-  thread_local FloodScratch S;
+  FloodScratch& S = flood_scratch();
   // One state per pixel, in an image padded by one pixel on every side: 0 free, k + 1 in region
   // k, -(k + 1) queued for region k, kBlocked for an invalid (NaN) pixel or the border. A
   // neighbour is then one load and one test, without bounds checks or a look at its depth.
@@ -482,7 +489,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     minimum[k] = p;
     base = std::min(base, grid_level(z[p], inv_step));
   }
-  auto push = [&](int64_t level, int32_t pp, int32_t region, int32_t x, int32_t y) {
+  // (Inlined: as a call it cost some 10 instructions per queued pixel.)
+  auto push = [&](int64_t level, int32_t pp, int32_t region, int32_t x, int32_t y) __attribute__((always_inline)) {
     const int64_t b = level - base;
     if (b >= n_buckets) {
       if (b >= kMaxLevels)

@@ -474,21 +474,35 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
 
 }  // namespace
 
+namespace {
+struct LabelScratch {
+  std::vector<int32_t> parent, roots, final_of;
+  std::vector<int64_t> first;
+};
+// This thread's labelling memory, reached once per call: a thread_local named in the pixel loop
+// is looked up again (__tls_get_addr in a shared library) at every use.
+__attribute__((noinline)) LabelScratch& label_scratch() {
+  thread_local LabelScratch s;
+  return s;
+}
+}  // namespace
+
 // Hand-written: OpenCV's labelling goes through its thread pool on every call and computes the
 // statistics in a further pass; this is two raster passes and a small sort (third_party_notes.md).
 void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out) {
   const int rows = bin.rows, cols = bin.cols;
   // Provisional labels: parent (union by the smaller label, so parents are smaller) and the
   // smallest order key of their pixels (2 x 2 block for 8-connectivity, pixel for 4).
-  thread_local std::vector<int32_t> parent;
-  thread_local std::vector<int64_t> first;
+  LabelScratch& scratch = label_scratch();
+  std::vector<int32_t>& parent = scratch.parent;
+  std::vector<int64_t>& first = scratch.first;
   parent.assign(1, 0);
   first.assign(1, 0);
-  auto root = [](int32_t a) {
+  auto root = [&parent](int32_t a) {
     while (parent[a] != a) a = parent[a] = parent[parent[a]];
     return a;
   };
-  auto unite = [&root](int32_t a, int32_t b) {
+  auto unite = [&root, &parent](int32_t a, int32_t b) {
     if (a == b) return a;
     a = root(a);
     b = root(b);
@@ -552,11 +566,12 @@ void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Compon
     first[parent[i]] = std::min(first[parent[i]], first[i]);
   }
   int zeros = 0;
-  thread_local std::vector<int32_t> roots, final_of;
+  std::vector<int32_t>& roots = scratch.roots;
+  std::vector<int32_t>& final_of = scratch.final_of;
   roots.clear();
   for (int32_t i = 1; i < np; ++i)
     if (parent[i] == i) roots.push_back(i);
-  std::sort(roots.begin(), roots.end(), [](int32_t a, int32_t b) { return first[a] < first[b]; });
+  std::sort(roots.begin(), roots.end(), [&first](int32_t a, int32_t b) { return first[a] < first[b]; });
   final_of.assign(np, 0);
   for (size_t k = 0; k < roots.size(); ++k) final_of[roots[k]] = static_cast<int32_t>(k) + 1;
   for (int32_t i = 1; i < np; ++i) final_of[i] = final_of[parent[i]];
