@@ -33,6 +33,8 @@ void Config::validate() const {
   require(std::isfinite(segment.min_seed_height_mm) && segment.min_seed_height_mm > 0.0,
           "segment.min_seed_height_mm", "must be finite and > 0");
   require(segment.soil_window_px >= 0, "segment.soil_window_px", "must be >= 0");
+  require(std::isfinite(segment.soil_window_mm) && segment.soil_window_mm >= 0.0, "segment.soil_window_mm",
+          "must be finite and >= 0");
   require(std::isfinite(segment.background_height_mm), "segment.background_height_mm", "must be finite");
   require(std::isfinite(segment.min_object_height_mm), "segment.min_object_height_mm", "must be finite");
   require(std::isfinite(segment.min_elongated_height_mm) && segment.min_elongated_height_mm >= 0.0,

@@ -1721,7 +1721,7 @@ IdentifyResult identify(const cv::Mat& depth_in, const Camera& camera, const std
   validate_depth(depth_in);
   const cv::Mat depth = roi.kind == Roi::Kind::None ? depth_in : apply_roi(depth_in, roi);
   const auto t0 = Clock::now();
-  const cv::Mat labels = segment(depth, config.segment);
+  const cv::Mat labels = segment(depth, config.segment, Roi(), camera.fx());  // soil_window_mm at the soil's depth
   const double t_seg = ms_since(t0);
   IdentifyResult r = identify_segments(depth, camera, catalog, config, labels);
   r.stage_ms["segment"] = t_seg;

@@ -744,7 +744,15 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
 
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) { return find_seeds(depth, cfg, nullptr); }
 
-SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws) {
+int soil_window_pixels(const SegmentConfig& cfg, double focal_px, double zref_mm, int max_px) {
+  if (!(focal_px > 0.0 && cfg.soil_window_mm > 0.0 && zref_mm > 0.0 && std::isfinite(focal_px) &&
+        std::isfinite(zref_mm)))
+    return cfg.soil_window_px;
+  const double px = std::round(cfg.soil_window_mm * focal_px / zref_mm);
+  return static_cast<int>(std::clamp(px, 1.0, static_cast<double>(std::max(max_px, 1))));
+}
+
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws, double focal_px) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
@@ -889,7 +897,10 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
       // The intermediate images live in per-thread scratch buffers (SoilScratch).
       SoilScratch& s = soil_scratch();
       valid_parts(r.height_mm, s);
-      follow_local_soil(r.height_mm, cfg.soil_window_px, s);
+      // The window: soil_window_px, or soil_window_mm at the plane's depth at the image centre.
+      r.soil_window_px = soil_window_pixels(cfg, focal_px, r.soil_plane[2] > 0 ? 1.0 / r.soil_plane[2] : 0.0,
+                                            std::max(rows, cols));
+      follow_local_soil(r.height_mm, r.soil_window_px, s);
       smooth_valid(s, 3.0, r.height_smooth_mm);
       smooth_valid(s, 1.5, r.height_fine_mm);
       const bool jumps = cfg.jump_mm > 0;

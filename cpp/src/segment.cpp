@@ -248,7 +248,7 @@ bool is_elongated(double sxx, double sxy, double syy, double min_length) {
   return std::sqrt(12.0 * l1) >= min_length && l1 >= 2.5 * 2.5 * l2;
 }
 
-cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& roi) {
+cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& roi, double focal_px) {
   if (depth_in.empty() || depth_in.type() != CV_32FC1)
     throw InvalidInput("segment: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   // find_seeds validates the depth in its first pass; outside a ROI it would no longer see it.
@@ -261,7 +261,8 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   // regions) are kept per thread: allocating them anew page-faults some 2.7 MB per 640 x 480 call.
   thread_local SeedWorkspace seed_buffers;
   thread_local cv::Mat grown_buffer, relief_buffer, valid_buffer;
-  const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers);
+  if (!(std::isfinite(focal_px) && focal_px >= 0.0)) throw InvalidInput("segment: focal_px must be finite and >= 0");
+  const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers, focal_px);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   // The markers flood the smoothed height (its background marker is a height threshold); the

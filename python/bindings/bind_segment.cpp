@@ -79,13 +79,13 @@ void bind_segment(py::module_& m) {
         return py_conv::to_numpy<uint8_t>(std::move(mk));
       }, py::arg("height"), py::arg("width"), py::arg("roi"));
 
-  s.def("find_seeds", [](const py::array& depth, const SegmentConfig& cfg) {
+  s.def("find_seeds", [](const py::array& depth, const SegmentConfig& cfg, double focal_px) {
         py::array keep;
         const cv::Mat d = py_conv::depth_view(depth, keep);
         SeedResult r;
         {
           py::gil_scoped_release release;
-          r = find_seeds(d, cfg);
+          r = find_seeds(d, cfg, nullptr, focal_px);
         }
         py::array_t<double> centroids({static_cast<py::ssize_t>(r.centroids.size()), py::ssize_t{2}});
         auto c = centroids.mutable_unchecked<2>();
@@ -111,8 +111,9 @@ void bind_segment(py::module_& m) {
           out["height_mm"] = py_conv::to_numpy<float>(std::move(r.height_mm));
         out["soil_plane"] = py::array_t<double>(3, r.soil_plane);
         out["soil_sigma_mm"] = r.soil_sigma_mm;
+        out["soil_window_px"] = r.soil_window_px;
         return out;
-      }, py::arg("depth_mm"), py::arg("config"));
+      }, py::arg("depth_mm"), py::arg("config"), py::arg("focal_px") = 0.0);
 
   s.def("dynamic_watershed", [](const py::array& depth,
                                 const py::array_t<int32_t, py::array::c_style | py::array::forcecast>& seeds,
@@ -165,14 +166,14 @@ void bind_segment(py::module_& m) {
         return py_conv::to_numpy<int32_t>(std::move(out));
       }, py::arg("image"), py::arg("mask") = py::none(), py::arg("connectivity") = 1);
 
-  s.def("segment", [](const py::array& depth, const SegmentConfig& cfg, const Roi& roi) {
+  s.def("segment", [](const py::array& depth, const SegmentConfig& cfg, const Roi& roi, double focal_px) {
         py::array keep;
         const cv::Mat d = py_conv::depth_view(depth, keep);
         cv::Mat out;
         {
           py::gil_scoped_release release;
-          out = segment(d, cfg, roi);
+          out = segment(d, cfg, roi, focal_px);
         }
         return py_conv::to_numpy<int32_t>(std::move(out));
-      }, py::arg("depth_mm"), py::arg("config"), py::arg("roi") = Roi());
+      }, py::arg("depth_mm"), py::arg("config"), py::arg("roi") = Roi(), py::arg("focal_px") = 0.0);
 }

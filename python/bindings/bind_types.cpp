@@ -221,6 +221,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("seed_rule", &SegmentConfig::seed_rule)
       .def_readwrite("min_seed_height_mm", &SegmentConfig::min_seed_height_mm)
       .def_readwrite("soil_window_px", &SegmentConfig::soil_window_px)
+      .def_readwrite("soil_window_mm", &SegmentConfig::soil_window_mm)
       .def_readwrite("background_height_mm", &SegmentConfig::background_height_mm)
       .def_readwrite("min_object_height_mm", &SegmentConfig::min_object_height_mm)
       .def_readwrite("min_elongated_height_mm", &SegmentConfig::min_elongated_height_mm)

@@ -294,6 +294,12 @@ class SegmentConfig:
     def smoothing_radius_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
+    def soil_window_mm(self) -> float:
+        ...
+    @soil_window_mm.setter
+    def soil_window_mm(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
     def soil_window_px(self) -> int:
         ...
     @soil_window_px.setter
@@ -881,7 +887,7 @@ class segment:
     def dynamic_watershed(depth_mm: numpy.ndarray, seeds: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], config: excavision._core.SegmentConfig, tree: bool = False) -> dict:
         ...
     @staticmethod
-    def find_seeds(depth_mm: numpy.ndarray, config: excavision._core.SegmentConfig) -> dict:
+    def find_seeds(depth_mm: numpy.ndarray, config: excavision._core.SegmentConfig, focal_px: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> dict:
         ...
     @staticmethod
     def regional_minima(image: numpy.ndarray, mask: numpy.ndarray | None = None, connectivity: typing.SupportsInt | typing.SupportsIndex = 1) -> numpy.typing.NDArray[numpy.int32]:
@@ -890,7 +896,7 @@ class segment:
     def roi_mask(height: typing.SupportsInt | typing.SupportsIndex, width: typing.SupportsInt | typing.SupportsIndex, roi: Roi) -> numpy.typing.NDArray[numpy.uint8]:
         ...
     @staticmethod
-    def segment(depth_mm: numpy.ndarray, config: excavision._core.SegmentConfig, roi: Roi = ...) -> numpy.typing.NDArray[numpy.int32]:
+    def segment(depth_mm: numpy.ndarray, config: excavision._core.SegmentConfig, roi: Roi = ..., focal_px: typing.SupportsFloat | typing.SupportsIndex = 0.0) -> numpy.typing.NDArray[numpy.int32]:
         ...
     @staticmethod
     def watershed(image: numpy.ndarray, markers: numpy.ndarray | None = None, mask: numpy.ndarray | None = None, connectivity: typing.SupportsInt | typing.SupportsIndex = 1, watershed_line: bool = False) -> numpy.typing.NDArray[numpy.int32]:

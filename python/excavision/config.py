@@ -44,6 +44,11 @@ class SegmentConfig(_Section):
     # height, height a kept label must reach, depth step that splits seeds (0 = off), distance
     # within which NaN pixels take the nearest label (0 = never).
     soil_window_px: int = Field(100, ge=0)  # wider than the objects in pixels (100: the paper rig's shells)
+    # The same window in mm at the soil's depth, used instead of soil_window_px when the camera is
+    # known (ev.identify, ev.segment(camera=...)): px = round(mm * fx / soil depth at the image
+    # centre); 0 = always soil_window_px. 136.3 mm = 100 px at the paper rig (fx 513.5, 700 mm).
+    # It scales with the distance, not with the objects: the mOSD Kinect views need ~380 mm.
+    soil_window_mm: float = Field(136.3, ge=0.0, allow_inf_nan=False)
     background_height_mm: float = Field(3.5, allow_inf_nan=False)
     min_object_height_mm: float = Field(16.0, allow_inf_nan=False)
     min_elongated_height_mm: float = Field(10.0, ge=0.0, allow_inf_nan=False)  # ... or this when elongated (shell-shaped)

@@ -98,7 +98,7 @@ def identify(depth_mm: np.ndarray, camera: Camera, catalog: Catalog | None = Non
         from .segment import segment  # issue 4
 
         t0 = time.perf_counter()
-        labels = segment(depth_mm, config)
+        labels = segment(depth_mm, config, camera=camera)  # soil_window_mm at the soil's depth
         stage["segment"] = 1e3 * (time.perf_counter() - t0)
     labels = np.ascontiguousarray(labels)
     if labels.dtype.kind not in "iu":

@@ -42,6 +42,7 @@ class Seeds:
     height_mm: np.ndarray          # seed_rule "soil_height": (H, W) float32 height above the soil plane, else (0, 0)
     soil_plane: np.ndarray         # (3,) 1/z = a (u - W/2) + b (v - H/2) + c ("soil_height"; else zeros)
     soil_sigma_mm: float           # robust spread of the soil about the plane ("soil_height"; else NaN)
+    soil_window_px: int = 0        # the local soil's window as used ("soil_height"; 0 when it did not run)
 
 
 def _native_segment_config(config: Config | SegmentConfig | None) -> "_core.SegmentConfig":
@@ -91,17 +92,28 @@ def _depth(depth_mm) -> np.ndarray:
     return d
 
 
-def seeds(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> Seeds:
+def _focal_px(camera) -> float:
+    """fx of `camera` (an `ev.Camera`), 0.0 for None: the local soil's window is then soil_window_px."""
+    if camera is None:
+        return 0.0
+    K = getattr(camera, "K", None)
+    if K is None:
+        raise InvalidInputError(f"camera must be an excavision Camera or None, got {type(camera).__name__}")
+    return float(np.asarray(K)[0, 0])
+
+
+def seeds(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None, camera=None) -> Seeds:
     """Seeds: binary image, connected components, centres of gravity of the components larger than
     `min_seed_area_px`. The binary image is paper 4.3 (1)'s histogram threshold keeping the
     nearest fraction (`seed_rule="nearest_fraction"`) or, by default (`"soil_height"`), the pixels
-    more than `min_seed_height_mm` in front of a fitted soil plane."""
+    more than `min_seed_height_mm` in front of a fitted soil plane. With `camera` the local soil's
+    window is `soil_window_mm` at the soil's depth (see `segment`)."""
     d = _depth(depth_mm)
     r = _as_roi(roi)
     if r.kind != "none":
         _core.validate_depth(d)
         d = np.where(roi_mask(d.shape, r), d, np.nan).astype(np.float32)
-    out = _core.segment.find_seeds(d, _native_segment_config(config))
+    out = _core.segment.find_seeds(d, _native_segment_config(config), _focal_px(camera))
     points = out.pop("seeds")
     return Seeds(points=points, **out)
 
@@ -122,16 +134,22 @@ def dynamic_watershed(depth_mm: np.ndarray, seed_points: np.ndarray,
                                            formulation == "tree")
 
 
-def segment(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None) -> np.ndarray:
+def segment(depth_mm: np.ndarray, config: Config | SegmentConfig | None = None, roi=None,
+            camera=None) -> np.ndarray:
     """Labels (H, W) int32, 0 = background/invalid: ROI -> seeds -> `config.segment.method`
     ("markers", the default: seeds + Vincent-Soille on the depth; "paper": dynamic-threshold
     watershed). With the default `seed_rule="soil_height"` both run on the height above the local
     soil (plane + its residual relief), seeds are split at depth steps, NaN dropouts within
     `fill_invalid_px` take the nearest label (so the labels cover the object's visible mask),
     clods / border bands / enclosed pieces are dropped or merged (see config.hpp);
-    `method="paper", seed_rule="nearest_fraction"` is the paper's pipeline, unchanged."""
+    `method="paper", seed_rule="nearest_fraction"` is the paper's pipeline, unchanged.
+
+    `camera` (an `ev.Camera`, optional; `ev.identify` passes its own): the local soil's window is
+    then `soil_window_mm` at the soil's depth, round(soil_window_mm * fx / z), z the soil plane's
+    depth at the image centre; without a camera, or with soil_window_mm = 0, it is
+    `soil_window_px`. So with a camera soil_window_mm wins over soil_window_px."""
     d = _depth(depth_mm)
-    return _core.segment.segment(d, _native_segment_config(config), _as_roi(roi))
+    return _core.segment.segment(d, _native_segment_config(config), _as_roi(roi), _focal_px(camera))
 
 
 def _image_2d(image) -> np.ndarray:

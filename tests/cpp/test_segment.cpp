@@ -413,6 +413,10 @@ TEST(Segment, BadInputThrowsTyped) {
     EXPECT_THROW(segment(depth, c), InvalidInput);
   };
   bad([](SegmentConfig& c) { c.soil_window_px = -1; });
+  bad([](SegmentConfig& c) { c.soil_window_mm = -1.0; });
+  bad([](SegmentConfig& c) { c.soil_window_mm = std::numeric_limits<double>::infinity(); });
+  EXPECT_THROW(segment(depth, SegmentConfig(), Roi(), -513.5), InvalidInput);
+  EXPECT_THROW(segment(depth, SegmentConfig(), Roi(), std::numeric_limits<double>::quiet_NaN()), InvalidInput);
   bad([](SegmentConfig& c) { c.background_height_mm = std::numeric_limits<double>::quiet_NaN(); });
   bad([](SegmentConfig& c) { c.min_object_height_mm = std::numeric_limits<double>::infinity(); });
   bad([](SegmentConfig& c) { c.jump_mm = -1.0; });
@@ -642,4 +646,21 @@ TEST(Segment, IsElongatedClosedForms) {
     EXPECT_TRUE(excavision::is_elongated(m[0], m[1], m[2], 100.0)) << ang;
   }
   EXPECT_FALSE(excavision::is_elongated(0, 0, 0, 1.0));
+}
+
+// soil_window_mm in pixels at the soil's depth: closed forms.
+TEST(Seeds, SoilWindowMmToPixels) {
+  SegmentConfig cfg;  // 100 px, 136.3 mm
+  EXPECT_EQ(soil_window_pixels(cfg, 513.5, 700.0, 640), 100);   // the paper rig: 99.99
+  EXPECT_EQ(soil_window_pixels(cfg, 525.0, 1000.0, 640), 72);   // the Kinect table view: 71.56
+  EXPECT_EQ(soil_window_pixels(cfg, 0.0, 700.0, 640), 100);     // no camera: soil_window_px
+  EXPECT_EQ(soil_window_pixels(cfg, 513.5, 0.0, 640), 100);     // no soil depth
+  EXPECT_EQ(soil_window_pixels(cfg, 513.5, std::numeric_limits<double>::infinity(), 640), 100);
+  EXPECT_EQ(soil_window_pixels(cfg, 513.5, 10.0, 640), 640);    // clamped to the image's larger side
+  cfg.soil_window_mm = 0.0;
+  EXPECT_EQ(soil_window_pixels(cfg, 513.5, 700.0, 640), 100);   // 0 = always pixels
+  cfg.soil_window_mm = 380.0;
+  cfg.soil_window_px = 7;
+  EXPECT_EQ(soil_window_pixels(cfg, 525.0, 1000.0, 640), 200);  // 199.5 rounds up
+  EXPECT_EQ(soil_window_pixels(cfg, 525.0, 1e9, 640), 1);       // at least 1
 }

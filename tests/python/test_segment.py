@@ -333,6 +333,17 @@ def table_view_depth(cloud: ev.io.Cloud, camera_height_mm: float = 1000.0) -> np
 # local soil was skipped on these clouds by a defect (any image region without measured soil
 # within the window switched it off: their 42 % of NaN pixels), which is how 100 px passed.
 KINECT_SEGMENT = {"soil_window_px": 200}
+# The same window in millimetres (soil_window_mm, used when the camera is given): the table view
+# keeps the Kinect's pixel grid (fx = 525.0 px, fitted to the clouds' points) with the table at
+# 1000 mm, so 380 mm is 199 px. The default 136.3 mm (100 px at the paper rig) is 72 px here: the
+# mOSD objects are some 2.8 times wider than the shells, which no window in mm can absorb
+# (ARI with the default and the camera: learn33 0.627 / 0.609, learn40 0.216 / 0.222).
+KINECT_FX = 525.0
+KINECT_SEGMENT_MM = {"soil_window_mm": 380.0}
+
+
+def kinect_camera() -> ev.Camera:
+    return ev.Camera(np.array([[KINECT_FX, 0.0, 319.5], [0.0, KINECT_FX, 239.5], [0.0, 0.0, 1.0]]), 640, 480)
 
 
 @pytest.fixture(scope="module", params=["learn33", "learn40"])
@@ -446,3 +457,62 @@ def test_unpickled_arrays_are_accepted():
     depth = np.full((120, 160), 700.0, np.float32)
     depth[40:80, 40:120] = 650.0
     np.testing.assert_array_equal(ev.segment(depth), ev.segment(pickle.loads(pickle.dumps(depth))))
+
+
+# ----------------------------------------------------------------------------- soil_window_mm
+def test_soil_window_mm_is_that_width_at_the_soil_depth(kinect):
+    """With a camera the local soil's window is round(soil_window_mm * fx / z), z the soil plane's
+    depth at the image centre (the oracle: the same window given in pixels, without a camera),
+    and the Kinect ARI with the window in mm is that of the 200 px override (within 0.005)."""
+    name, depth, objects = kinect
+    valid = np.isfinite(depth)
+    cam = kinect_camera()
+    for method in ("paper", "markers"):
+        cfg = SegmentConfig(method=method, **KINECT_SEGMENT_MM)
+        s = seeds(depth, cfg, camera=cam)
+        z = 1.0 / s.soil_plane[2]
+        assert 980.0 < z < 1020.0, z  # the virtual camera is 1000 mm above the table
+        assert s.soil_window_px == round(380.0 * KINECT_FX / z)
+        assert seeds(depth, cfg).soil_window_px == cfg.soil_window_px  # no camera: pixels
+        by_mm = ev.segment(depth, cfg, camera=cam)
+        np.testing.assert_array_equal(by_mm, ev.segment(depth, cfg.model_copy(
+            update={"soil_window_px": s.soil_window_px, "soil_window_mm": 0.0}), camera=cam))
+        override = ev.segment(depth, SegmentConfig(method=method, **KINECT_SEGMENT))
+        a_mm, a_px = _ari(objects[valid], by_mm[valid]), _ari(objects[valid], override[valid])
+        assert a_mm >= 0.9 and a_mm >= a_px - 0.005, (name, method, a_mm, a_px)
+        # soil_window_mm = 0: the pixels win even with a camera
+        np.testing.assert_array_equal(
+            ev.segment(depth, SegmentConfig(method=method, soil_window_mm=0.0, **KINECT_SEGMENT), camera=cam),
+            override)
+
+
+def test_soil_window_mm_default_is_100_px_at_the_paper_rig():
+    """The default 136.3 mm at the paper rig (fx 513.5 px, soil at 700 mm) is the 100 px default:
+    the labels with the camera are those without it."""
+    cam = ev.Camera.paper_rig()
+    rng = np.random.default_rng(3)
+    for cond, model in ((1, "shell-75"), (7, "shell-90"), (8, "shell-75")):
+        render = ev.sim.paper_scene(cond, model, 0).render_depth()
+        depth = ev.sim.apply_range_noise(render.depth_mm, 513.5, rng).astype(np.float32)
+        assert seeds(depth, camera=cam).soil_window_px == 100
+        for method in ("paper", "markers"):
+            cfg = SegmentConfig(method=method)
+            labels = ev.segment(depth, cfg, camera=cam)
+            assert labels.max() >= 1
+            np.testing.assert_array_equal(labels, ev.segment(depth, cfg))
+
+
+def test_soil_window_mm_bad_values():
+    with pytest.raises(ValueError):
+        SegmentConfig(soil_window_mm=-1.0)
+    with pytest.raises(ValueError):
+        SegmentConfig(soil_window_mm=float("nan"))
+    native = _core.SegmentConfig()
+    native.soil_window_mm = -1.0
+    depth = np.full((60, 80), 700.0, np.float32)
+    with pytest.raises(ev.errors.InvalidInputError, match="soil_window_mm"):
+        _core.segment.segment(depth, native)
+    with pytest.raises(ev.errors.InvalidInputError, match="camera"):
+        ev.segment(depth, camera="not a camera")
+    with pytest.raises(ev.errors.InvalidInputError, match="focal_px"):
+        _core.segment.segment(depth, _core.SegmentConfig(), focal_px=float("nan"))

@@ -41,6 +41,13 @@ struct SegmentConfig {
   /// soil within the window (a stereo range's unseen corner, a Kinect's shadows) take the nearest
   /// measured part's soil.
   int soil_window_px = 100;
+  /// The same window in millimetres at the soil's distance, used instead of soil_window_px when
+  /// the camera's focal length is known (identify; segment() given focal_px > 0): pixels =
+  /// round(soil_window_mm * fx / zref), zref the fitted soil plane's depth at the image centre.
+  /// 0 = always soil_window_px. The default 136.3 mm is 100 px at the paper rig (fx 513.5 px,
+  /// soil at 700 mm). It follows the camera's distance, not the objects' size: the mOSD Kinect
+  /// table views (objects up to ~280 mm wide, fx 525 px, table at 1000 mm) need about 380 mm.
+  double soil_window_mm = 136.3;
   /// Background (soil) marker: pixels whose height (smoothed, sigma 1.5 px) is below this.
   double background_height_mm = 3.5;
   /// A label is kept only if it reaches this height somewhere (smoothed, sigma 3 px): soil clods

@@ -32,7 +32,15 @@ struct SeedResult {
   cv::Mat height_smooth_mm, height_fine_mm;
   double soil_plane[3] = {0, 0, 0};
   double soil_sigma_mm = std::numeric_limits<double>::quiet_NaN();
+  /// seed_rule "soil_height": the local soil's window in pixels as used (soil_window_px, or
+  /// soil_window_mm converted with the focal length); 0 when the local soil did not run.
+  int soil_window_px = 0;
 };
+
+/// The local soil's window in pixels: cfg.soil_window_mm * focal_px / zref_mm rounded (1 to max_px,
+/// the image's larger side: a wider disc is the whole image), when focal_px > 0,
+/// cfg.soil_window_mm > 0 and zref_mm > 0 (finite); else cfg.soil_window_px.
+int soil_window_pixels(const SegmentConfig& cfg, double focal_px, double zref_mm, int max_px);
 
 /// The soil plane of seed_rule "soil_height": 1/z affine in the pixel coordinates, fitted by
 /// least squares to a regular subsample (every 4th row and column) of the valid pixels, starting
@@ -95,6 +103,8 @@ struct SeedWorkspace {
   cv::Mat binary, components;
   cv::Mat height_mm, height_smooth_mm, height_fine_mm;  ///< seed_rule "soil_height"
 };
-SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg, SeedWorkspace* ws);
+/// `focal_px` > 0 (the camera's fx): the local soil's window is cfg.soil_window_mm at the soil
+/// plane's depth (soil_window_pixels).
+SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg, SeedWorkspace* ws, double focal_px = 0.0);
 
 }  // namespace excavision

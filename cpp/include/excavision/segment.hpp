@@ -29,7 +29,8 @@ namespace excavision {
 /// and area filter follow. NaN pixels are never labelled, except by fill_invalid_px ("soil_height").
 /// Throws InvalidInput on invalid depth (see validate_depth), config or ROI. All-NaN or constant
 /// depth gives a defined result (no object when there is nothing nearer than the rest).
-cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfig(), const Roi& roi = Roi());
+cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfig(), const Roi& roi = Roi(),
+                double focal_px = 0.0);
 
 /// Shell-shaped: a region whose second moments about its centroid (sxx, sxy, syy: mean squared
 /// offsets, in any unit) give a principal length sqrt(12 l1) >= min_length and a principal
