@@ -29,6 +29,9 @@ namespace excavision {
 /// and area filter follow. NaN pixels are never labelled, except by fill_invalid_px ("soil_height").
 /// Throws InvalidInput on invalid depth (see validate_depth), config or ROI. All-NaN or constant
 /// depth gives a defined result (no object when there is nothing nearer than the rest).
+/// `focal_px` > 0 (the camera's fx; identify passes it): the local soil's window is
+/// cfg.soil_window_mm at the soil plane's depth (which then wins over soil_window_px); 0 = no
+/// camera, soil_window_px. Negative or non-finite: InvalidInput.
 cv::Mat segment(const cv::Mat& depth_mm, const SegmentConfig& cfg = SegmentConfig(), const Roi& roi = Roi(),
                 double focal_px = 0.0);
 
