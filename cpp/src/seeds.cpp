@@ -474,21 +474,35 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
 
 }  // namespace
 
+namespace {
+struct LabelScratch {
+  std::vector<int32_t> parent, roots, final_of;
+  std::vector<int64_t> first;
+};
+// This thread's labelling memory, reached once per call: a thread_local named in the pixel loop
+// is looked up again (__tls_get_addr in a shared library) at every use.
+__attribute__((noinline)) LabelScratch& label_scratch() {
+  thread_local LabelScratch s;
+  return s;
+}
+}  // namespace
+
 // Hand-written: OpenCV's labelling goes through its thread pool on every call and computes the
 // statistics in a further pass; this is two raster passes and a small sort (third_party_notes.md).
 void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out) {
   const int rows = bin.rows, cols = bin.cols;
   // Provisional labels: parent (union by the smaller label, so parents are smaller) and the
   // smallest order key of their pixels (2 x 2 block for 8-connectivity, pixel for 4).
-  thread_local std::vector<int32_t> parent;
-  thread_local std::vector<int64_t> first;
+  LabelScratch& scratch = label_scratch();
+  std::vector<int32_t>& parent = scratch.parent;
+  std::vector<int64_t>& first = scratch.first;
   parent.assign(1, 0);
   first.assign(1, 0);
-  auto root = [](int32_t a) {
+  auto root = [&parent](int32_t a) {
     while (parent[a] != a) a = parent[a] = parent[parent[a]];
     return a;
   };
-  auto unite = [&root](int32_t a, int32_t b) {
+  auto unite = [&root, &parent](int32_t a, int32_t b) {
     if (a == b) return a;
     a = root(a);
     b = root(b);
@@ -552,11 +566,12 @@ void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Compon
     first[parent[i]] = std::min(first[parent[i]], first[i]);
   }
   int zeros = 0;
-  thread_local std::vector<int32_t> roots, final_of;
+  std::vector<int32_t>& roots = scratch.roots;
+  std::vector<int32_t>& final_of = scratch.final_of;
   roots.clear();
   for (int32_t i = 1; i < np; ++i)
     if (parent[i] == i) roots.push_back(i);
-  std::sort(roots.begin(), roots.end(), [](int32_t a, int32_t b) { return first[a] < first[b]; });
+  std::sort(roots.begin(), roots.end(), [&first](int32_t a, int32_t b) { return first[a] < first[b]; });
   final_of.assign(np, 0);
   for (size_t k = 0; k < roots.size(); ++k) final_of[roots[k]] = static_cast<int32_t>(k) + 1;
   for (int32_t i = 1; i < np; ++i) final_of[i] = final_of[parent[i]];
@@ -729,7 +744,15 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
 
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) { return find_seeds(depth, cfg, nullptr); }
 
-SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws) {
+int soil_window_pixels(const SegmentConfig& cfg, double focal_px, double zref_mm, int max_px) {
+  if (!(focal_px > 0.0 && cfg.soil_window_mm > 0.0 && zref_mm > 0.0 && std::isfinite(focal_px) &&
+        std::isfinite(zref_mm)))
+    return cfg.soil_window_px;
+  const double px = std::round(cfg.soil_window_mm * focal_px / zref_mm);
+  return static_cast<int>(std::clamp(px, 1.0, static_cast<double>(std::max(max_px, 1))));
+}
+
+SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws, double focal_px) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
@@ -874,7 +897,10 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
       // The intermediate images live in per-thread scratch buffers (SoilScratch).
       SoilScratch& s = soil_scratch();
       valid_parts(r.height_mm, s);
-      follow_local_soil(r.height_mm, cfg.soil_window_px, s);
+      // The window: soil_window_px, or soil_window_mm at the plane's depth at the image centre.
+      r.soil_window_px = soil_window_pixels(cfg, focal_px, r.soil_plane[2] > 0 ? 1.0 / r.soil_plane[2] : 0.0,
+                                            std::max(rows, cols));
+      follow_local_soil(r.height_mm, r.soil_window_px, s);
       smooth_valid(s, 3.0, r.height_smooth_mm);
       smooth_valid(s, 1.5, r.height_fine_mm);
       const bool jumps = cfg.jump_mm > 0;
