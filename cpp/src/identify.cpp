@@ -377,6 +377,23 @@ struct ProfileFunctor {
     const double g = std::abs(rr - sign * m->slope[k] * a.dot(ray));
     return (rho - m->at(z)) / std::max(g, 0.3 * m->grad[k]);
   }
+  // residual() without eye (the radial residual, returned) and with it (along `ray`, in `er`)
+  // from one evaluation of the shared terms: the same expressions, so the same values.
+  double residual_pair(const Eigen::Vector3d& x, const Eigen::Vector3d& a, const Eigen::Vector3d& p, double delta,
+                       const Eigen::Vector3d& ray, double& er) const {
+    const Eigen::Vector3d v = x - p;
+    const double s = v.dot(a);
+    const double rho = (v - s * a).norm();
+    const double z = sign * (s - delta), L = m->L;
+    if (z < 0.0) return er = -z;
+    if (z > L) return er = z - L;
+    const double e = rho - m->at(z);
+    const int k = static_cast<int>(z / m->step);
+    const double rr = rho > 1e-9 ? (v - s * a).dot(ray) / rho : 0.0;
+    const double g = std::abs(rr - sign * m->slope[k] * a.dot(ray));
+    er = e / std::max(g, 0.3 * m->grad[k]);
+    return e;
+  }
   int operator()(const Eigen::VectorXd& x, Eigen::VectorXd& f) const {
     Eigen::Vector3d a, p;
     double delta;
@@ -570,6 +587,14 @@ struct TypeFit {
   double axial_var = 0.0;
   double ray_rms_mm = 0.0;  // RMS of the inliers' residuals along the line of sight (0 = unknown)
   Eigen::Matrix4d cov4 = Eigen::Matrix4d::Identity();  // tilt (2), shift (2) in the fit's basis
+  // A refinement whose inlier pass (inliers, rms_mm, ray_rms_mm) was left for later
+  // (refine_profile with inliers = false): the pose it ran at; set_pending_inliers runs it.
+  struct Pending {
+    bool on = false;
+    int sign = 1;
+    Eigen::Vector3d a, p;
+    double delta = 0.0;
+  } pending;
 };
 
 // Normal matrix of the radial residuals at the fitted cylinder over its inliers: parameters are
@@ -595,7 +620,8 @@ Eigen::Matrix4d fit_covariance(const Cylinder& c, const std::vector<Eigen::Vecto
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
                   bool coarse_only = false);
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
-                    int max_fev = 150);
+                    int max_fev = 150, bool inliers = true);
+void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
 
 // The slide delta is measured from the axis point; moving the point along the axis by t moves
 // delta by -t.
@@ -900,7 +926,9 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
     slide_search(m, sd, mc, f, false, true);
     // A quick refinement (the axis of a direction-only start can be tilted by 10-20 deg, which
     // the slide alone does not see through), then the slide again.
-    refine_profile(m, sd, mc, f, 250, 60);
+    // (Its inlier pass over all segment points waits: only the best kRefinedStarts starts are
+    // used after the screening, and nothing before the ranking reads inliers or RMS.)
+    refine_profile(m, sd, mc, f, 250, 60, false);
     slide_search(m, sd, mc, f, false);
   }
   std::vector<int> order(starts.size());
@@ -909,6 +937,8 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   TypeScreen out;
   out.why = why;
   for (int k : order) out.starts.push_back(std::move(starts[k]));
+  out.starts.resize(std::min<size_t>(out.starts.size(), kRefinedStarts));  // the others are never read
+  for (auto& f : out.starts) set_pending_inliers(m, sd, mc, f);
   return out;
 }
 
@@ -980,7 +1010,7 @@ std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const 
 }
 
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
-                    int max_fev) {
+                    int max_fev, bool inliers) {
   const AddElapsed tick(g_timers.refine);
   // The refinement runs on at most ~n_points points (a regular subsample); inliers use all.
   std::vector<Eigen::Vector3d> sub, sub_ray;
@@ -1041,18 +1071,30 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   f.cyl.axis = a;
   f.cyl.point = p + a * a.dot(f.cyl.point - p);
   f.delta = delta + (sign_dot(a, p, f.cyl.point));
-  // Inliers and RMS of the radial residuals (the covariance's model), and the RMS along the
-  // line of sight over the same inliers (the scale of the slide's costs, for the type posterior).
+  f.pending = {true, pf.sign, a, p, delta};
+  if (inliers) set_pending_inliers(m, sd, mc, f);
+}
+
+// The inlier pass of a refinement (refine_profile) at the pose it ended at (f.pending), if not
+// run yet: inliers and RMS of the radial residuals (the covariance's model), and the RMS along
+// the line of sight over the same inliers (the scale of the slide's costs, for the type
+// posterior). Both from one pass: residual_pair gives residual()'s radial and line-of-sight values.
+void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
+  if (!f.pending.on) return;
+  f.pending.on = false;
+  ProfileFunctor pf;
+  pf.m = &m;
+  pf.sign = f.pending.sign;
+  const Eigen::Vector3d &a = f.pending.a, &p = f.pending.p;
+  const double delta = f.pending.delta, c = std::max(1.0, 2.5 * mc.noise_mm);
   double ss = 0.0, ss_ray = 0.0;
   std::vector<int> in;
   for (size_t i = 0; i < sd.seg.size(); ++i) {
-    pf.eye = nullptr;
-    const double e = pf.residual(sd.seg[i], a, p, delta);
+    double er;
+    const double e = pf.residual_pair(sd.seg[i], a, p, delta, sd.seg_ray[i], er);
     if (std::abs(e) < c) {
       in.push_back(static_cast<int>(i));
       ss += e * e;
-      pf.eye = &sd.eye;
-      const double er = pf.residual(sd.seg[i], a, p, delta, &sd.seg_ray[i]);
       ss_ray += std::min(er * er, 9.0 * c * c);
     }
   }
