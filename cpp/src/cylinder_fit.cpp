@@ -9,9 +9,12 @@
 #include <unsupported/Eigen/NonLinearOptimization>
 
 #include "excavision/errors.hpp"
+#include "excavision/small_lm.hpp"
 
 namespace excavision {
 namespace {
+
+thread_local int g_cylinder_reference = 0;  // detail::set_cylinder_fit_reference
 
 // Unit directions on a hemisphere (z >= 0, the sign of an axis is irrelevant): a Fibonacci
 // lattice, nearly uniform for any count.
@@ -165,7 +168,92 @@ struct Functor {
   }
 };
 
+// The same residuals and Jacobian for small_lm (N = 4: known radius, 5: free): the sum of
+// squares (operator()'s residuals) and the normal equations A = J'J, g = J'f summed point by
+// point from df's rows, without storing the m x N Jacobian.
+template <int N>
+struct SmallFunctor {
+  const Functor& f;
+  using Vec = Eigen::Matrix<double, N, 1>;
+  void unpack(const Vec& x, Eigen::Vector3d& a, Eigen::Vector3d& p, double& r) const {
+    a = (f.a0 + x[0] * f.e1 + x[1] * f.e2).normalized();
+    p = f.p0 + x[2] * f.e1 + x[3] * f.e2;
+    r = N == 5 ? x[N - 1] : f.r_known;
+  }
+  double sum_sq(const Vec& x) const {
+    Eigen::Vector3d a, p;
+    double r;
+    unpack(x, a, p, r);
+    double ss = 0.0;
+    for (int i = 0; i < f.n_out; ++i) {
+      const double e = (*f.w)[i] * (((*f.X)[i] - p).cross(a).norm() - r);
+      ss += e * e;
+    }
+    return ss;
+  }
+  void normal_equations(const Vec& x, Eigen::Matrix<double, N, N>& A, Vec& g) const {
+    Eigen::Vector3d a, p;
+    double r;
+    unpack(x, a, p, r);
+    // The tangent-plane components of the radial unit vector g_i = perp / d (df's J rows: -w s g.e1,
+    // -w s g.e2, -w g.e1, -w g.e2, -w), summed as scalars.
+    constexpr int NA = N * (N + 1) / 2;
+    double acc[NA] = {}, b[N] = {};
+    for (int i = 0; i < f.n_out; ++i) {
+      const Eigen::Vector3d v = (*f.X)[i] - p;
+      const double s = v.dot(a);
+      const Eigen::Vector3d perp = v - s * a;
+      const double d = std::max(perp.norm(), 1e-12);
+      const Eigen::Vector3d gi = perp / d;
+      const double wi = (*f.w)[i];
+      double J[N];
+      J[0] = -wi * s * gi.dot(f.e1);
+      J[1] = -wi * s * gi.dot(f.e2);
+      J[2] = -wi * gi.dot(f.e1);
+      J[3] = -wi * gi.dot(f.e2);
+      if (N == 5) J[N - 1] = -wi;
+      const double e = wi * (v.cross(a).norm() - r);  // operator()'s residual at x
+      for (int j = 0, n = 0; j < N; ++j) {
+        b[j] += J[j] * e;
+        for (int l = j; l < N; ++l) acc[n++] += J[j] * J[l];
+      }
+    }
+    for (int j = 0, n = 0; j < N; ++j) {
+      g[j] = b[j];
+      for (int l = j; l < N; ++l) A(j, l) = A(l, j) = acc[n++];
+    }
+  }
+};
+
+// One LM solve of the refinement from x (lmder's defaults, maxfev 200): Eigen's LM as the
+// reference (detail::set_cylinder_fit_reference(1)), else small_lm on the normal equations.
+// Returns lmder's iteration count.
+int refine_lm(const Functor& f, Eigen::VectorXd& x) {
+  constexpr int kMaxFev = 200;
+  if (g_cylinder_reference & 1) {
+    Functor g = f;  // Eigen's LM holds a non-const reference
+    Eigen::LevenbergMarquardt<Functor> lm(g);
+    lm.parameters.maxfev = kMaxFev;
+    lm.minimize(x);
+    return static_cast<int>(lm.iter);
+  }
+  detail::SmallLmParameters prm;
+  prm.maxfev = kMaxFev;  // df's Jacobian counts as no evaluation (it returns 0), as in Eigen's
+  if (f.n_in == 4) {
+    Eigen::Matrix<double, 4, 1> y = x;
+    const int it = detail::small_lm<4>(SmallFunctor<4>{f}, y, prm).iterations;
+    x = y;
+    return it;
+  }
+  Eigen::Matrix<double, 5, 1> y = x;
+  const int it = detail::small_lm<5>(SmallFunctor<5>{f}, y, prm).iterations;
+  x = y;
+  return it;
+}
+
 }  // namespace
+
+void detail::set_cylinder_fit_reference(int flags) { g_cylinder_reference = flags; }
 
 Eigen::VectorXd cylinder_residuals(const Cylinder& c, const PointsXYZ& points) {
   Eigen::VectorXd r(points.rows());
@@ -237,7 +325,7 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   if (best.inliers < 6) throw NumericalError("fit_cylinder: no cylinder hypothesis has enough inliers");
 
   // Refinement on all points: Cauchy-weighted IRLS, each step a Levenberg-Marquardt solve
-  // (Eigen's MINPACK port) over the points inside a widening band.
+  // (MINPACK's lmder on the normal equations, small_lm.hpp) over the points inside a widening band.
   Cylinder out;
   Eigen::Vector3d a = best.axis, p = best.point;
   double r = best.radius;
@@ -277,10 +365,7 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
     f.n_out = static_cast<int>(Xi.size());
     Eigen::VectorXd x = Eigen::VectorXd::Zero(f.n_in);
     if (f.n_in == 5) x[4] = r;
-    Eigen::LevenbergMarquardt<Functor> lm(f);
-    lm.parameters.maxfev = 200;
-    lm.minimize(x);
-    iterations += static_cast<int>(lm.iter);
+    iterations += refine_lm(f, x);
     f.unpack(x, a, p, r);
     if (!(a.allFinite() && p.allFinite() && std::isfinite(r)) || r <= 0.0)
       throw NumericalError("fit_cylinder: refinement diverged");

@@ -1305,7 +1305,10 @@ void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
 
 }  // namespace
 
-void detail::set_identify_reference(int flags) { g_reference = flags; }
+void detail::set_identify_reference(int flags) {
+  g_reference = flags;
+  detail::set_cylinder_fit_reference(flags & 16 ? 1 : 0);
+}
 
 void axis_tangent_basis(const Eigen::Vector3d& u, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
   e1 = Eigen::Vector3d::UnitZ().cross(u);

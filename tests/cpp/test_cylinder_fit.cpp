@@ -130,3 +130,35 @@ TEST(CylinderFit, HugeCoordinatesDoNotCostPrecision) {
   EXPECT_LT(angle_deg(c.axis, s.axis), 0.2);
   EXPECT_NEAR(c.radius_mm, 40.0, 0.2);
 }
+
+TEST(CylinderFit, SmallLmRefinementFollowsEigensLm) {
+  // The refinement's LM runs on the normal equations (small_lm, summed per point by the cylinder
+  // functor); Eigen's LevenbergMarquardt on the QR of the same Jacobian is the oracle: the same
+  // MINPACK algorithm, so the same fit up to rounding, in the same number of iterations. A wrong
+  // residual, Jacobian row or normal-equation sum lands elsewhere or stops at another iterate.
+  int compared = 0;
+  for (uint64_t seed = 1; seed <= 6; ++seed) {
+    const Eigen::Vector3d axis(std::cos(0.7 * seed), std::sin(0.7 * seed), 0.15 * (seed % 4));
+    const Scene s = make({3, -4, 620}, axis, 37.5 + 3 * seed, 180, 900, 0.3, 0.4, 40 + seed, seed % 2 ? M_PI : 0.6 * M_PI);
+    for (const double radius : {s.radius, 0.0}) {
+      CylinderFitOptions o;
+      o.radius_mm = radius;
+      detail::set_cylinder_fit_reference(1);
+      const Cylinder ref = fit_cylinder(s.points, o);
+      detail::set_cylinder_fit_reference(0);
+      const Cylinder c = fit_cylinder(s.points, o);
+      EXPECT_LT(angle_deg(c.axis, ref.axis), 1e-6) << seed << " " << radius;
+      EXPECT_LT((c.point - ref.point).norm(), 1e-6) << seed << " " << radius;
+      EXPECT_NEAR(c.radius_mm, ref.radius_mm, 1e-7) << seed << " " << radius;
+      EXPECT_NEAR(c.rms_mm, ref.rms_mm, 1e-7) << seed << " " << radius;
+      EXPECT_EQ(c.iterations, ref.iterations) << seed << " " << radius;
+      EXPECT_EQ(c.inliers, ref.inliers) << seed << " " << radius;
+      // and both found the cylinder
+      EXPECT_LT(angle_deg(c.axis, s.axis), 1.0) << seed << " " << radius;
+      EXPECT_LT(axis_distance(c, s.point), 1.5) << seed << " " << radius;
+      EXPECT_GT(c.iterations, 3) << "no refinement to compare: " << seed;
+      ++compared;
+    }
+  }
+  EXPECT_EQ(compared, 12);
+}

@@ -382,14 +382,16 @@ def test_fast_slide_search_and_analytic_jacobian_match_the_reference(cond, model
     # refinement; it carries no weight in the posterior, so the pose is the same and the
     # confidence and covariance agree to ~1e-9 (three of these four scenes leave a type screened).
     # Bit 8: Eigen's LevenbergMarquardt (QR of the m x 5 Jacobian) instead of small_lm (the same
-    # MINPACK algorithm on the normal equations): the same fit up to rounding.
+    # MINPACK algorithm on the normal equations): the same fit up to rounding. Bit 16: the same for
+    # fit_cylinder's refinement (Eigen's LM on the QR of the m x 4 Jacobian instead of small_lm).
     fast = _detections_with_reference(0, cond, model, seed)
     slide_ref = _detections_with_reference(1, cond, model, seed)
     jac_ref = _detections_with_reference(2, cond, model, seed)
     type_ref = _detections_with_reference(4, cond, model, seed)
     lm_ref = _detections_with_reference(8, cond, model, seed)
-    assert fast and len(fast) == len(slide_ref) == len(jac_ref) == len(type_ref) == len(lm_ref)
-    for d, e in zip(fast, lm_ref):
+    cyl_ref = _detections_with_reference(16, cond, model, seed)
+    assert fast and len(fast) == len(slide_ref) == len(jac_ref) == len(type_ref) == len(lm_ref) == len(cyl_ref)
+    for d, e in [*zip(fast, lm_ref), *zip(fast, cyl_ref)]:
         assert d.obj_id == e.obj_id and d.runner_up_obj_id == e.runner_up_obj_id
         np.testing.assert_allclose(d.position_mm, e.position_mm, rtol=0, atol=1e-6)
         assert float(np.dot(d.axis, e.axis)) > math.cos(math.radians(1e-5))

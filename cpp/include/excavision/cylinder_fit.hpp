@@ -41,4 +41,11 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& options
 /// Distance of each point to the axis line of `c`, minus its radius (signed radial residual).
 Eigen::VectorXd cylinder_residuals(const Cylinder& c, const PointsXYZ& points);
 
+namespace detail {
+/// Tests only (this thread): bit 1 runs fit_cylinder's refinement through Eigen's unsupported
+/// LevenbergMarquardt (QR of the m x 4 or m x 5 Jacobian) instead of small_lm's normal equations
+/// (the same MINPACK algorithm: the same fit up to rounding); 0 = fast.
+void set_cylinder_fit_reference(int flags);
+}  // namespace detail
+
 }  // namespace excavision
