@@ -230,6 +230,43 @@ bool interpenetrate(const Detection& a, const BodyOfRevolution& ma, const Detect
   return false;
 }
 
+// Line-of-sight free space (match.free_space_gate). The fit's own free-space term counts the
+// observed points inside the model's volume; a body placed in front of an observed surface, that
+// surface behind it, costs it nothing. The camera sees through no solid body: a pixel where the
+// observed range lies more than kSeeThroughMm behind the body's first hit contradicts the body.
+// Random seed 24 image 29 (depth): a 366 px sliver beside an inclined shell was fitted as a
+// second 90 mm shell lying over it, 970 px of which saw the shell more than 20 mm behind the
+// body; over the 225 right detections of the paper preset and random seeds 23 and 24 at most
+// 114 px did (a blurred silhouette), at most 0.048 of the pixels the body lies on.
+constexpr double kSeeThroughMm = 20.0;
+constexpr int kSeeThroughMinPx = 100;
+constexpr double kSeeThroughFraction = 0.25;
+struct SightCounts {
+  int through = 0;  ///< pixels observed more than kSeeThroughMm behind the body's surface
+  int on = 0;       ///< pixels observed on it, within max(3 mm, 4 x the detection's RMS)
+};
+SightCounts sight_counts(const cv::Mat& depth, const Camera& cam, const Detection& d, const BodyOfRevolution& model) {
+  SightCounts c;
+  const cv::Rect box = body_box(model, d.pose_m2c, cam);
+  if (box.area() == 0) return c;
+  const double tol = std::max(3.0, 4.0 * d.rms_mm);
+  const Pose c2m = d.pose_m2c.inverse();
+  const WidestCylinder cyl(model);
+  const Eigen::Vector3d o = c2m.t;  // the camera centre in the model frame
+  const Eigen::Matrix3d M = c2m.R * cam.K.inverse();  // model-frame ray of (u, v, 1): z-depth parameter
+  for (int v = box.y; v < box.y + box.height; ++v) {
+    const float* z = depth.ptr<float>(v);
+    for (int u = box.x; u < box.x + box.width; ++u) {
+      if (!std::isfinite(z[u])) continue;
+      double t = 0;
+      if (!cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t)) continue;
+      if (z[u] > t + kSeeThroughMm) ++c.through;
+      else if (std::fabs(z[u] - t) <= tol) ++c.on;
+    }
+  }
+  return c;
+}
+
 // visible_labels with the segments' label_boxes given (identify_segments has them).
 VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
                                 const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog,
@@ -587,6 +624,23 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         changed = true;
       }
       if (!changed) break;
+      vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+    }
+  }
+  if (config.match.free_space_gate && !out.detections.empty()) {
+    std::vector<Detection> kept;
+    for (auto& d : out.detections) {
+      const SightCounts c = sight_counts(depth, cam, d, model_of(catalog, d.obj_id));
+      if (c.through > std::max(static_cast<double>(kSeeThroughMinPx), kSeeThroughFraction * c.on)) {
+        out.notes.push_back("segment " + std::to_string(d.segment_label) + ": its fitted " + d.name + " would hide " +
+                            std::to_string(c.through) + " px of the observed range, seen more than 20 mm behind it (it lies on " +
+                            std::to_string(c.on) + " px); not reported (match.free_space_gate)");
+        continue;
+      }
+      kept.push_back(std::move(d));
+    }
+    if (kept.size() != out.detections.size()) {
+      out.detections = std::move(kept);
       vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
     }
   }

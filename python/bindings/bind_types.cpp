@@ -269,7 +269,8 @@ void bind_types(py::module_& m) {
       .def_readwrite("model_floor_deg", &MatchConfig::model_floor_deg)
       .def_readwrite("normal_half_window_px", &MatchConfig::normal_half_window_px)
       .def_readwrite("refit_residual", &MatchConfig::refit_residual)
-      .def_readwrite("refit_visible", &MatchConfig::refit_visible);
+      .def_readwrite("refit_visible", &MatchConfig::refit_visible)
+      .def_readwrite("free_space_gate", &MatchConfig::free_space_gate);
   py::class_<Config>(m, "Config")
       .def(py::init<>())
       .def_readwrite("match", &Config::match)

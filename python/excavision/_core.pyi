@@ -403,6 +403,7 @@ class StereoConfig:
     def window_correction_smoothing_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class MatchConfig:
+    free_space_gate: bool
     refit_residual: bool
     refit_visible: bool
     def __init__(self) -> None:

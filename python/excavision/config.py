@@ -114,6 +114,11 @@ class MatchConfig(_Section):
     # they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
     # one's (then once more): soil taken into a segment (stereo).
     refit_visible: bool = True
+    # Line-of-sight free space: drop a detection whose fitted body the camera would have to see
+    # through (the observed range more than 20 mm behind the body's rendered surface on more than
+    # max(100 px, a quarter of the pixels the body explains)). The fit's own free-space term only
+    # sees observed points inside the body, not a body floating in front of what was observed.
+    free_space_gate: bool = True
     # A runner-up type with at least this posterior gets candidates of its own, tagged with its
     # obj_id, for the metal finder to settle the type; 1 keeps only the detection's type.
     type_candidate_min: float = Field(0.02, ge=0.0, le=1.0, allow_inf_nan=False)

@@ -467,3 +467,50 @@ def test_undecided_nose_is_flagged_with_both_candidates(seed, k):
                    for c in det.candidates if np.dot(c.axis, a_t) > 0)
         assert near <= 10.0, near
         assert abs(sum(c.weight for c in det.candidates) - 1.0) < 1e-9
+
+
+def _e2e_image(seed: int, im: int):
+    """Image `im` of `excavision simulate DIR --preset random --seed SEED` (the datasets of
+    bench/e2e_audit.sh): the scene, its exact render and the depth as the dataset holds it (the
+    stereo-like range noise, drawn as write_simulated_dataset draws it)."""
+    scene = ev.sim.random_scene(seed * 100003 + im)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, float(scene.camera.K[0][0]), np.random.default_rng([scene.seed, 4]),
+                                     ev.sim.RangeNoise(), scene.render_gray())
+    return scene, r, depth
+
+
+def _unmatched(scene, r, res):
+    """Detections that match no true object, as `excavision eval` counts false detections: each
+    true object takes the nearest remaining detection whose centre is within half its length."""
+    left = list(res.detections)
+    for g in scene.ground_truth(r):
+        if not left:
+            break
+        p = np.asarray(g["info"]["position_mm"])
+        dist = [np.linalg.norm(np.asarray(d.position_mm) - p) for d in left]
+        k = int(np.argmin(dist))
+        if dist[k] <= 0.5 * CAT[g["obj_id"]].length_mm:
+            left.pop(k)
+    return left
+
+
+def test_a_body_the_camera_would_see_through_is_not_reported():
+    """Random seed 24 image 29 (depth): a 366 px sliver at the left border beside an inclined
+    90 mm shell was fitted as a second 90 mm shell lying over that one. The fit's free-space term
+    counts observed points inside the body only; the shell seen behind it cost nothing. The
+    observed range lies more than 20 mm behind that body on 970 px (on it: 4 px), so the camera
+    would have seen it: match.free_space_gate drops it, and both true shells stay found."""
+    scene, r, depth = _e2e_image(24, 29)
+    cfg = ev.Config()
+    assert cfg.match.free_space_gate
+    off = cfg.model_copy(deep=True)
+    off.match.free_space_gate = False
+    res_off = ev.identify(depth, scene.camera, CAT, off)
+    assert len(_unmatched(scene, r, res_off)) == 1  # the false body, without the gate
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
+    assert sum("match.free_space_gate" in n for n in res.notes) == 1, res.notes
+    for g in scene.ground_truth(r):
+        p = np.asarray(g["info"]["position_mm"])
+        assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0

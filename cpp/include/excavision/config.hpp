@@ -118,6 +118,10 @@ struct MatchConfig {
   /// they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
   /// one's (then once more): soil taken into a segment (stereo).
   bool refit_visible = true;
+  /// Line-of-sight free space: drop a detection whose fitted body the camera would have to see
+  /// through, i.e. where the observed range lies more than 20 mm behind the body's rendered
+  /// surface on more than max(100 px, a quarter of the pixels the body explains).
+  bool free_space_gate = true;
 };
 
 struct Config {

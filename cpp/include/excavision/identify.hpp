@@ -52,7 +52,10 @@ IdentifyResult fit_segments(const cv::Mat& depth_mm, const Camera& camera, const
 /// detection's segment_label names its pixels (the first fit's `pixels` stays the count of the
 /// whole segment it was fitted to). Then (config.match.refit_visible) a detection whose body
 /// does not show 15 % of its segment's pixels is fitted again without them (soil taken into the
-/// segment), and the new fit kept when its RMS is below 0.8 of the old one's.
+/// segment), and the new fit kept when its RMS is below 0.8 of the old one's. Last
+/// (config.match.free_space_gate), a detection is dropped, with a note, when the observed range
+/// lies more than 20 mm behind its body's rendered surface on more than max(100 px, a quarter
+/// of the pixels where the body lies on the observed surface): the camera would have seen it.
 IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
                                  const std::vector<BodyOfRevolution>& catalog, const Config& config,
                                  const cv::Mat& labels);
