@@ -71,6 +71,8 @@ void Config::validate() const {
   require(std::isfinite(match.model_floor_mm) && match.model_floor_mm >= 0.0, "match.model_floor_mm", "must be >= 0");
   require(std::isfinite(match.model_floor_deg) && match.model_floor_deg >= 0.0, "match.model_floor_deg",
           "must be >= 0");
+  require(std::isfinite(match.min_in_view_fraction) && match.min_in_view_fraction >= 0.0 && match.min_in_view_fraction <= 1.0,
+          "match.min_in_view_fraction", "must be in [0, 1]");
   require(match.normal_half_window_px >= 1 && match.normal_half_window_px <= 50, "match.normal_half_window_px",
           "must be in [1, 50]");
   require(stereo.prefilter == "sobel" || stereo.prefilter == "none", "stereo.prefilter", "must be 'sobel' or 'none'");

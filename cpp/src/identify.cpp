@@ -1536,6 +1536,30 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       }
       partial_note = s.str();
     }
+    // The points the body explains must themselves stand out of the surroundings: a segment can
+    // pass the protrusion test on a part that its fit leaves unexplained. Random seed 24 image 30
+    // (depth): a pit wall rising at the bottom border (24.5 mm) joined to a strip of level soil
+    // along a shell; the fit, a 75 mm shell buried to its top, explained the strip (4 mm) and was
+    // reported. The explained part of every right detection of the paper preset and random seeds
+    // 23 and 24 stands at least 0.97 of its segment's protrusion. (Not for a partial fit: one shell
+    // of a stack explains its own part of the segment.)
+    if (config.axis.method != "paper" && partial_note.empty() && !sd.around.empty() && !f.cyl.inliers.empty()) {
+      std::vector<double> zi;
+      zi.reserve(f.cyl.inliers.size());
+      for (int i : f.cyl.inliers) zi.push_back(sd.seg[i].z());
+      const size_t q = (zi.size() * 95) / 100;
+      std::nth_element(zi.begin(), zi.begin() + q, zi.end());
+      const double explained_protrusion = zi[q] - soil_ref_z;
+      constexpr double kExplainedProtrusionFraction = 0.5;
+      if (explained_protrusion < kExplainedProtrusionFraction * protrusion && explained_protrusion < mc.min_protrusion_mm) {
+        std::ostringstream s;
+        s.precision(3);
+        s << "segment " << l << ": stands " << protrusion << " mm out of its surroundings, but the points its best type ("
+          << m.name << ") explains only " << explained_protrusion << " mm; not reported";
+        out.notes.push_back(s.str());
+        continue;
+      }
+    }
     // Type posterior. Costs are sums of squared residuals in units of match.noise_mm over
     // correlated pixels: one independent chi-square unit is correlation_px pixels, and the
     // residuals' own scale (the best fit's RMS) replaces the nominal noise, or a noisier sensor

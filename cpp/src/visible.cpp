@@ -267,6 +267,43 @@ SightCounts sight_counts(const cv::Mat& depth, const Camera& cam, const Detectio
   return c;
 }
 
+// Fraction of the body's silhouette (its pinhole projection, the image plane extended without
+// bound) that lies inside the image, sampled on a grid of at most about 250,000 rays; 1 when a
+// corner of the body's box is not in front of the camera (no bounded silhouette to compare).
+// Random seed 24 image 30 (depth): a 258 px patch of a pit wall rising at the bottom border was
+// fitted as a 90 mm shell inclined out of the image, 2.6 % of it in view; no pixel beyond the
+// border can contradict such a fit. Right detections of the paper preset and random seeds 23
+// and 24 had at least 42 % of their silhouette in view.
+double in_view_fraction(const Detection& d, const BodyOfRevolution& model, const Camera& cam) {
+  const double r = model.max_radius_mm(), L = model.length_mm();
+  double u0 = INFINITY, v0 = INFINITY, u1 = -INFINITY, v1 = -INFINITY;
+  for (int c = 0; c < 8; ++c) {
+    const Eigen::Vector3d pc = d.pose_m2c.apply(Eigen::Vector3d((c & 1) ? r : -r, (c & 2) ? r : -r, (c & 4) ? L : 0.0));
+    if (!(pc.z() > 1.0)) return 1.0;
+    const Eigen::Vector2d uv = cam.project(pc);
+    if (!uv.allFinite()) return 1.0;
+    u0 = std::min(u0, uv.x());
+    v0 = std::min(v0, uv.y());
+    u1 = std::max(u1, uv.x());
+    v1 = std::max(v1, uv.y());
+  }
+  const double area = (u1 - u0 + 1.0) * (v1 - v0 + 1.0);
+  const double step = std::max(1.0, std::ceil(std::sqrt(area / 250000.0)));
+  const Pose c2m = d.pose_m2c.inverse();
+  const WidestCylinder cyl(model);
+  const Eigen::Vector3d o = c2m.t;
+  const Eigen::Matrix3d M = c2m.R * cam.K.inverse();
+  int64_t all = 0, in = 0;
+  for (double v = std::floor(v0); v <= v1; v += step)
+    for (double u = std::floor(u0); u <= u1; u += step) {
+      double t = 0;
+      if (!cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t)) continue;
+      ++all;
+      in += u >= -0.5 && v >= -0.5 && u < cam.width - 0.5 && v < cam.height - 0.5;
+    }
+  return all > 0 ? static_cast<double>(in) / static_cast<double>(all) : 1.0;
+}
+
 // visible_labels with the segments' label_boxes given (identify_segments has them).
 VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
                                 const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog,
@@ -627,10 +664,26 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
     }
   }
-  if (config.match.free_space_gate && !out.detections.empty()) {
+  // Plausibility of each final detection: the camera cannot see through it, and enough of it
+  // lies in the image for the range there to contradict it if it were wrong.
+  if ((config.match.free_space_gate || config.match.min_in_view_fraction > 0.0) && !out.detections.empty()) {
     std::vector<Detection> kept;
     for (auto& d : out.detections) {
-      const SightCounts c = sight_counts(depth, cam, d, model_of(catalog, d.obj_id));
+      const BodyOfRevolution& model = model_of(catalog, d.obj_id);
+      if (config.match.min_in_view_fraction > 0.0) {
+        const double f = in_view_fraction(d, model, cam);
+        if (f < config.match.min_in_view_fraction) {
+          out.notes.push_back("segment " + std::to_string(d.segment_label) + ": only " +
+                              std::to_string(static_cast<int>(std::lround(100.0 * f))) + " % of its fitted " + d.name +
+                              " lies in the image (< match.min_in_view_fraction); not reported");
+          continue;
+        }
+      }
+      if (!config.match.free_space_gate) {
+        kept.push_back(std::move(d));
+        continue;
+      }
+      const SightCounts c = sight_counts(depth, cam, d, model);
       if (c.through > std::max(static_cast<double>(kSeeThroughMinPx), kSeeThroughFraction * c.on)) {
         out.notes.push_back("segment " + std::to_string(d.segment_label) + ": its fitted " + d.name + " would hide " +
                             std::to_string(c.through) + " px of the observed range, seen more than 20 mm behind it (it lies on " +
@@ -639,10 +692,9 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       }
       kept.push_back(std::move(d));
     }
-    if (kept.size() != out.detections.size()) {
-      out.detections = std::move(kept);
-      vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
-    }
+    const bool dropped = kept.size() != out.detections.size();
+    out.detections = std::move(kept);  // (every detection was moved into `kept`)
+    if (dropped) vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
   }
   out.object_labels = vis.labels;
   lap();

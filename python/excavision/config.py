@@ -119,6 +119,10 @@ class MatchConfig(_Section):
     # max(100 px, a quarter of the pixels the body explains)). The fit's own free-space term only
     # sees observed points inside the body, not a body floating in front of what was observed.
     free_space_gate: bool = True
+    # A detection whose fitted body has less than this fraction of its silhouette inside the
+    # image is not reported: it rests on the little of it in view, and nothing beyond the border
+    # can contradict it (no range there). 0 = off.
+    min_in_view_fraction: float = Field(0.2, ge=0.0, le=1.0, allow_inf_nan=False)
     # A runner-up type with at least this posterior gets candidates of its own, tagged with its
     # obj_id, for the metal finder to settle the type; 1 keeps only the detection's type.
     type_candidate_min: float = Field(0.02, ge=0.0, le=1.0, allow_inf_nan=False)

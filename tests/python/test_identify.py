@@ -511,6 +511,36 @@ def test_a_body_the_camera_would_see_through_is_not_reported():
     res = ev.identify(depth, scene.camera, CAT, cfg)
     assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
     assert sum("match.free_space_gate" in n for n in res.notes) == 1, res.notes
+    assert all(d.name and d.candidates for d in res.detections)  # the kept ones are whole
     for g in scene.ground_truth(r):
         p = np.asarray(g["info"]["position_mm"])
         assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0
+
+
+def test_fits_that_explain_no_standing_part_or_lie_outside_the_image_are_not_reported():
+    """Random seed 24 image 30 (depth): a 75 mm shell lies fully exposed, raised, across the bottom border.
+    Two small segments beside it were reported as shells that are not there:
+    - 630 px: a pit wall rising at the bottom border (24.5 mm out of the soil) joined to a strip
+      of level soil along the shell. Its fit, a 75 mm shell buried to its top, explained the
+      strip, which stands 4 mm: the segment passed the protrusion test on a part that its fit
+      leaves unexplained. The explained points must stand out themselves.
+    - 258 px of the pit wall at the border: fitted as a 90 mm shell inclined out of the image,
+      2.6 % of its silhouette in view (match.min_in_view_fraction 0.2; right detections of the
+      paper preset and random seeds 23 and 24 have >= 42 %). Its low end is in the soil, so it
+      does not float; nothing beyond the border can contradict it.
+    Both true shells stay found."""
+    scene, r, depth = _e2e_image(24, 30)
+    cfg = ev.Config()
+    assert cfg.match.min_in_view_fraction == 0.2
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
+    assert sum("explains only" in n for n in res.notes) == 1, res.notes
+    assert sum("match.min_in_view_fraction" in n for n in res.notes) == 1, res.notes
+    assert all(d.name and d.candidates for d in res.detections)
+    for g in scene.ground_truth(r):
+        p = np.asarray(g["info"]["position_mm"])
+        assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0
+    off = cfg.model_copy(deep=True)
+    off.match.min_in_view_fraction = 0.0
+    left = _unmatched(scene, r, ev.identify(depth, scene.camera, CAT, off))
+    assert len(left) == 1 and left[0].position_mm[1] < -350.0  # the body beyond the bottom border

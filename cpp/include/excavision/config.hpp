@@ -122,6 +122,9 @@ struct MatchConfig {
   /// through, i.e. where the observed range lies more than 20 mm behind the body's rendered
   /// surface on more than max(100 px, a quarter of the pixels the body explains).
   bool free_space_gate = true;
+  /// A detection whose fitted body has less than this fraction of its silhouette inside the
+  /// image is not reported (nothing beyond the border can contradict it); 0 = off.
+  double min_in_view_fraction = 0.2;
 };
 
 struct Config {
