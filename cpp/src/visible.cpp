@@ -234,13 +234,16 @@ bool interpenetrate(const Detection& a, const BodyOfRevolution& ma, const Detect
 // observed points inside the model's volume; a body placed in front of an observed surface, that
 // surface behind it, costs it nothing. The camera sees through no solid body: a pixel where the
 // observed range lies more than kSeeThroughMm behind the body's first hit contradicts the body.
-// Random seed 24 image 29 (depth): a 366 px sliver beside an inclined shell was fitted as a
-// second 90 mm shell lying over it, 970 px of which saw the shell more than 20 mm behind the
-// body; over the 225 right detections of the paper preset and random seeds 23 and 24 at most
-// 114 px did (a blurred silhouette), at most 0.048 of the pixels the body lies on.
+// A body is dropped when the camera sees behind it on more pixels than it sees it (and on more
+// than kSeeThroughMinPx). Random seed 24 image 29 (depth): a 366 px sliver beside an inclined
+// shell was fitted as a second 90 mm shell lying over it; the range lay more than 20 mm behind
+// that body on 970 px and on it on 4. Right detections, depth path (paper preset, random seeds
+// 23 and 24, 225): at most 114 px behind, 0.048 of the pixels on the body; stereo path (seeds 23
+// and 24, 165): at most 0.36 (seed 23 image 6: a standing shell, 765 px behind, 2,144 on, that
+// a quarter as the bound dropped).
 constexpr double kSeeThroughMm = 20.0;
 constexpr int kSeeThroughMinPx = 100;
-constexpr double kSeeThroughFraction = 0.25;
+constexpr double kSeeThroughFraction = 1.0;
 struct SightCounts {
   int through = 0;  ///< pixels observed more than kSeeThroughMm behind the body's surface
   int on = 0;       ///< pixels observed on it, within max(3 mm, 4 x the detection's RMS)

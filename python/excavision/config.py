@@ -116,7 +116,7 @@ class MatchConfig(_Section):
     refit_visible: bool = True
     # Line-of-sight free space: drop a detection whose fitted body the camera would have to see
     # through (the observed range more than 20 mm behind the body's rendered surface on more than
-    # max(100 px, a quarter of the pixels the body explains)). The fit's own free-space term only
+    # max(100 px, the pixels where it lies on the observed range)). The fit's own free-space term only
     # sees observed points inside the body, not a body floating in front of what was observed.
     free_space_gate: bool = True
     # A detection whose fitted body has less than this fraction of its silhouette inside the

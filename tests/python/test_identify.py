@@ -507,7 +507,10 @@ def test_a_body_the_camera_would_see_through_is_not_reported():
     off = cfg.model_copy(deep=True)
     off.match.free_space_gate = False
     res_off = ev.identify(depth, scene.camera, CAT, off)
-    assert len(_unmatched(scene, r, res_off)) == 1  # the false body, without the gate
+    false = _unmatched(scene, r, res_off)
+    assert len(false) == 1  # the false body, without the gate
+    through, on = _sight_counts(depth, scene.camera, false[0])  # the simulator's ray caster
+    assert through > max(100, on), (through, on)
     res = ev.identify(depth, scene.camera, CAT, cfg)
     assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
     assert sum("match.free_space_gate" in n for n in res.notes) == 1, res.notes
@@ -544,3 +547,40 @@ def test_fits_that_explain_no_standing_part_or_lie_outside_the_image_are_not_rep
     off.match.min_in_view_fraction = 0.0
     left = _unmatched(scene, r, ev.identify(depth, scene.camera, CAT, off))
     assert len(left) == 1 and left[0].position_mm[1] < -350.0  # the body beyond the bottom border
+
+
+def _sight_counts(depth, cam, d):
+    """The free-space gate's counts with the simulator's ray caster as the oracle: pixels whose
+    range lies more than 20 mm behind the detection's rendered body, and on it."""
+    from excavision import _core
+    from excavision.types import Pose
+
+    Rw, tw = np.asarray(cam.R_w2c), np.asarray(cam.t_w2c).reshape(3)
+    pose = Pose(Rw.T @ np.asarray(d.pose_m2c.R), Rw.T @ (np.asarray(d.pose_m2c.t).reshape(3) - tw))
+    zm = _core.sim.render(cam, None, [CAT[d.obj_id]], [pose])["depth_mm"]
+    m = np.isfinite(zm) & np.isfinite(depth)
+    diff = depth[m] - zm[m]
+    return int((diff > 20.0).sum()), int((np.abs(diff) <= max(3.0, 4.0 * d.rms_mm)).sum())
+
+
+@pytest.mark.slow
+def test_the_free_space_gate_keeps_a_standing_shell_on_the_stereo_range():
+    """Random seed 23 image 6 on the stereo range: a fully exposed 75 mm shell standing at 20 deg
+    from vertical. Its segment holds 2,127 of its 7,688 px, and the range lies more than 20 mm
+    behind its fitted body on hundreds of pixels (765 against 2,144 on it in the end-to-end run):
+    a quarter as the gate's bound dropped it. The gate drops a body only where the camera sees
+    behind it on more pixels than it sees it."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(23 * 100003 + 6)
+    r = scene.render_depth()
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    res = ev.identify(depth, scene.camera, CAT, cfg.for_source("stereo"))
+    g = next(g for g in scene.ground_truth(r) if g["obj_id"] == 1)
+    p = np.asarray(g["info"]["position_mm"])
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm) - p))
+    assert np.abs(np.asarray(d.position_mm) - p).max() <= 5.0, (d.position_mm, res.notes)
+    through, on = _sight_counts(depth, scene.camera, d)
+    assert through > max(100, 0.25 * on), (through, on)  # what the old bound dropped
+    assert not any("match.free_space_gate" in n for n in res.notes), res.notes

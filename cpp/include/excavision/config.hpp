@@ -120,7 +120,7 @@ struct MatchConfig {
   bool refit_visible = true;
   /// Line-of-sight free space: drop a detection whose fitted body the camera would have to see
   /// through, i.e. where the observed range lies more than 20 mm behind the body's rendered
-  /// surface on more than max(100 px, a quarter of the pixels the body explains).
+  /// surface on more than max(100 px, the pixels where it lies on the observed surface).
   bool free_space_gate = true;
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.

@@ -54,8 +54,8 @@ IdentifyResult fit_segments(const cv::Mat& depth_mm, const Camera& camera, const
 /// does not show 15 % of its segment's pixels is fitted again without them (soil taken into the
 /// segment), and the new fit kept when its RMS is below 0.8 of the old one's. Last
 /// (config.match.free_space_gate), a detection is dropped, with a note, when the observed range
-/// lies more than 20 mm behind its body's rendered surface on more than max(100 px, a quarter
-/// of the pixels where the body lies on the observed surface): the camera would have seen it;
+/// lies more than 20 mm behind its body's rendered surface on more than max(100 px, the pixels
+/// where the body lies on the observed surface): the camera would have seen it;
 /// and when less than config.match.min_in_view_fraction of its body's silhouette lies inside
 /// the image (nothing beyond the border can contradict it).
 IdentifyResult identify_segments(const cv::Mat& depth_mm, const Camera& camera,
