@@ -230,6 +230,83 @@ bool interpenetrate(const Detection& a, const BodyOfRevolution& ma, const Detect
   return false;
 }
 
+// Line-of-sight free space (match.free_space_gate). The fit's own free-space term counts the
+// observed points inside the model's volume; a body placed in front of an observed surface, that
+// surface behind it, costs it nothing. The camera sees through no solid body: a pixel where the
+// observed range lies more than kSeeThroughMm behind the body's first hit contradicts the body.
+// A body is dropped when the camera sees behind it on more pixels than it sees it (and on more
+// than kSeeThroughMinPx). Random seed 24 image 29 (depth): a 366 px sliver beside an inclined
+// shell was fitted as a second 90 mm shell lying over it; the range lay more than 20 mm behind
+// that body on 970 px and on it on 4. Right detections, depth path (paper preset, random seeds
+// 23 and 24, 225): at most 114 px behind, 0.048 of the pixels on the body; stereo path (seeds 23
+// and 24, 165): at most 0.36 (seed 23 image 6: a standing shell, 765 px behind, 2,144 on, that
+// a quarter as the bound dropped).
+constexpr double kSeeThroughMm = 20.0;
+constexpr int kSeeThroughMinPx = 100;
+constexpr double kSeeThroughFraction = 1.0;
+struct SightCounts {
+  int through = 0;  ///< pixels observed more than kSeeThroughMm behind the body's surface
+  int on = 0;       ///< pixels observed on it, within max(3 mm, 4 x the detection's RMS)
+};
+SightCounts sight_counts(const cv::Mat& depth, const Camera& cam, const Detection& d, const BodyOfRevolution& model) {
+  SightCounts c;
+  const cv::Rect box = body_box(model, d.pose_m2c, cam);
+  if (box.area() == 0) return c;
+  const double tol = std::max(3.0, 4.0 * d.rms_mm);
+  const Pose c2m = d.pose_m2c.inverse();
+  const WidestCylinder cyl(model);
+  const Eigen::Vector3d o = c2m.t;  // the camera centre in the model frame
+  const Eigen::Matrix3d M = c2m.R * cam.K.inverse();  // model-frame ray of (u, v, 1): z-depth parameter
+  for (int v = box.y; v < box.y + box.height; ++v) {
+    const float* z = depth.ptr<float>(v);
+    for (int u = box.x; u < box.x + box.width; ++u) {
+      if (!std::isfinite(z[u])) continue;
+      double t = 0;
+      if (!cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t)) continue;
+      if (z[u] > t + kSeeThroughMm) ++c.through;
+      else if (std::fabs(z[u] - t) <= tol) ++c.on;
+    }
+  }
+  return c;
+}
+
+// Fraction of the body's silhouette (its pinhole projection, the image plane extended without
+// bound) that lies inside the image, sampled on a grid of at most about 250,000 rays; 1 when a
+// corner of the body's box is not in front of the camera (no bounded silhouette to compare).
+// Random seed 24 image 30 (depth): a 258 px patch of a pit wall rising at the bottom border was
+// fitted as a 90 mm shell inclined out of the image, 2.6 % of it in view; no pixel beyond the
+// border can contradict such a fit. Right detections of the paper preset and random seeds 23
+// and 24 had at least 42 % of their silhouette in view.
+double in_view_fraction(const Detection& d, const BodyOfRevolution& model, const Camera& cam) {
+  const double r = model.max_radius_mm(), L = model.length_mm();
+  double u0 = INFINITY, v0 = INFINITY, u1 = -INFINITY, v1 = -INFINITY;
+  for (int c = 0; c < 8; ++c) {
+    const Eigen::Vector3d pc = d.pose_m2c.apply(Eigen::Vector3d((c & 1) ? r : -r, (c & 2) ? r : -r, (c & 4) ? L : 0.0));
+    if (!(pc.z() > 1.0)) return 1.0;
+    const Eigen::Vector2d uv = cam.project(pc);
+    if (!uv.allFinite()) return 1.0;
+    u0 = std::min(u0, uv.x());
+    v0 = std::min(v0, uv.y());
+    u1 = std::max(u1, uv.x());
+    v1 = std::max(v1, uv.y());
+  }
+  const double area = (u1 - u0 + 1.0) * (v1 - v0 + 1.0);
+  const double step = std::max(1.0, std::ceil(std::sqrt(area / 250000.0)));
+  const Pose c2m = d.pose_m2c.inverse();
+  const WidestCylinder cyl(model);
+  const Eigen::Vector3d o = c2m.t;
+  const Eigen::Matrix3d M = c2m.R * cam.K.inverse();
+  int64_t all = 0, in = 0;
+  for (double v = std::floor(v0); v <= v1; v += step)
+    for (double u = std::floor(u0); u <= u1; u += step) {
+      double t = 0;
+      if (!cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t)) continue;
+      ++all;
+      in += u >= -0.5 && v >= -0.5 && u < cam.width - 0.5 && v < cam.height - 0.5;
+    }
+  return all > 0 ? static_cast<double>(in) / static_cast<double>(all) : 1.0;
+}
+
 // visible_labels with the segments' label_boxes given (identify_segments has them).
 VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
                                 const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog,
@@ -589,6 +666,38 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       if (!changed) break;
       vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
     }
+  }
+  // Plausibility of each final detection: the camera cannot see through it, and enough of it
+  // lies in the image for the range there to contradict it if it were wrong.
+  if ((config.match.free_space_gate || config.match.min_in_view_fraction > 0.0) && !out.detections.empty()) {
+    std::vector<Detection> kept;
+    for (auto& d : out.detections) {
+      const BodyOfRevolution& model = model_of(catalog, d.obj_id);
+      if (config.match.min_in_view_fraction > 0.0) {
+        const double f = in_view_fraction(d, model, cam);
+        if (f < config.match.min_in_view_fraction) {
+          out.notes.push_back("segment " + std::to_string(d.segment_label) + ": only " +
+                              std::to_string(static_cast<int>(std::lround(100.0 * f))) + " % of its fitted " + d.name +
+                              " lies in the image (< match.min_in_view_fraction); not reported");
+          continue;
+        }
+      }
+      if (!config.match.free_space_gate) {
+        kept.push_back(std::move(d));
+        continue;
+      }
+      const SightCounts c = sight_counts(depth, cam, d, model);
+      if (c.through > std::max(static_cast<double>(kSeeThroughMinPx), kSeeThroughFraction * c.on)) {
+        out.notes.push_back("segment " + std::to_string(d.segment_label) + ": its fitted " + d.name + " would hide " +
+                            std::to_string(c.through) + " px of the observed range, seen more than 20 mm behind it (it lies on " +
+                            std::to_string(c.on) + " px); not reported (match.free_space_gate)");
+        continue;
+      }
+      kept.push_back(std::move(d));
+    }
+    const bool dropped = kept.size() != out.detections.size();
+    out.detections = std::move(kept);  // (every detection was moved into `kept`)
+    if (dropped) vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
   }
   out.object_labels = vis.labels;
   lap();

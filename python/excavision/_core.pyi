@@ -409,6 +409,7 @@ class StereoConfig:
     def window_correction_smoothing_px(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
 class MatchConfig:
+    free_space_gate: bool
     refit_residual: bool
     refit_visible: bool
     def __init__(self) -> None:
@@ -436,6 +437,12 @@ class MatchConfig:
         ...
     @min_explained.setter
     def min_explained(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_in_view_fraction(self) -> float:
+        ...
+    @min_in_view_fraction.setter
+    def min_in_view_fraction(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def min_protrusion_mm(self) -> float:

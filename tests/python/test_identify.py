@@ -480,3 +480,120 @@ def test_undecided_nose_is_flagged_with_both_candidates(seed, k):
         assert near <= 10.0, near
         assert abs(sum(c.weight for c in det.candidates) - 1.0) < 1e-9
     assert _nees5(det, info) <= 20.5, _nees5(det, info)
+
+
+def _e2e_image(seed: int, im: int):
+    """Image `im` of `excavision simulate DIR --preset random --seed SEED` (the datasets of
+    bench/e2e_audit.sh): the scene, its exact render and the depth as the dataset holds it (the
+    stereo-like range noise, drawn as write_simulated_dataset draws it)."""
+    scene = ev.sim.random_scene(seed * 100003 + im)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, float(scene.camera.K[0][0]), np.random.default_rng([scene.seed, 4]),
+                                     ev.sim.RangeNoise(), scene.render_gray())
+    return scene, r, depth
+
+
+def _unmatched(scene, r, res):
+    """Detections that match no true object, as `excavision eval` counts false detections: each
+    true object takes the nearest remaining detection whose centre is within half its length."""
+    left = list(res.detections)
+    for g in scene.ground_truth(r):
+        if not left:
+            break
+        p = np.asarray(g["info"]["position_mm"])
+        dist = [np.linalg.norm(np.asarray(d.position_mm) - p) for d in left]
+        k = int(np.argmin(dist))
+        if dist[k] <= 0.5 * CAT[g["obj_id"]].length_mm:
+            left.pop(k)
+    return left
+
+
+def test_a_body_the_camera_would_see_through_is_not_reported():
+    """Random seed 24 image 29 (depth): a 366 px sliver at the left border beside an inclined
+    90 mm shell was fitted as a second 90 mm shell lying over that one. The fit's free-space term
+    counts observed points inside the body only; the shell seen behind it cost nothing. The
+    observed range lies more than 20 mm behind that body on 970 px (on it: 4 px), so the camera
+    would have seen it: match.free_space_gate drops it, and both true shells stay found."""
+    scene, r, depth = _e2e_image(24, 29)
+    cfg = ev.Config()
+    assert cfg.match.free_space_gate
+    off = cfg.model_copy(deep=True)
+    off.match.free_space_gate = False
+    res_off = ev.identify(depth, scene.camera, CAT, off)
+    false = _unmatched(scene, r, res_off)
+    assert len(false) == 1  # the false body, without the gate
+    through, on = _sight_counts(depth, scene.camera, false[0])  # the simulator's ray caster
+    assert through > max(100, on), (through, on)
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
+    assert sum("match.free_space_gate" in n for n in res.notes) == 1, res.notes
+    assert all(d.name and d.candidates for d in res.detections)  # the kept ones are whole
+    for g in scene.ground_truth(r):
+        p = np.asarray(g["info"]["position_mm"])
+        assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0
+
+
+def test_fits_that_explain_no_standing_part_or_lie_outside_the_image_are_not_reported():
+    """Random seed 24 image 30 (depth): a 75 mm shell lies fully exposed, raised, across the bottom border.
+    Two small segments beside it were reported as shells that are not there:
+    - 630 px: a pit wall rising at the bottom border (24.5 mm out of the soil) joined to a strip
+      of level soil along the shell. Its fit, a 75 mm shell buried to its top, explained the
+      strip, which stands 4 mm: the segment passed the protrusion test on a part that its fit
+      leaves unexplained. The explained points must stand out themselves.
+    - 258 px of the pit wall at the border: fitted as a 90 mm shell inclined out of the image,
+      2.6 % of its silhouette in view (match.min_in_view_fraction 0.2; right detections of the
+      paper preset and random seeds 23 and 24 have >= 42 %). Its low end is in the soil, so it
+      does not float; nothing beyond the border can contradict it.
+    Both true shells stay found."""
+    scene, r, depth = _e2e_image(24, 30)
+    cfg = ev.Config()
+    assert cfg.match.min_in_view_fraction == 0.2
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
+    assert sum("explains only" in n for n in res.notes) == 1, res.notes
+    assert sum("match.min_in_view_fraction" in n for n in res.notes) == 1, res.notes
+    assert all(d.name and d.candidates for d in res.detections)
+    for g in scene.ground_truth(r):
+        p = np.asarray(g["info"]["position_mm"])
+        assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0
+    off = cfg.model_copy(deep=True)
+    off.match.min_in_view_fraction = 0.0
+    left = _unmatched(scene, r, ev.identify(depth, scene.camera, CAT, off))
+    assert len(left) == 1 and left[0].position_mm[1] < -350.0  # the body beyond the bottom border
+
+
+def _sight_counts(depth, cam, d):
+    """The free-space gate's counts with the simulator's ray caster as the oracle: pixels whose
+    range lies more than 20 mm behind the detection's rendered body, and on it."""
+    from excavision import _core
+    from excavision.types import Pose
+
+    Rw, tw = np.asarray(cam.R_w2c), np.asarray(cam.t_w2c).reshape(3)
+    pose = Pose(Rw.T @ np.asarray(d.pose_m2c.R), Rw.T @ (np.asarray(d.pose_m2c.t).reshape(3) - tw))
+    zm = _core.sim.render(cam, None, [CAT[d.obj_id]], [pose])["depth_mm"]
+    m = np.isfinite(zm) & np.isfinite(depth)
+    diff = depth[m] - zm[m]
+    return int((diff > 20.0).sum()), int((np.abs(diff) <= max(3.0, 4.0 * d.rms_mm)).sum())
+
+
+@pytest.mark.slow
+def test_the_free_space_gate_keeps_a_standing_shell_on_the_stereo_range():
+    """Random seed 23 image 6 on the stereo range: a fully exposed 75 mm shell standing at 20 deg
+    from vertical. Its segment holds 2,127 of its 7,688 px, and the range lies more than 20 mm
+    behind its fitted body on hundreds of pixels (765 against 2,144 on it in the end-to-end run):
+    a quarter as the gate's bound dropped it. The gate drops a body only where the camera sees
+    behind it on more pixels than it sees it."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(23 * 100003 + 6)
+    r = scene.render_depth()
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    res = ev.identify(depth, scene.camera, CAT, cfg.for_source("stereo"))
+    g = next(g for g in scene.ground_truth(r) if g["obj_id"] == 1)
+    p = np.asarray(g["info"]["position_mm"])
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm) - p))
+    assert np.abs(np.asarray(d.position_mm) - p).max() <= 5.0, (d.position_mm, res.notes)
+    through, on = _sight_counts(depth, scene.camera, d)
+    assert through > max(100, 0.25 * on), (through, on)  # what the old bound dropped
+    assert not any("match.free_space_gate" in n for n in res.notes), res.notes

@@ -129,6 +129,13 @@ struct MatchConfig {
   /// they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
   /// one's (then once more): soil taken into a segment (stereo).
   bool refit_visible = true;
+  /// Line-of-sight free space: drop a detection whose fitted body the camera would have to see
+  /// through, i.e. where the observed range lies more than 20 mm behind the body's rendered
+  /// surface on more than max(100 px, the pixels where it lies on the observed surface).
+  bool free_space_gate = true;
+  /// A detection whose fitted body has less than this fraction of its silhouette inside the
+  /// image is not reported (nothing beyond the border can contradict it); 0 = off.
+  double min_in_view_fraction = 0.2;
 };
 
 struct Config {
