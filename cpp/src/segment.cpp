@@ -246,18 +246,18 @@ void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
   box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
         cv::Rect(0, 0, labels.cols, labels.rows);
   cv::distanceTransform(invalid(box), dist, nearest, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
-  // nearest: index of the nearest zero (valid) pixel, numbered in raster order of the zero pixels.
-  std::vector<int32_t> label_of(1, 0);
-  label_of.reserve(static_cast<size_t>(box.area()) + 1);
+  // nearest: index of the nearest zero (valid) pixel, numbered 1.. in raster order of the zero
+  // pixels, so at most the box's area. (Sized once: growing it per valid pixel cost 6.7 M
+  // instructions per Kinect call.)
+  thread_local std::vector<int32_t> label_of_buffer;
+  std::vector<int32_t>& label_of = label_of_buffer;  // (the thread-local address taken once)
+  label_of.assign(static_cast<size_t>(box.area()) + 1, 0);
   for (int y = 0; y < box.height; ++y) {
     const uint8_t* in = invalid.ptr<uint8_t>(box.y + y) + box.x;
     const int32_t* l = labels.ptr<int32_t>(box.y + y) + box.x;
     const int32_t* nr = nearest.ptr<int32_t>(y);
     for (int x = 0; x < box.width; ++x)
-      if (!in[x]) {
-        if (static_cast<size_t>(nr[x]) >= label_of.size()) label_of.resize(nr[x] + 1, 0);
-        label_of[nr[x]] = l[x];
-      }
+      if (!in[x] && static_cast<size_t>(nr[x]) < label_of.size()) label_of[nr[x]] = l[x];
   }
   for (int y = 0; y < box.height; ++y) {
     const uint8_t* in = invalid.ptr<uint8_t>(box.y + y) + box.x;
