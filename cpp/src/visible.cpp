@@ -154,6 +154,22 @@ struct WidestCylinder {
   }
 };
 
+// Rays of pixels (u, v) into one detection's body: the camera centre and R_c2m K^-1 (u, v, 1) in
+// the model frame (z-depth as the ray parameter: K's last row is 0 0 1), cast against its widest
+// cylinder first. `hit` gives the z-depth of the body's first surface along the pixel's ray.
+struct BodyCaster {
+  const BodyOfRevolution& model;
+  WidestCylinder cyl;
+  Eigen::Vector3d o;
+  Eigen::Matrix3d M;
+  BodyCaster(const BodyOfRevolution& m, const Pose& m2c, const Camera& cam) : model(m), cyl(m) {
+    const Pose c2m = m2c.inverse();
+    o = c2m.t;
+    M = c2m.R * cam.K.inverse();
+  }
+  bool hit(double u, double v, double& t) const { return cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t); }
+};
+
 // Fraction of segment `label`'s valid pixels standing more than min_height_mm above the soil
 // plane (all of them without a plane) that one of the visible labels in `mine` holds.
 double covered_fraction(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments, int label,
@@ -253,16 +269,13 @@ SightCounts sight_counts(const cv::Mat& depth, const Camera& cam, const Detectio
   const cv::Rect box = body_box(model, d.pose_m2c, cam);
   if (box.area() == 0) return c;
   const double tol = std::max(3.0, 4.0 * d.rms_mm);
-  const Pose c2m = d.pose_m2c.inverse();
-  const WidestCylinder cyl(model);
-  const Eigen::Vector3d o = c2m.t;  // the camera centre in the model frame
-  const Eigen::Matrix3d M = c2m.R * cam.K.inverse();  // model-frame ray of (u, v, 1): z-depth parameter
+  const BodyCaster body(model, d.pose_m2c, cam);
   for (int v = box.y; v < box.y + box.height; ++v) {
     const float* z = depth.ptr<float>(v);
     for (int u = box.x; u < box.x + box.width; ++u) {
       if (!std::isfinite(z[u])) continue;
       double t = 0;
-      if (!cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t)) continue;
+      if (!body.hit(u, v, t)) continue;
       if (z[u] > t + kSeeThroughMm) ++c.through;
       else if (std::fabs(z[u] - t) <= tol) ++c.on;
     }
@@ -292,15 +305,12 @@ double in_view_fraction(const Detection& d, const BodyOfRevolution& model, const
   }
   const double area = (u1 - u0 + 1.0) * (v1 - v0 + 1.0);
   const double step = std::max(1.0, std::ceil(std::sqrt(area / 250000.0)));
-  const Pose c2m = d.pose_m2c.inverse();
-  const WidestCylinder cyl(model);
-  const Eigen::Vector3d o = c2m.t;
-  const Eigen::Matrix3d M = c2m.R * cam.K.inverse();
+  const BodyCaster body(model, d.pose_m2c, cam);
   int64_t all = 0, in = 0;
   for (double v = std::floor(v0); v <= v1; v += step)
     for (double u = std::floor(u0); u <= u1; u += step) {
       double t = 0;
-      if (!cyl.hit(o, M * Eigen::Vector3d(u, v, 1.0), model, t)) continue;
+      if (!body.hit(u, v, t)) continue;
       ++all;
       in += u >= -0.5 && v >= -0.5 && u < cam.width - 0.5 && v < cam.height - 0.5;
     }
@@ -314,7 +324,6 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
   VisibleLabels out;
   out.labels = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   out.model_depth_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(kNaN));
-  const Eigen::Matrix3d Kinv = cam.K.inverse();
   for (size_t k = 0; k < detections.size(); ++k) {
     const Detection& d = detections[k];
     const BodyOfRevolution& model = model_of(catalog, d.obj_id);
@@ -323,9 +332,7 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
     out.soil_plane.push_back(plane);
     const bool has_plane = plane[2] != 0.0;
     const double tol = std::max(3.0, 4.0 * d.rms_mm);
-    const Pose c2m = d.pose_m2c.inverse();
-    const WidestCylinder cyl(model);
-    const Eigen::Vector3d o = c2m.t;  // the camera centre in the model frame
+    const BodyCaster body(model, d.pose_m2c, cam);
     // Only pixels within kNearPx of the segment are cast: the body's visible part is the
     // segment plus the band along the soil line that height could not tell from the soil.
     cv::Rect box = body_box(model, d.pose_m2c, cam);
@@ -335,8 +342,6 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
     cv::Mat near;
     cv::dilate(segments(box) == d.segment_label, near, cv::Mat::ones(2 * kNearPx + 1, 2 * kNearPx + 1, CV_8U),
                cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-    // Model-frame ray of pixel (u, v), z-depth as its parameter: R_c2m K^-1 (u, v, 1), linear in u.
-    const Eigen::Matrix3d M = c2m.R * Kinv;
     for (int v = box.y; v < box.y + box.height; ++v) {
       const float* z = depth.ptr<float>(v);
       float* zm = out.model_depth_mm.ptr<float>(v);
@@ -344,9 +349,8 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
       const uint8_t* nr = near.ptr<uint8_t>(v - box.y) - box.x;
       for (int u = box.x; u < box.x + box.width; ++u) {
         if (!nr[u]) continue;
-        const Eigen::Vector3d ray = M * Eigen::Vector3d(u, v, 1.0);  // camera z component 1 (K's last row is 0 0 1)
         double t = 0;
-        if (!cyl.hit(o, ray, model, t)) continue;
+        if (!body.hit(u, v, t)) continue;
         if (has_plane) {
           const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
           if (inv > 0 && t >= 1.0 / inv) continue;  // behind the soil: buried
