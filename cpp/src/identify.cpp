@@ -170,6 +170,37 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
   return c;
 }
 
+// Window points for the line-of-sight free-space term: each observed point X is replaced by the
+// point of its line of sight's stretch in front of it, eye -> X, nearest the axis (axial
+// coordinate s and distance rho). A model whose surface the camera would have to see through to
+// observe X contains that point (deeper than the margin): X's range lies behind the model, so
+// the model cannot be there. Exact for the cylinder part (the depth of a ray's passage through a
+// cylinder is deepest at its nearest approach to the axis); on the tapered ends it tests the
+// radius at the nearest approach, a slight under-count. A point inside the volume (the old test)
+// has its nearest approach at or before it, so it still counts; a point in front of the model
+// (soil above a buried part, an object lying on it) does not.
+Cyl sight_cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                      const Eigen::Vector3d& eye, double max_rho) {
+  Cyl c;
+  c.s.reserve(X.size());
+  c.rho.reserve(X.size());
+  const Eigen::Vector3d w0 = eye - p;
+  const double s0 = w0.dot(a);
+  const Eigen::Vector3d q0 = w0 - s0 * a;
+  for (const Eigen::Vector3d& x : X) {
+    const Eigen::Vector3d d = x - eye;  // t in [0, 1] runs from the eye to x
+    const double da = d.dot(a);
+    const Eigen::Vector3d q1 = d - da * a;
+    const double qq = q1.squaredNorm();
+    const double t = qq > 1e-12 ? std::clamp(-q0.dot(q1) / qq, 0.0, 1.0) : 1.0;
+    const double rho = (q0 + t * q1).norm();
+    if (rho > max_rho) continue;
+    c.s.push_back(s0 + t * da);
+    c.rho.push_back(rho);
+  }
+  return c;
+}
+
 // One segment point's term of slide_cost, for z in [0, L].
 inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int sign, double inv, double cap,
                        bool ray) {
@@ -192,6 +223,9 @@ inline double seg_term(const Profile& m, const Cyl& seg, size_t i, double z, int
 //  - an observed point of the window lying inside the model's volume is impossible (the camera
 //    saw it, so nothing solid is in front of or around it): free-space violation.
 //    Observed soil above a buried model part is outside its volume and costs nothing.
+//    With match.line_of_sight the window's points come as sight_cylindrical gives them (the
+//    nearest approach of each point's line of sight to the axis): a point costs when the camera
+//    would have had to see through the model to observe it.
 // `bound`: the caller only needs the cost when it is below this; the sum (of non-negative terms)
 // stops as soon as its partial value, formed as the final one is, reaches the bound, and that
 // partial value (>= bound) is returned. Costs below the bound are exact.
@@ -1120,9 +1154,19 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   const double rmax = *std::max_element(m.r.begin(), m.r.end());
   const Cyl seg = cylindrical(sd.fine.seg, f.cyl.point, f.cyl.axis, &sd.eye, INFINITY, &sd.fine.seg_ray);
   // (The fine window points are not needed by a coarse-only search.)
-  const Cyl around = coarse_only ? Cyl() : cylindrical(sd.fine.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
+  // The window points by their lines of sight (match.line_of_sight) or where they lie. The
+  // screening's first, coarse-only slide of each start keeps the volume test: its axis can be
+  // tilted by 10-20 deg (the refinement after it corrects that), and a tilted body placed over
+  // the segment cuts many lines of sight to the soil, so that the slide parked it beyond the
+  // segment, where nothing pulls it back (random seed 24 image 24 on stereo: every start of the
+  // right type parked, "explains 5 % of its points").
+  auto window = [&](const std::vector<Eigen::Vector3d>& X) {
+    return mc.line_of_sight && !coarse_only ? sight_cylindrical(X, f.cyl.point, f.cyl.axis, sd.eye, rmax)
+                            : cylindrical(X, f.cyl.point, f.cyl.axis, nullptr, rmax);
+  };
+  const Cyl around = coarse_only ? Cyl() : window(sd.fine.around);
   const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye, INFINITY, &sd.coarse.seg_ray);
-  const Cyl caround = cylindrical(sd.coarse.around, f.cyl.point, f.cyl.axis, nullptr, rmax);
+  const Cyl caround = window(sd.coarse.around);
   const double L = m.L, cap = 9.0;
   const bool fast = !(g_reference & 1);
   // `bound`: see slide_cost (the exact cost when below it).

@@ -410,6 +410,7 @@ class StereoConfig:
         ...
 class MatchConfig:
     free_space_gate: bool
+    line_of_sight: bool
     refit_residual: bool
     refit_visible: bool
     def __init__(self) -> None:

@@ -124,6 +124,10 @@ class MatchConfig(_Section):
     # max(100 px, the pixels where it lies on the observed range)). The fit's own free-space term only
     # sees observed points inside the body, not a body floating in front of what was observed.
     free_space_gate: bool = True
+    # The slide's free-space term by lines of sight: a window point costs when its line of sight
+    # passes through the model (the camera would have seen the model in front of it); False: only
+    # when the point lies inside the model's volume (a body floating over observed soil is free).
+    line_of_sight: bool = True
     # A detection whose fitted body has less than this fraction of its silhouette inside the
     # image is not reported: it rests on the little of it in view, and nothing beyond the border
     # can contradict it (no range there). 0 = off.

@@ -513,24 +513,31 @@ def test_a_body_the_camera_would_see_through_is_not_reported():
     90 mm shell was fitted as a second 90 mm shell lying over that one. The fit's free-space term
     counts observed points inside the body only; the shell seen behind it cost nothing. The
     observed range lies more than 20 mm behind that body on 970 px (on it: 4 px), so the camera
-    would have seen it: match.free_space_gate drops it, and both true shells stay found."""
+    would have seen it: match.free_space_gate drops it, and both true shells stay found.
+    The fit's line-of-sight term (match.line_of_sight) now sees it too: without the gate, no
+    such body is fitted; the gate is checked with the fit's old volume-only term."""
     scene, r, depth = _e2e_image(24, 29)
     cfg = ev.Config()
-    assert cfg.match.free_space_gate
-    off = cfg.model_copy(deep=True)
+    assert cfg.match.free_space_gate and cfg.match.line_of_sight
+    vol = cfg.model_copy(deep=True)
+    vol.match.line_of_sight = False
+    off = vol.model_copy(deep=True)
     off.match.free_space_gate = False
     res_off = ev.identify(depth, scene.camera, CAT, off)
     false = _unmatched(scene, r, res_off)
-    assert len(false) == 1  # the false body, without the gate
+    assert len(false) == 1  # the false body, without the gate and line of sight
     through, on = _sight_counts(depth, scene.camera, false[0])  # the simulator's ray caster
     assert through > max(100, on), (through, on)
-    res = ev.identify(depth, scene.camera, CAT, cfg)
-    assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
-    assert sum("match.free_space_gate" in n for n in res.notes) == 1, res.notes
-    assert all(d.name and d.candidates for d in res.detections)  # the kept ones are whole
-    for g in scene.ground_truth(r):
-        p = np.asarray(g["info"]["position_mm"])
-        assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0
+    sight_only = cfg.model_copy(deep=True)
+    sight_only.match.free_space_gate = False
+    for c, gate_notes in ((vol, 1), (sight_only, 0), (cfg, 0)):
+        res = ev.identify(depth, scene.camera, CAT, c)
+        assert _unmatched(scene, r, res) == [], [d.position_mm for d in res.detections]
+        assert sum("match.free_space_gate" in n for n in res.notes) == gate_notes, res.notes
+        assert all(d.name and d.candidates for d in res.detections)  # the kept ones are whole
+        for g in scene.ground_truth(r):
+            p = np.asarray(g["info"]["position_mm"])
+            assert min(np.abs(np.asarray(d.position_mm) - p).max() for d in res.detections) <= 3.0
 
 
 def test_fits_that_explain_no_standing_part_or_lie_outside_the_image_are_not_reported():
@@ -597,3 +604,57 @@ def test_the_free_space_gate_keeps_a_standing_shell_on_the_stereo_range():
     through, on = _sight_counts(depth, scene.camera, d)
     assert through > max(100, 0.25 * on), (through, on)  # what the old bound dropped
     assert not any("match.free_space_gate" in n for n in res.notes), res.notes
+
+
+@pytest.mark.slow
+def test_the_slide_sees_through_a_body_floating_over_observed_soil():
+    """Random seed 24 image 36 on the stereo range, the shell's true mask: a 90 mm shell lying on
+    the soil, 60 % of it in view, the rest under another shell. Its range fits a nose-flipped body as well as the true one (rms
+    0.64-0.66 mm): the flipped body's nose lies 90 mm beyond the visible base, over observed
+    soil. Counting only observed points inside the model's volume (match.line_of_sight False),
+    that soil lies behind the nose and costs nothing: the fit came out flipped, 92.7 mm off.
+    Counted by lines of sight, the camera would have had to see through the nose: right."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(24 * 100003 + 36)
+    r = scene.render_depth()
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    g = scene.ground_truth(r)[1]  # instance 2 of the render's labels
+    assert g["obj_id"] == 2 and 0.55 < g["info"]["visib_fract"] < 0.65
+    p = np.asarray(g["info"]["position_mm"])
+    truth = np.where(r.labels == 2, 1, 0).astype(np.int32)
+    errs = {}
+    for los in (True, False):
+        c = cfg.for_source("stereo")
+        c.match.line_of_sight = los
+        res = ev.identify(depth, scene.camera, CAT, c, labels=truth)
+        assert len(res.detections) == 1, res.notes
+        d = res.detections[0]
+        errs[los] = float(np.abs(np.asarray(d.position_mm).ravel() - p).max())
+        if los:
+            assert d.observable.nose_sign and errs[los] <= 3.0, (d.position_mm, p)
+    assert errs[False] > 50.0, errs  # the volume test alone: flipped
+
+
+@pytest.mark.slow
+def test_a_tilted_start_is_not_parked_off_its_segment_by_the_line_of_sight_term():
+    """Random seed 24 image 24 on the stereo range: a fully exposed 90 mm shell standing at 67 deg,
+    its top 373 mm from the camera, nearer than stereo.min_depth_mm (400): 20 % of its 11,096 px
+    have range, and the segment holds 2,495 px. Its starts' axes are tilted by 10-40 deg; with the
+    line-of-sight term in their first slide too, a tilted body over the segment cut so many lines
+    of sight to the soil that every start of the right type was parked beyond the segment
+    ("explains 5 % of its points"), and a 75 mm shell was reported 32 mm off at confidence 1.0."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(24 * 100003 + 24)
+    r = scene.render_depth()
+    cfg = ev.Config()
+    depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+    g = scene.ground_truth(r)[1]
+    assert g["obj_id"] == 2 and g["info"]["theta_deg"] > 60.0
+    p = np.asarray(g["info"]["position_mm"])
+    res = ev.identify(depth, scene.camera, CAT, cfg.for_source("stereo"))
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+    assert np.abs(np.asarray(d.position_mm).ravel() - p).max() <= 5.0, (d.name, d.position_mm)
+    assert d.obj_id == 2 or d.type_confidence < 0.9, (d.name, d.type_confidence)

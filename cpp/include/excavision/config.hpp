@@ -133,6 +133,11 @@ struct MatchConfig {
   /// through, i.e. where the observed range lies more than 20 mm behind the body's rendered
   /// surface on more than max(100 px, the pixels where it lies on the observed surface).
   bool free_space_gate = true;
+  /// The slide's free-space term by lines of sight: a window point costs when its line of sight,
+  /// from the camera to it, passes through the model (the camera would have seen the model in
+  /// front of it); false: only when the point lies inside the model's volume (a model floating in
+  /// front of observed soil then costs nothing).
+  bool line_of_sight = true;
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.
   double min_in_view_fraction = 0.2;
