@@ -127,7 +127,24 @@ def silhouette_band(labels: np.ndarray, depth: np.ndarray, f: float, margin_px: 
     return band
 
 
-def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_mm: float = 100.0) -> dict:
+def occluded(disparity: np.ndarray, vertical: bool = False) -> np.ndarray:
+    """Reference pixels the pair's target camera cannot see, from the reference's true disparity
+    (the target sees pixel u at u - d along the baseline, x or y): p is hidden when a pixel t > 0
+    further along has d(p + t) >= d(p) + t (it lands on the same target pixel or beyond, nearer)."""
+    d = np.where(np.isfinite(disparity), disparity, -np.inf)
+    if vertical:
+        d = d.T
+    out = np.zeros(d.shape, bool)
+    for t in range(1, int(np.ceil(np.max(d[np.isfinite(d)], initial=0.0))) + 2):
+        if t >= d.shape[1]:
+            break
+        out[:, :-t] |= d[:, t:] >= d[:, :-t] + t
+    out &= np.isfinite(d)
+    return out.T if vertical else out
+
+
+def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_mm: float = 100.0,
+                 classes: bool = False) -> dict:
     """Issue 7's simulator acceptance figures, pooled over `scenes`, against the exact render:
     - on the shells (label > 0): `cover` (valid fraction), `median_mm` = median |z - z_true| over the
       valid shell pixels, `bad1` = fraction of the valid shell pixels whose disparity is off by > 1 px;
@@ -135,10 +152,15 @@ def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_m
       over the whole disparity range; a pixel is bad when it is MISSING (no depth) or WRONG (off by
       > 1 px), both counted (`tri_missing`, `tri_wrong`, and `hor_*` for the horizontal pair alone
       with the same settings); `sil_ratio` = bad(trinocular) / bad(horizontal pair);
-    - `bias_mm`: median signed z - z_true on the valid shell pixels (> 0: too far)."""
+    - `bias_mm`: median signed z - z_true on the valid shell pixels (> 0: too far);
+    - with `classes`, `by_class`: the silhouette counts split by which pair's target camera cannot
+      see the pixel (`occluded` on the true disparity): "neither", "horizontal", "vertical", "both",
+      each {"band", "tri_missing", "tri_wrong", "hor_missing", "hor_wrong"}."""
     config = config or ev.Config()
     tot = dict.fromkeys(("shell", "shell_valid", "band", "tri_missing", "tri_wrong", "hor_missing", "hor_wrong"), 0)
     errs, signed, bad1 = [], [], []
+    names = ("neither", "horizontal", "vertical", "both")
+    by_class = {c: dict.fromkeys(("band", "tri_missing", "tri_wrong", "hor_missing", "hor_wrong"), 0) for c in names}
     for s in scenes:
         cams, depth, labels = s["rig"], s["depth"], s["labels"]
         f = cams[0].K[0, 0]
@@ -148,6 +170,11 @@ def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_m
         band = silhouette_band(labels, depth, f, dmax + config.stereo.block_size // 2)
         tot["band"] += int(band.sum())
         tot["shell"] += int(shell.sum())
+        if classes:
+            dtrue = fb / depth
+            cls = occluded(dtrue).astype(int) + 2 * occluded(dtrue, vertical=True)
+            for k, c in enumerate(names):
+                by_class[c]["band"] += int((band & (cls == k)).sum())
         for name, n in (("tri", 3), ("hor", 2)):
             z, _ = ev.stereo.range_from_trinocular(s["images"][:n], cams[:n], config)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -155,6 +182,11 @@ def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_m
             found = np.isfinite(z)
             tot[name + "_missing"] += int((band & ~found).sum())
             tot[name + "_wrong"] += int((band & found & wrong_px).sum())
+            if classes:
+                for k, c in enumerate(names):
+                    m = band & (cls == k)
+                    by_class[c][name + "_missing"] += int((m & ~found).sum())
+                    by_class[c][name + "_wrong"] += int((m & found & wrong_px).sum())
             if name == "tri":
                 ok = shell & found
                 tot["shell_valid"] += int(ok.sum())
@@ -165,4 +197,5 @@ def sim_accuracy(scenes: list[dict], config: ev.Config | None = None, baseline_m
     hor = tot["hor_missing"] + tot["hor_wrong"]
     return {"median_mm": float(np.median(np.concatenate(errs))), "bias_mm": float(np.median(np.concatenate(signed))),
             "bad1": float(np.concatenate(bad1).mean()),
-            "cover": tot["shell_valid"] / max(tot["shell"], 1), "sil_ratio": tri / max(hor, 1), **tot}
+            "cover": tot["shell_valid"] / max(tot["shell"], 1), "sil_ratio": tri / max(hor, 1), **tot,
+            **({"by_class": by_class} if classes else {})}

@@ -12,7 +12,7 @@ from scipy import ndimage
 
 import excavision as ev
 from excavision import _core
-from _stereo_scenes import paper_trinocular, render, sim_accuracy, sim_paper_scenes
+from _stereo_scenes import occluded, paper_trinocular, render, sim_accuracy, sim_paper_scenes
 
 # Middlebury 2014 motorcycle calibration (scikit-image's docstring).
 MOTO_F, MOTO_B, MOTO_DOFFS = 994.978, 193.001, 31.086
@@ -169,8 +169,14 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     # 0.490 mm (plain Van Cittert step 0.527), bias +0.03 mm, bad-1 1.39 % (goal 2 %; 2.49 % without
     # the refinement), cover 0.942, silhouette ratio 0.804 (goal 0.5, not met; the horizontal pair
     # alone with the same settings, refinement included); the bounds below catch regressions.
-    r = sim_accuracy(sim_scenes)
+    r = sim_accuracy(sim_scenes, classes=True)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
+    # Where only the horizontal target is occluded the vertical pair answers (measured: 1489 + 62
+    # bad against the horizontal pair's 3078 + 205); where only the vertical one is, the summed
+    # cost is worse than the horizontal pair alone (1206 + 214 against 612 + 117: open, issue 7).
+    h = r["by_class"]["horizontal"]
+    assert h["tri_missing"] + h["tri_wrong"] < 0.6 * (h["hor_missing"] + h["hor_wrong"]), r["by_class"]
+    assert sum(c["band"] for c in r["by_class"].values()) == r["band"], r
     assert r["cover"] > 0.93 and r["bad1"] < 0.017, r
     assert r["sil_ratio"] < 0.85, r  # the vertical pair helps at silhouettes, if not yet by half
     # Keeping the pixels occluded in the horizontal view: fewer missing, few more wrong
@@ -183,6 +189,22 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     plain = sim_accuracy(sim_scenes, ev.Config(stereo={"window_correction_smoothing_px": 1}))
     assert plain["tri_missing"] == r["tri_missing"] and plain["shell_valid"] == r["shell_valid"]
     assert r["median_mm"] < plain["median_mm"] - 0.02 and abs(plain["bias_mm"]) < 0.1, (r, plain)
+
+
+def test_occlusion_classes_match_a_step_in_closed_form():
+    # A fronto-parallel near strip (disparity 30, columns 200-299, rows 100-179) over a far
+    # background (disparity 22): the horizontal target hides the 8 background columns left of the
+    # strip (192-199: the strip lands on them), the vertical one the 8 rows above it (92-99).
+    d = np.full((240, 400), 22.0)
+    d[100:180, 200:300] = 30.0
+    want_h = np.zeros(d.shape, bool)
+    want_h[100:180, 192:200] = True
+    want_v = np.zeros(d.shape, bool)
+    want_v[92:100, 200:300] = True
+    np.testing.assert_array_equal(occluded(d), want_h)
+    np.testing.assert_array_equal(occluded(d, vertical=True), want_v)
+    d[0, 0] = np.nan  # invalid pixels hide nothing and are not reported
+    assert not occluded(d)[0, 0] and occluded(d).sum() == want_h.sum()
 
 
 def test_slanted_refinement_on_shell_limbs_and_silhouettes(sim_scenes):
