@@ -538,6 +538,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
   }
+  cv::Mat rival_filled;
   if (o.slanted_refinement) {
     std::vector<stereo_detail::SlantedPair> sp;
     for (const PairPrep& q : prep) sp.push_back({q.ref, q.tgt_plain, q.vertical, q.scale, q.lo, q.hi});
@@ -546,9 +547,28 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     P.dmin = static_cast<float>(dmin);
     P.dmax = static_cast<float>(dmin + Dc - 1);
     P.iterations = o.slanted_iterations;
-    stereo_detail::refine_slanted(out, reference, sp, P, threads);
+    stereo_detail::refine_slanted(out, reference, sp, P, threads, o.window_correction ? &rival_filled : nullptr);
   }
-  if (o.window_correction) correct_window_bias(out, o.block_size, o.window_correction_smoothing_px, threads);
+  if (o.window_correction) {
+    // Holes filled through the rival test (see SlantedParams::rival_ratio) sit in windows that
+    // straddle a silhouette; their values are 1.9 mm off in median on the simulator's shells (the
+    // SAD pixels 0.49 mm). They take no part in the correction, neither corrected nor as window
+    // members of their neighbours' correction (with them, those neighbours got worse: median
+    // 0.490 -> 0.498 mm on the pixels valid before, with rival_ratio 1.4 and no cost cap).
+    std::vector<std::pair<int, float>> kept;
+    if (!rival_filled.empty())
+      for (int y = 0; y < H; ++y) {
+        const uint8_t* m = rival_filled.ptr<uint8_t>(y);
+        float* d = out.ptr<float>(y);
+        for (int x = 0; x < W; ++x)
+          if (m[x]) {
+            kept.emplace_back(y * W + x, d[x]);
+            d[x] = std::numeric_limits<float>::quiet_NaN();
+          }
+      }
+    correct_window_bias(out, o.block_size, o.window_correction_smoothing_px, threads);
+    for (const auto& [i, v] : kept) out.ptr<float>(i / W)[i % W] = v;
+  }
   return out;
 }
 

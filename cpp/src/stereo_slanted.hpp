@@ -23,7 +23,9 @@ struct SlantedParams {
   float truncate = 20.f;         ///< per-pixel absolute difference truncated here (prefiltered units)
   float max_slope = 3.f;         ///< |dd/dx|, |dd/dy| bound (px/px)
   float jump_px = 1.f;           ///< neighbours further apart than this mark a discontinuity
-  float fill_factor = 1.1f;      ///< a hole is filled when its cost <= this x the band's median cost
+  float fill_factor = 1.1f;      ///< a hole is filled when its cost <= this x the band's median cost ...
+  float rival_ratio = 1.5f;      ///< ... or when every rival surface costs >= this x its plane (see refine_slanted)
+  float rival_fill_factor = 2.f; ///< ... and its cost <= this x the band's median cost
   float keep_px = 0.5f;          ///< a valid pixel keeps its SAD value unless the plane moves it further
   int support_min = 4;           ///< a changed pixel needs this many of its 8 neighbours on its plane ...
   float support_px = 0.5f;       ///< ... within this (their proposed values: plane if changed, else SAD)
@@ -31,7 +33,8 @@ struct SlantedParams {
 };
 
 /// Refines `disp` (CV_32FC1, NaN invalid) in place. `raw` is the reference image (weights).
+/// `rival_filled` (optional): 1 where a hole was filled through rival_ratio (not the cost limit).
 void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<SlantedPair>& pairs,
-                    const SlantedParams& p, int threads);
+                    const SlantedParams& p, int threads, cv::Mat* rival_filled = nullptr);
 
 }  // namespace excavision::stereo_detail

@@ -107,9 +107,11 @@ def test_trinocular_depth_on_textured_shell(textured_scene):
     assert cover > 0.85 and med < 0.8 and bad1 < 0.04 and med_soil < 0.5, (cover, med, bad1, med_soil)
     # A 9 x 9 window on raw intensities meets the issue's 0.5 mm / 2 % on the shell.
     # The default range image is refined (stereo.slanted_refinement); it must not lose accuracy
-    # against the plain SAD result on this smooth convex shell (measured: median 0.481 -> 0.462 mm,
-    # bad-1 2.59 -> 2.39 %; before the refinement's neighbour-support rule 0.609 mm and 3.90 %, its
-    # planes moved pixels one window half-width inside the silhouette off the shell).
+    # against the plain SAD result on this smooth convex shell (measured: median 0.481 -> 0.463 mm,
+    # bad-1 2.59 -> 2.55 %; 2.39 % before the rival fill: the refined result has 60 shell pixels the
+    # plain one lacks, 25 of them > 1 px off, at the top limb and beside the caps, against 26 and 6
+    # before it; before the refinement's neighbour-support rule 0.609 mm and 3.90 %, its planes moved
+    # pixels one window half-width inside the silhouette off the shell).
     plain, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"slanted_refinement": False}))
     _, med0, bad10, _ = _shell_stats(plain, depth, label)
     assert med <= med0 + 0.005 and bad1 <= bad10, (med0, med, bad10, bad1)
@@ -166,24 +168,29 @@ def sim_scenes():
 def test_simulator_paper_scenes_accuracy(sim_scenes):
     # Issue 7 acceptance on the simulator (pooled over the 18 scenes, against the exact render),
     # default settings (slanted refinement on). Measured (bench/stereo_sim_accuracy.py): median
-    # 0.490 mm (plain Van Cittert step 0.527), bias +0.03 mm, bad-1 1.39 % (goal 2 %; 2.49 % without
-    # the refinement), cover 0.942, silhouette ratio 0.804 (goal 0.5, not met; the horizontal pair
-    # alone with the same settings, refinement included); the bounds below catch regressions.
+    # 0.496 mm (plain Van Cittert step 0.533), bias +0.03 mm, bad-1 1.33 %
+    # (goal 2 %; 2.49 % without the refinement), cover 0.952, silhouette ratio 0.773 (goal 0.5, not
+    # met; the horizontal pair alone with the same settings, refinement included): trinocular
+    # 10738 missing + 2445 wrong, horizontal pair 13664 + 3386. Before the refinement's rival fill
+    # (holes whose plane clearly beats the surfaces on either side) 0.804, with 13097 + 2473 and
+    # 15901 + 3453, bad-1 1.39 %, median 0.490 mm, cover 0.942; the bounds below catch regressions.
     r = sim_accuracy(sim_scenes, classes=True)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
-    # Where only the horizontal target is occluded the vertical pair answers (measured: 1489 + 62
-    # bad against the horizontal pair's 3078 + 205); where only the vertical one is, the summed
-    # cost is worse than the horizontal pair alone (1206 + 214 against 612 + 117: open, issue 7).
+    assert r["cover"] > 0.945 and r["bad1"] < 0.0137, r
+    assert r["sil_ratio"] < 0.79, r  # the vertical pair helps at silhouettes, if not yet by half
+    assert r["tri_missing"] < 11500 and r["tri_wrong"] <= 2473, r  # filled, and not with wrong depth
+    # Where only the horizontal target is occluded the vertical pair answers (measured: 1132 + 72
+    # bad against the horizontal pair's 2977 + 231); where only the vertical one is, the summed
+    # cost is worse than the horizontal pair alone (892 + 214 against 511 + 118: open, issue 7).
     h = r["by_class"]["horizontal"]
     assert h["tri_missing"] + h["tri_wrong"] < 0.6 * (h["hor_missing"] + h["hor_wrong"]), r["by_class"]
     assert sum(c["band"] for c in r["by_class"].values()) == r["band"], r
-    assert r["cover"] > 0.93 and r["bad1"] < 0.017, r
-    assert r["sil_ratio"] < 0.85, r  # the vertical pair helps at silhouettes, if not yet by half
     # Keeping the pixels occluded in the horizontal view: fewer missing, few more wrong
-    # (measured 0.804 vs 0.876; 13097 vs 14569 missing, 2473 vs 2387 wrong).
+    # (measured 0.773 vs 0.817; 10738 vs 11542 missing, 2445 vs 2380 wrong; before the rival fill,
+    # which now recovers part of those pixels, 0.804 vs 0.876, 13097 vs 14569, 2473 vs 2387).
     drop = sim_accuracy(sim_scenes, ev.Config(stereo={"lr_keep_occluded": False}))
     assert r["sil_ratio"] < drop["sil_ratio"] - 0.04, (r, drop)
-    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 1000, (r, drop)
+    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 500, (r, drop)
     assert drop["hor_missing"] == r["hor_missing"] and drop["hor_wrong"] == r["hor_wrong"]  # one pair: unchanged
     # The smoothing of the correction must beat the plain step, without bias (same pixels).
     plain = sim_accuracy(sim_scenes, ev.Config(stereo={"window_correction_smoothing_px": 1}))
@@ -211,7 +218,8 @@ def test_slanted_refinement_on_shell_limbs_and_silhouettes(sim_scenes):
     # Paper scenes 7 and 8 (both types, one condition), against the exact render. Without the
     # refinement (measured): bad-1 4.15 / 3.64 %, silhouette bad pixels 321 + 393 against 358 + 492
     # for the plain horizontal pair (0.84); with it: 1.02 / 0.59 %, 195 + 203 (0.47), shell cover
-    # 0.964 / 0.971 -> 0.977 / 0.981, median 0.616 / 0.569 -> 0.637 / 0.555 mm.
+    # 0.964 / 0.971 -> 0.977 / 0.981, median 0.616 / 0.569 -> 0.637 / 0.555 mm. With the rival fill,
+    # pooled over both: bad-1 3.85 -> 0.60 %, silhouettes 151 + 142 against 531 + 319 (0.34).
     two = sim_scenes[6:8]
     old = sim_accuracy(two, ev.Config(stereo={"slanted_refinement": False}))
     new = sim_accuracy(two, ev.Config(stereo={"slanted_refinement": True}))
@@ -229,9 +237,11 @@ def test_slanted_refinement_fills_holes_only_next_to_their_own_surface(sim_scene
     # gap between a near and a far surface (intermediate depths at an occlusion edge) raised the
     # soil beside a shell into a false detection (paper preset scene 1 image 0); a fill must stay
     # within 1 px of the nearest valid pixel in some direction, and (neighbour support) with at
-    # least 4 of its 8 neighbours on its plane. Measured: 2184 pixels filled, 2.4 % of them > 1 px
-    # off (before the support rule: 3585, 6.3 %; before both: 5941, 12.1 %); the valid pixels it
-    # moves: 2396 -> 438 off by > 1 px (before the support rule 4574 -> 2025).
+    # least 4 of its 8 neighbours on its plane. Measured: 5604 pixels filled, 2.7 % of them > 1 px
+    # off, with the rival fill (holes whose plane beats the surfaces on either side by 1.5 x); before
+    # it 2184, 2.4 % (before the support rule: 3585, 6.3 %; before both: 5941, 12.1 %); the valid
+    # pixels it moves: 2580 -> 462 off by > 1 px (before the rival fill 2396 -> 438; before the
+    # support rule 4574 -> 2025).
     on = ev.Config(stereo={"slanted_refinement": True})
     off = ev.Config(stereo={"slanted_refinement": False})
     filled = filled_bad = moved_bad_before = moved_bad_after = 0
