@@ -26,6 +26,8 @@
 #include <cstdint>
 #include <limits>
 #include <map>
+#include <memory>
+#include <stdexcept>
 #include <string>
 
 #include "excavision/errors.hpp"
@@ -183,6 +185,158 @@ int32_t descend(const cv::Mat& depth, cv::Point seed, int nn) {
   }
 }
 
+// Binary images as bit rows for the smoothing and labelling of each region: bit i of word j of a
+// row is pixel 64 j + i of the region's box; the bits past the box width are 0.
+struct Run {
+  int32_t y, x0, x1, id;  // row, first and last pixel, index into the union-find
+};
+struct BitScratch {
+  std::vector<int> half;  // the disc's rows as centred runs (half width per row, -1 empty)
+  std::vector<uint64_t> mask, m, t, src, rows;
+  std::vector<Run> runs;
+  std::vector<int32_t> parent, area, order, new_label;
+  std::vector<int64_t> key;
+};
+__attribute__((noinline)) BitScratch& bit_scratch() {
+  thread_local BitScratch s;
+  return s;
+}
+
+// The rows of a MORPH_ELLIPSE element as centred runs: half[dy + r] = w when row dy is [-w, w].
+void disc_rows(const cv::Mat& disc, std::vector<int>& half) {
+  const int kc = disc.cols / 2;
+  half.assign(disc.rows, -1);
+  for (int y = 0; y < disc.rows; ++y) {
+    const uint8_t* d = disc.ptr<uint8_t>(y);
+    int lo = disc.cols, hi = -1;
+    for (int x = 0; x < disc.cols; ++x)
+      if (d[x]) {
+        lo = std::min(lo, x);
+        hi = std::max(hi, x);
+      }
+    if (hi < 0) continue;
+    if (lo + hi != 2 * kc) throw std::logic_error("smooth_and_filter: the disc's rows are not centred runs");
+    half[y] = kc - lo;
+  }
+}
+
+// dst = erosion (min) or dilation (max) of the bit image src (h rows of nw words, w pixels wide)
+// by the element with rows `half`, anchored at its centre, everything outside the image neutral
+// (1 for the erosion, 0 for the dilation: OpenCV's default constant border of morphologyEx).
+// Per row, the horizontal extremes for every half width (each from the previous one), then the
+// extreme over the element's rows.
+void bit_morphology(const std::vector<uint64_t>& src_in, std::vector<uint64_t>& dst, int h, int nw, int w,
+                    const std::vector<int>& half, bool erode, BitScratch& bs) {
+  const uint64_t fill = erode ? ~uint64_t{0} : 0;
+  const uint64_t tail = w % 64 ? ~uint64_t{0} << (w % 64) : 0;  // the bits past the width
+  const int r = static_cast<int>(half.size()) / 2;
+  int wmax = 0;
+  for (int v : half) wmax = std::max(wmax, v);
+  const size_t plane = static_cast<size_t>(h) * nw;
+  std::vector<uint64_t>& src = bs.src;
+  src.assign(src_in.begin(), src_in.end());
+  if (erode && tail)
+    for (int y = 0; y < h; ++y) src[static_cast<size_t>(y) * nw + nw - 1] |= tail;
+  std::vector<uint64_t>& rows = bs.rows;  // rows[(v * h + y) * nw + j]: extreme over [x - v, x + v]
+  rows.resize(static_cast<size_t>(wmax + 1) * plane);
+  std::copy(src.begin(), src.end(), rows.begin());
+  for (int y = 0; y < h; ++y) {
+    const uint64_t* s = src.data() + static_cast<size_t>(y) * nw;
+    auto get = [&](int j) { return j < 0 || j >= nw ? fill : s[j]; };
+    for (int v = 1; v <= wmax; ++v) {
+      const uint64_t* prev = rows.data() + (static_cast<size_t>(v - 1) * h + y) * nw;
+      uint64_t* cur = rows.data() + (static_cast<size_t>(v) * h + y) * nw;
+      const int q = v / 64, b = v % 64;
+      for (int j = 0; j < nw; ++j) {
+        // pixel x + v (right neighbour v away) and x - v at bit x
+        const uint64_t right = b ? (get(j + q) >> b) | (get(j + q + 1) << (64 - b)) : get(j + q);
+        const uint64_t left = b ? (get(j - q) << b) | (get(j - q - 1) >> (64 - b)) : get(j - q);
+        cur[j] = erode ? prev[j] & right & left : prev[j] | right | left;
+      }
+    }
+  }
+  dst.resize(plane);
+  for (int y = 0; y < h; ++y) {
+    uint64_t* o = dst.data() + static_cast<size_t>(y) * nw;
+    std::fill(o, o + nw, fill);
+    for (int dy = -r; dy <= r; ++dy) {
+      const int v = half[dy + r];
+      if (v < 0 || y + dy < 0 || y + dy >= h) continue;  // outside: neutral
+      const uint64_t* hr = rows.data() + (static_cast<size_t>(v) * h + y + dy) * nw;
+      if (erode)
+        for (int j = 0; j < nw; ++j) o[j] &= hr[j];
+      else
+        for (int j = 0; j < nw; ++j) o[j] |= hr[j];
+    }
+    o[nw - 1] &= ~tail;
+  }
+}
+
+// The pixel runs of a bit image and their connected pieces (4- or 8-connectivity): bs.runs in
+// raster order, bs.parent[id] the piece's root run, bs.area[root] its pixels, bs.order the roots
+// in cv::connectedComponents' label order on the same image: by the first 2 x 2 block of the
+// piece in block-raster order for 8-connectivity (its block-based scan), by the first pixel for
+// 4-connectivity (as label_components, seeds.cpp).
+void label_runs(const std::vector<uint64_t>& m, int h, int nw, int w, bool eight, BitScratch& bs) {
+  bs.runs.clear();
+  bs.parent.clear();
+  bs.key.clear();
+  auto root = [&bs](int32_t a) {
+    while (bs.parent[a] != a) a = bs.parent[a] = bs.parent[bs.parent[a]];
+    return a;
+  };
+  const int64_t block_cols = (w + 1) / 2;
+  size_t prev_begin = 0, prev_end = 0;
+  for (int y = 0; y < h; ++y) {
+    const uint64_t* row = m.data() + static_cast<size_t>(y) * nw;
+    const size_t begin = bs.runs.size();
+    int j = 0;
+    uint64_t v = nw > 0 ? row[0] : 0;
+    while (true) {
+      while (!v && ++j < nw) v = row[j];
+      if (!v) break;
+      const int x0 = 64 * j + __builtin_ctzll(v);
+      uint64_t inv = ~row[j] & (~uint64_t{0} << (x0 & 63));
+      while (!inv && ++j < nw) inv = ~row[j];
+      const int x1 = std::min(w, j < nw ? 64 * j + __builtin_ctzll(inv) : 64 * nw) - 1;
+      const int32_t id = static_cast<int32_t>(bs.runs.size());
+      bs.runs.push_back({y, x0, x1, id});
+      bs.parent.push_back(id);
+      bs.key.push_back(eight ? static_cast<int64_t>(y >> 1) * block_cols + (x0 >> 1)
+                             : static_cast<int64_t>(y) * w + x0);
+      if (j >= nw) break;
+      v = row[j] & (x1 + 1 >= 64 * (j + 1) ? 0 : ~uint64_t{0} << ((x1 + 1) & 63));
+    }
+    const size_t end = bs.runs.size();
+    // Join each run to the overlapping runs of the row above (touching diagonally for 8).
+    const int reach = eight ? 1 : 0;
+    size_t p = prev_begin;
+    for (size_t c = begin; c < end; ++c) {
+      const Run& cr = bs.runs[c];
+      while (p < prev_end && bs.runs[p].x1 + reach < cr.x0) ++p;
+      for (size_t q = p; q < prev_end && bs.runs[q].x0 <= cr.x1 + reach; ++q) {
+        const int32_t a = root(static_cast<int32_t>(q)), b = root(static_cast<int32_t>(c));
+        if (a < b) bs.parent[b] = a;
+        else if (b < a) bs.parent[a] = b;
+      }
+    }
+    prev_begin = begin;
+    prev_end = end;
+  }
+  const int32_t n = static_cast<int32_t>(bs.runs.size());
+  bs.area.assign(n, 0);
+  bs.new_label.assign(n, 0);
+  bs.order.clear();
+  for (int32_t i = 0; i < n; ++i) {  // parents are smaller: one pass flattens
+    bs.parent[i] = bs.parent[bs.parent[i]];
+    const int32_t rt = bs.parent[i];
+    bs.area[rt] += bs.runs[i].x1 - bs.runs[i].x0 + 1;
+    bs.key[rt] = std::min(bs.key[rt], bs.key[i]);
+    if (rt == i) bs.order.push_back(i);
+  }
+  std::sort(bs.order.begin(), bs.order.end(), [&bs](int32_t a, int32_t b) { return bs.key[a] < bs.key[b]; });
+}
+
 // Paper 4.3 (2), after growing: per region an opening then a closing with a disc (never onto
 // invalid pixels or another region), then each connected piece is a label, small ones dropped.
 // `regions` is continuous CV_32S; `valid(i)` says whether raster pixel i has depth.
@@ -216,59 +370,66 @@ cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConf
   }
   const int rad = cfg.smoothing_radius_px;
   const int pad = 2 * rad + 1;
-  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
-  const int conn = cfg.connectivity == 8 ? 8 : 4;
+  BitScratch& bs = bit_scratch();
+  if (rad > 0) {
+    const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
+    disc_rows(disc, bs.half);
+  }
+  const bool eight = cfg.connectivity == 8;
   cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
   int32_t next = 0;
   for (const auto& [k, e] : extent) {
     cv::Rect box(e[0], e[1], e[2] - e[0] + 1, e[3] - e[1] + 1);
     if (rad > 0) box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & image_rect;
-    cv::Mat m = (regions(box) == k);
+    const int bw = box.width, bh = box.height, nw = (bw + 63) / 64;
+    // The region's mask as bit rows (regions(box) == k).
+    bs.mask.assign(static_cast<size_t>(bh) * nw, 0);
+    for (int y = 0; y < bh; ++y) {
+      const int32_t* rr = regions.ptr<int32_t>(box.y + y) + box.x;
+      uint64_t* mr = bs.mask.data() + static_cast<size_t>(y) * nw;
+      int x = 0;
+#if CV_SIMD128
+      const cv::v_int32x4 vk = cv::v_setall_s32(k);
+      for (; x + 4 <= bw; x += 4)
+        mr[x >> 6] |= static_cast<uint64_t>(cv::v_signmask(cv::v_load(rr + x) == vk)) << (x & 63);
+#endif
+      for (; x < bw; ++x)
+        if (rr[x] == k) mr[x >> 6] |= uint64_t{1} << (x & 63);
+    }
     if (rad > 0) {
-      // Opening removes spurs and one-pixel bridges, closing fills notches; the closing may take
-      // only free valid pixels.
-      cv::morphologyEx(m, m, cv::MORPH_OPEN, disc);
-      cv::morphologyEx(m, m, cv::MORPH_CLOSE, disc);
-      for (int y = 0; y < box.height; ++y) {
-        uint8_t* mr = m.ptr<uint8_t>(y);
+      // Opening removes spurs and one-pixel bridges, closing fills notches (cv::morphologyEx with
+      // the disc, outside the box neutral: the same image); the closing may take only free valid
+      // pixels.
+      bit_morphology(bs.mask, bs.m, bh, nw, bw, bs.half, true, bs);   // open: erode,
+      bit_morphology(bs.m, bs.t, bh, nw, bw, bs.half, false, bs);     // then dilate
+      bit_morphology(bs.t, bs.m, bh, nw, bw, bs.half, false, bs);     // close: dilate,
+      bit_morphology(bs.m, bs.t, bh, nw, bw, bs.half, true, bs);      // then erode
+      for (int y = 0; y < bh; ++y) {
+        uint64_t* mr = bs.t.data() + static_cast<size_t>(y) * nw;
+        const uint64_t* kr = bs.mask.data() + static_cast<size_t>(y) * nw;
         const int32_t* rr = regions.ptr<int32_t>(box.y + y) + box.x;
         const int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
-        for (int x = 0; x < box.width; ++x) {
-          if (!mr[x] || rr[x] == k) continue;
-          const bool free = rr[x] <= 0 && orow[x] == 0 && valid((box.y + y) * cols + box.x + x);
-          if (!free) mr[x] = 0;
-        }
+        for (int j = 0; j < nw; ++j)
+          for (uint64_t added = mr[j] & ~kr[j]; added; added &= added - 1) {
+            const int x = 64 * j + __builtin_ctzll(added);
+            const bool free = rr[x] <= 0 && orow[x] == 0 && valid((box.y + y) * cols + box.x + x);
+            if (!free) mr[j] &= ~(uint64_t{1} << (x & 63));
+          }
       }
     }
-    // Labelling and the area filter: each connected piece of a region is its own label.
-    // OpenCV labels (the same labelling without its statistics: only the areas are needed, and
-    // counting them here is one cheap pass instead of per-pixel bounding boxes and centroids).
-    cv::Mat cc;
-    const int nc = cv::connectedComponents(m, cc, conn, CV_32S);
-    std::vector<int32_t> new_label(nc, 0), piece_area(nc, 0);
-    for (int y = 0; y < box.height; ++y) {
-      const int32_t* cr = cc.ptr<int32_t>(y);
-      // Counted by runs: one add per run instead of an increment per pixel, which chains every
-      // pixel of a run through the same counter in memory.
-      int32_t label = cr[0], run = 0;
-      for (int x = 0; x < box.width; ++x) {
-        if (cr[x] == label) {
-          ++run;
-        } else {
-          piece_area[label] += run;
-          label = cr[x];
-          run = 1;
-        }
-      }
-      piece_area[label] += run;
+    const std::vector<uint64_t>& m = rad > 0 ? bs.t : bs.mask;
+    // Labelling and the area filter: each connected piece of a region is its own label, numbered
+    // in cv::connectedComponents' order on the box (see label_runs).
+    label_runs(m, bh, nw, bw, eight, bs);
+    for (size_t c = 0; c < bs.order.size(); ++c) {
+      const int32_t root = bs.order[c];
+      bs.new_label[root] = bs.area[root] >= cfg.min_region_area_px ? ++next : 0;
     }
-    for (int c = 1; c < nc; ++c)
-      if (piece_area[c] >= cfg.min_region_area_px) new_label[c] = ++next;
-    for (int y = 0; y < box.height; ++y) {
-      const int32_t* cr = cc.ptr<int32_t>(y);
-      int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
-      for (int x = 0; x < box.width; ++x)
-        if (cr[x] > 0 && new_label[cr[x]]) orow[x] = new_label[cr[x]];
+    for (const Run& r : bs.runs) {
+      const int32_t label = bs.new_label[bs.parent[r.id]];
+      if (!label) continue;
+      int32_t* orow = out.ptr<int32_t>(box.y + r.y) + box.x;
+      std::fill(orow + r.x0, orow + r.x1 + 1, label);
     }
   }
   return out;
@@ -283,12 +444,42 @@ struct QEntry {
   int32_t x, y;    // carried along: no division per pixel
   int32_t seq;     // push order (all levels)
 };
+// One level's FIFO is a chain of fixed-size chunks; a flooded level's chunks go back to a free
+// list and are handed to the next levels opened, so the queue's memory stays the size of the front
+// (and in cache), and an entry is never copied (growing a std::vector per level copied about
+// 0.75 MB per Kinect call, and each push was an out-of-line call).
+constexpr int kChunkEntries = 256;
+struct Chunk {
+  Chunk* next;
+  int32_t n;  // entries used
+  QEntry e[kChunkEntries];
+};
 struct FloodScratch {
   std::vector<int32_t> state;  // padded (rows + 2) x (cols + 2)
-  std::vector<std::vector<QEntry>> bucket;  // one FIFO per level, empty between calls
-  std::vector<std::vector<QEntry>> spare;   // storage of flooded levels, handed on to new ones
+  std::vector<Chunk*> head, tail;  // per level: the FIFO's first and last chunk, null when empty
+  std::vector<std::unique_ptr<Chunk>> chunks;  // all chunks ever made (owners)
+  std::vector<Chunk*> free_chunks;
   std::vector<int32_t> released;
   std::vector<std::pair<int32_t, int32_t>> pending;  // (push order, pixel)
+  void recycle(size_t b) {  // level b's chunks back to the free list
+    for (Chunk* c = head[b]; c;) {
+      Chunk* next = c->next;
+      free_chunks.push_back(c);
+      c = next;
+    }
+    head[b] = tail[b] = nullptr;
+  }
+  Chunk* new_chunk() {
+    if (free_chunks.empty()) {
+      chunks.emplace_back(new Chunk);
+      free_chunks.push_back(chunks.back().get());
+    }
+    Chunk* c = free_chunks.back();
+    free_chunks.pop_back();
+    c->next = nullptr;
+    c->n = 0;
+    return c;
+  }
 };
 
 // This thread's flood memory, reached once per call: a thread_local named in the loop is looked up
@@ -468,15 +659,9 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // fronts is split by geodesic distance. A pixel is queued at its own level, or at the current
   // level when it is lower (it was reached over a pass). Levels are counted from the lowest seed
   // minimum: nothing is ever queued below it, and a level once flooded is never pushed to again.
-  // A flooded level's storage is handed on to the next level opened, so the queue's memory stays
-  // the size of the front (and in cache) instead of growing with the flood.
-  std::vector<std::vector<QEntry>>& bucket = S.bucket;
-  std::vector<std::vector<QEntry>>& spare = S.spare;
-  for (auto& q : bucket)  // left over only by an exception
-    if (!q.empty()) {
-      q.clear();
-      spare.emplace_back().swap(q);
-    }
+  // A flooded level's chunks are handed on to the next levels opened (FloodScratch).
+  for (size_t b = 0; b < S.head.size(); ++b)  // left over only by an exception
+    if (S.head[b]) S.recycle(b);
   int32_t seq = 0;
   int64_t n_buckets = 0;
   int64_t base = std::numeric_limits<int64_t>::max();
@@ -495,15 +680,20 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     if (b >= n_buckets) {
       if (b >= kMaxLevels)
         throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
-      if (static_cast<int64_t>(bucket.size()) <= b) bucket.resize(static_cast<size_t>(b) + 1);
+      if (static_cast<int64_t>(S.head.size()) <= b) {
+        S.head.resize(static_cast<size_t>(b) + 1, nullptr);
+        S.tail.resize(static_cast<size_t>(b) + 1, nullptr);
+      }
       n_buckets = b + 1;
     }
-    std::vector<QEntry>& q = bucket[b];
-    if (q.capacity() == 0 && !spare.empty()) {
-      q.swap(spare.back());
-      spare.pop_back();
+    Chunk* t = S.tail[b];
+    if (!t || t->n == kChunkEntries) {
+      Chunk* c = S.new_chunk();
+      if (t) t->next = c;
+      else S.head[b] = c;
+      S.tail[b] = t = c;
     }
-    q.push_back({pp, region, x, y, seq++});
+    t->e[t->n++] = QEntry{pp, region, x, y, seq++};
   };
 
   for (int k = 0; k < K; ++k)
@@ -546,23 +736,34 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // after `at` or at a later level, that are still marked queued for it, in queueing order.
   std::vector<int32_t>& released = S.released;
   std::vector<std::pair<int32_t, int32_t>>& pending = S.pending;
-  auto freeze = [&](int k, int64_t b, size_t at) {
+  // `at`: the entry (chunk, index) of level b being flooded.
+  auto freeze = [&](int k, int64_t b, const Chunk* at_chunk, int at) {
     active[k] = 0;
     added[k] = 0;
     stop_level[k] = base + b;
     released.clear();
     pending.clear();
     const int32_t member = k + 1, queued = -(k + 1);
-    const std::vector<QEntry>& now = bucket[b];
-    for (size_t i = 0; i <= at; ++i) {
-      const QEntry& e = now[i];
-      if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
+    for (const Chunk* c = S.head[b];; c = c->next) {
+      const int end = c == at_chunk ? at + 1 : c->n;
+      for (int i = 0; i < end; ++i) {
+        const QEntry& e = c->e[i];
+        if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
+      }
+      if (c == at_chunk) break;
     }
-    for (size_t i = at + 1; i < now.size(); ++i)
-      if (now[i].region == k && state[now[i].pixel] == queued) pending.emplace_back(now[i].seq, now[i].pixel);
-    for (int64_t c = b + 1; c < n_buckets; ++c)
-      for (const QEntry& e : bucket[c])
-        if (e.region == k && state[e.pixel] == queued) pending.emplace_back(e.seq, e.pixel);
+    for (int i = at + 1; i < at_chunk->n; ++i) {
+      const QEntry& e = at_chunk->e[i];
+      if (e.region == k && state[e.pixel] == queued) pending.emplace_back(e.seq, e.pixel);
+    }
+    for (const Chunk* c = at_chunk->next; c; c = c->next)
+      for (int i = 0; i < c->n; ++i)
+        if (c->e[i].region == k && state[c->e[i].pixel] == queued) pending.emplace_back(c->e[i].seq, c->e[i].pixel);
+    for (int64_t l = b + 1; l < n_buckets; ++l)
+      for (const Chunk* c = S.head[l]; c; c = c->next)
+        for (int i = 0; i < c->n; ++i)
+          if (c->e[i].region == k && state[c->e[i].pixel] == queued)
+            pending.emplace_back(c->e[i].seq, c->e[i].pixel);
     std::sort(pending.begin(), pending.end());
     for (int32_t p : released) state[p] = 0;
     for (const auto& sp : pending) {
@@ -580,8 +781,11 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       limit[k] = active[k] && cur > first_level[k] && cur - first_level[k] >= rule.wait_levels
                      ? static_cast<int32_t>(std::min<int64_t>(rule.max_step_px, INT32_MAX))
                      : INT32_MAX;
-    for (size_t i = 0; i < bucket[b].size(); ++i) {
-      const QEntry e = bucket[b][i];  // by value: pushes below may move the FIFO
+    // The level's FIFO in order; entries pushed to this level meanwhile are appended to its last
+    // chunk (c->n and c->next are read again after every entry).
+    for (Chunk* c = S.head[b]; c; c = c->next)
+    for (int i = 0; i < c->n; ++i) {
+      const QEntry e = c->e[i];
       int k = e.region;
       if (k < 0) {
         k = -k - 1;
@@ -594,7 +798,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       }
       state[e.pixel] = k + 1;
       if (++added[k] >= limit[k]) {
-        freeze(k, b, i);
+        freeze(k, b, c, i);
         continue;
       }
       const int y = e.y, x = e.x;
@@ -609,8 +813,23 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       // states stored moments before, which defeats store-to-load forwarding.)
       if (nn == 8) {
         const int32_t* s = state + e.pixel;
-        unsigned free = 0;
+        const int32_t* up = s - W;
+        const int32_t* down = s + W;
+        unsigned free;
+#if CV_SIMD128
+        // Eight scalar loads gathered into two 4-lane compares (scalar loads forward from the
+        // stores of the claims just before; a 16-byte load over them would not), lanes in
+        // neighbour order (kDx, kDy).
+        {
+          const cv::v_int32x4 zero = cv::v_setzero_s32();
+          const cv::v_int32x4 a(s[1], s[-1], down[0], up[0]), c(down[1], up[-1], up[1], down[-1]);
+          free = static_cast<unsigned>(cv::v_signmask(a == zero)) |
+                 static_cast<unsigned>(cv::v_signmask(c == zero)) << 4;
+        }
+#else
+        free = 0;
         for (int j = 0; j < 8; ++j) free |= static_cast<unsigned>(s[offset[j]] == 0) << j;
+#endif
         for (; free; free &= free - 1) {
           const int j = __builtin_ctz(free);
           claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
@@ -624,10 +843,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       area[k] += added[k];
       added[k] = 0;
     }
-    if (bucket[b].capacity() > 0) {
-      bucket[b].clear();
-      spare.emplace_back().swap(bucket[b]);
-    }
+    S.recycle(static_cast<size_t>(b));
   }
 
   // The region image: members keep k + 1; free, queued and invalid pixels are 0.

@@ -627,6 +627,90 @@ TEST(Segment, DiscMorphologyEqualsOpenCV) {
   }
 }
 
+// smooth_and_filter_regions (bit rows, run labelling) against the same steps done with OpenCV (the
+// oracle: per region the box padded by 2 r + 1, cv::morphologyEx open then close with the
+// MORPH_ELLIPSE disc, the closing's new pixels kept only where free and valid, then
+// cv::connectedComponents on the box and the area filter, labels numbered by region, then in
+// OpenCV's label order). Random region images: blobs, speckle, one-pixel lines and bridges, boxes
+// wider than 64 px and at the image border, invalid pixels; radii 0-4, 4- and 8-connectivity.
+cv::Mat smooth_and_filter_opencv(const cv::Mat& regions, const cv::Mat& valid, const SegmentConfig& cfg) {
+  const int rad = cfg.smoothing_radius_px, pad = 2 * rad + 1;
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
+  double kmax = 0;
+  cv::minMaxLoc(regions, nullptr, &kmax);
+  cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
+  int32_t next = 0;
+  for (int k = 1; k <= static_cast<int>(kmax); ++k) {
+    const cv::Mat mk = regions == k;
+    if (cv::countNonZero(mk) == 0) continue;
+    cv::Rect box = cv::boundingRect(mk);
+    if (rad > 0)
+      box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
+            cv::Rect(0, 0, regions.cols, regions.rows);
+    cv::Mat m = regions(box) == k;
+    if (rad > 0) {
+      cv::morphologyEx(m, m, cv::MORPH_OPEN, disc);
+      cv::morphologyEx(m, m, cv::MORPH_CLOSE, disc);
+      for (int y = 0; y < box.height; ++y)
+        for (int x = 0; x < box.width; ++x) {
+          const cv::Point p(box.x + x, box.y + y);
+          if (!m.at<uint8_t>(y, x) || regions.at<int32_t>(p) == k) continue;
+          if (!(regions.at<int32_t>(p) <= 0 && out.at<int32_t>(p) == 0 && valid.at<uint8_t>(p))) m.at<uint8_t>(y, x) = 0;
+        }
+    }
+    cv::Mat cc;
+    const int nc = cv::connectedComponents(m, cc, cfg.connectivity, CV_32S);
+    std::vector<int> area(nc, 0), to(nc, 0);
+    for (int y = 0; y < cc.rows; ++y)
+      for (int x = 0; x < cc.cols; ++x) ++area[cc.at<int32_t>(y, x)];
+    for (int c = 1; c < nc; ++c)
+      if (area[c] >= cfg.min_region_area_px) to[c] = ++next;
+    for (int y = 0; y < cc.rows; ++y)
+      for (int x = 0; x < cc.cols; ++x)
+        if (to[cc.at<int32_t>(y, x)]) out.at<int32_t>(box.y + y, box.x + x) = to[cc.at<int32_t>(y, x)];
+  }
+  return out;
+}
+
+TEST(DynamicWatershed, SmoothAndFilterEqualsOpenCV) {
+  cv::RNG rng(11);
+  int pieces = 0;
+  for (int t = 0; t < 240; ++t) {
+    const int rows = rng.uniform(1, 150), cols = rng.uniform(1, 210);
+    cv::Mat regions(rows, cols, CV_32S, cv::Scalar(0));
+    const int k = rng.uniform(1, 6);
+    for (int i = 0; i < 3 * k; ++i) {
+      const int label = rng.uniform(-1, k + 1);  // -1: another background value
+      const cv::Point c(rng.uniform(0, cols), rng.uniform(0, rows));
+      switch (rng.uniform(0, 4)) {
+        case 0: cv::circle(regions, c, rng.uniform(1, 40), cv::Scalar(label), -1); break;
+        case 1: cv::rectangle(regions, c, c + cv::Point(rng.uniform(1, 100), rng.uniform(1, 30)), cv::Scalar(label), -1); break;
+        case 2: cv::line(regions, c, cv::Point(rng.uniform(0, cols), rng.uniform(0, rows)), cv::Scalar(label), 1); break;
+        default: {  // speckle
+          cv::Mat noise(rows, cols, CV_8U);
+          rng.fill(noise, cv::RNG::UNIFORM, 0, 100);
+          regions.setTo(label, noise < 8);
+        }
+      }
+    }
+    cv::Mat noise(rows, cols, CV_8U), valid;
+    rng.fill(noise, cv::RNG::UNIFORM, 0, 100);
+    valid = noise >= (t % 3 == 0 ? 0 : 10);
+    SegmentConfig cfg;
+    cfg.smoothing_radius_px = t % 5;
+    cfg.connectivity = t % 2 ? 8 : 4;
+    cfg.min_region_area_px = rng.uniform(1, 40);
+    const cv::Mat want = smooth_and_filter_opencv(regions, valid, cfg);
+    const cv::Mat got = smooth_and_filter_regions(regions, valid, cfg);
+    double kmax = 0;
+    cv::minMaxLoc(want, nullptr, &kmax);
+    pieces += static_cast<int>(kmax);
+    ASSERT_EQ(cv::countNonZero(got != want), 0) << "trial " << t << " " << rows << " x " << cols << " r "
+                                                << cfg.smoothing_radius_px << " connectivity " << cfg.connectivity;
+  }
+  EXPECT_GT(pieces, 500);  // the trials do label many pieces
+}
+
 // is_elongated on closed-form second moments: a uniform w x h rectangle has w^2/12 and h^2/12.
 TEST(Segment, IsElongatedClosedForms) {
   auto rect = [](double w, double h, double angle) {
