@@ -14,6 +14,7 @@
 
 #include "excavision/errors.hpp"
 #include "excavision/types.hpp"
+#include "bit_runs.hpp"
 
 namespace excavision {
 namespace {
@@ -476,8 +477,9 @@ void follow_local_soil(cv::Mat& h, int window_px, SoilScratch& s) {
 
 namespace {
 struct LabelScratch {
-  std::vector<int32_t> parent, roots, final_of;
-  std::vector<int64_t> first;
+  std::vector<uint64_t> bits;
+  RunLabels lab;
+  std::vector<int32_t> final_of;
 };
 // This thread's labelling memory, reached once per call: a thread_local named in the pixel loop
 // is looked up again (__tls_get_addr in a shared library) at every use.
@@ -488,94 +490,32 @@ __attribute__((noinline)) LabelScratch& label_scratch() {
 }  // namespace
 
 // Hand-written: OpenCV's labelling goes through its thread pool on every call and computes the
-// statistics in a further pass; this is two raster passes and a small sort (third_party_notes.md).
+// statistics in a further pass (third_party_notes.md). The binary as bit rows, its pixel runs
+// joined by union-find (bit_runs.hpp: OpenCV's label order), the statistics per run (the sums of
+// the x of a run in closed form, all integers: the same as per pixel), the labels written by runs.
 void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Components& out) {
-  const int rows = bin.rows, cols = bin.cols;
-  // Provisional labels: parent (union by the smaller label, so parents are smaller) and the
-  // smallest order key of their pixels (2 x 2 block for 8-connectivity, pixel for 4).
+  const int rows = bin.rows, cols = bin.cols, nw = (cols + 63) / 64;
   LabelScratch& scratch = label_scratch();
-  std::vector<int32_t>& parent = scratch.parent;
-  std::vector<int64_t>& first = scratch.first;
-  parent.assign(1, 0);
-  first.assign(1, 0);
-  auto root = [&parent](int32_t a) {
-    while (parent[a] != a) a = parent[a] = parent[parent[a]];
-    return a;
-  };
-  auto unite = [&root, &parent](int32_t a, int32_t b) {
-    if (a == b) return a;
-    a = root(a);
-    b = root(b);
-    if (a < b) parent[b] = a;
-    else if (b < a) parent[a] = b;
-    return std::min(a, b);
-  };
-  const bool eight = connectivity == 8;
-  const int64_t block_cols = (cols + 1) / 2;
+  std::vector<uint64_t>& bits = scratch.bits;
+  bits.assign(static_cast<size_t>(rows) * nw, 0);
   for (int y = 0; y < rows; ++y) {
     const uint8_t* b = bin.ptr<uint8_t>(y);
-    int32_t* l = lab.ptr<int32_t>(y);
-    const int32_t* u = y > 0 ? lab.ptr<int32_t>(y - 1) : nullptr;
-    const int64_t row_key = eight ? static_cast<int64_t>(y >> 1) * block_cols : static_cast<int64_t>(y) * cols;
-    for (int x = 0; x < cols; ++x) {
-      if (!b[x]) {
+    uint64_t* r = bits.data() + static_cast<size_t>(y) * nw;
+    int x = 0;
 #if CV_SIMD128
-        // Background runs sixteen pixels a step.
-        if ((x & 15) == 0 && x + 16 <= cols &&
-            cv::v_check_all(cv::v_load(b + x) == cv::v_setzero_u8())) {
-          const cv::v_int32x4 z = cv::v_setzero_s32();
-          cv::v_store(l + x, z);
-          cv::v_store(l + x + 4, z);
-          cv::v_store(l + x + 8, z);
-          cv::v_store(l + x + 12, z);
-          x += 15;
-          continue;
-        }
+    const cv::v_uint8x16 zero = cv::v_setzero_u8();
+    for (; x + 16 <= cols; x += 16)  // x & 63 is 0, 16, 32 or 48: the 16 bits stay in one word
+      r[x >> 6] |= static_cast<uint64_t>(cv::v_signmask(cv::v_load(b + x) != zero)) << (x & 63);
 #endif
-        l[x] = 0;
-        continue;
-      }
-      // The decision tree of a raster scan (Wu et al.'s SAUF): a foreground north neighbour is
-      // already joined to the west and both diagonals.
-      const int32_t w = x > 0 ? l[x - 1] : 0;
-      const int32_t n = u ? u[x] : 0;
-      int32_t c;
-      if (eight) {
-        const int32_t nw = u && x > 0 ? u[x - 1] : 0, ne = u && x + 1 < cols ? u[x + 1] : 0;
-        if (n) c = n;
-        else if (ne) c = nw ? unite(ne, nw) : w ? unite(ne, w) : ne;
-        else if (nw) c = nw;
-        else c = w;
-      } else {
-        c = n && w ? unite(n, w) : n ? n : w;
-      }
-      const int64_t key = row_key + (eight ? (x >> 1) : x);
-      if (!c) {
-        c = static_cast<int32_t>(parent.size());
-        parent.push_back(c);
-        first.push_back(key);
-      } else if (key < first[c]) {
-        first[c] = key;
-      }
-      l[x] = c;
-    }
+    for (; x < cols; ++x)
+      if (b[x]) r[x >> 6] |= uint64_t{1} << (x & 63);
   }
-  const int32_t np = static_cast<int32_t>(parent.size());
-  for (int32_t i = 1; i < np; ++i) {  // flat (parents are smaller); a root's key: its labels' smallest
-    parent[i] = parent[parent[i]];
-    first[parent[i]] = std::min(first[parent[i]], first[i]);
-  }
-  int zeros = 0;
-  std::vector<int32_t>& roots = scratch.roots;
-  std::vector<int32_t>& final_of = scratch.final_of;
-  roots.clear();
-  for (int32_t i = 1; i < np; ++i)
-    if (parent[i] == i) roots.push_back(i);
-  std::sort(roots.begin(), roots.end(), [&first](int32_t a, int32_t b) { return first[a] < first[b]; });
-  final_of.assign(np, 0);
-  for (size_t k = 0; k < roots.size(); ++k) final_of[roots[k]] = static_cast<int32_t>(k) + 1;
-  for (int32_t i = 1; i < np; ++i) final_of[i] = final_of[parent[i]];
-  const int n = static_cast<int>(roots.size()) + 1;
+  RunLabels& L = scratch.lab;
+  label_runs(bits, rows, nw, cols, connectivity == 8, L);
+  const int n = static_cast<int>(L.order.size()) + 1;
+  std::vector<int32_t>& final_of = scratch.final_of;  // per root run
+  final_of.assign(L.runs.size(), 0);
+  for (int c = 1; c < n; ++c) final_of[L.order[c - 1]] = c;
   out.n = n;
   out.area.assign(n, 0);
   out.left.assign(n, cols);
@@ -583,35 +523,22 @@ void label_components(const cv::Mat& bin, cv::Mat& lab, int connectivity, Compon
   out.right.assign(n, -1);
   out.bottom.assign(n, -1);
   std::vector<uint64_t> sx(n, 0), sy(n, 0);
-  for (int y = 0; y < rows; ++y) {
-    int32_t* l = lab.ptr<int32_t>(y);
-    for (int x = 0; x < cols; ++x) {
-      if (!l[x]) {
-#if CV_SIMD128
-        if ((x & 7) == 0 && x + 8 <= cols) {  // background runs eight pixels a step
-          const cv::v_int32x4 z = cv::v_setzero_s32();
-          if (cv::v_check_all((cv::v_load(l + x) == z) & (cv::v_load(l + x + 4) == z))) {
-            zeros += 8;
-            x += 7;
-            continue;
-          }
-        }
-#endif
-        ++zeros;
-        continue;
-      }
-      const int32_t f = final_of[l[x]];
-      l[x] = f;
-      ++out.area[f];
-      out.left[f] = std::min(out.left[f], x);
-      out.right[f] = std::max(out.right[f], x);
-      out.top[f] = std::min(out.top[f], y);
-      out.bottom[f] = std::max(out.bottom[f], y);
-      sx[f] += static_cast<uint64_t>(x);
-      sy[f] += static_cast<uint64_t>(y);
-    }
+  int64_t foreground = 0;
+  for (int y = 0; y < rows; ++y) std::fill_n(lab.ptr<int32_t>(y), cols, 0);
+  for (const Run& r : L.runs) {
+    const int32_t f = final_of[L.parent[r.id]];
+    const int len = r.x1 - r.x0 + 1;
+    std::fill_n(lab.ptr<int32_t>(r.y) + r.x0, len, f);
+    foreground += len;
+    out.area[f] += len;
+    out.left[f] = std::min(out.left[f], static_cast<int>(r.x0));
+    out.right[f] = std::max(out.right[f], static_cast<int>(r.x1));
+    out.top[f] = std::min(out.top[f], static_cast<int>(r.y));
+    out.bottom[f] = std::max(out.bottom[f], static_cast<int>(r.y));
+    sx[f] += static_cast<uint64_t>(r.x0 + r.x1) * static_cast<uint64_t>(len) / 2;  // x0 + ... + x1
+    sy[f] += static_cast<uint64_t>(r.y) * static_cast<uint64_t>(len);
   }
-  out.area[0] = zeros;
+  out.area[0] = static_cast<int>(static_cast<int64_t>(rows) * cols - foreground);
   out.cx.assign(n, 0.0);
   out.cy.assign(n, 0.0);
   for (int c = 1; c < n; ++c) {  // as OpenCV: the integer sums over the area, in double
