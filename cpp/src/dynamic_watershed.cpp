@@ -641,7 +641,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // Per region: pixels added at the current level, and the count at which this level's step is
   // too large (INT32_MAX while the rule does not apply yet).
   std::vector<int32_t> added(K, 0), limit(K, INT32_MAX);
-  std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
+  // Holds every member ever added, as (x0, y0, -x1, -y1).
+  std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, 1, 1));
 
   // The raster index of padded pixel pp at (x, y) is pp - W - 1 - 2 y.
   auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
@@ -650,7 +651,17 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
   auto reoffer = [&](int32_t p, int64_t level) {
-    for (int j = 0; j < nn; ++j) {
+    unsigned owned = (1u << nn) - 1;  // the neighbours, in neighbour order, that belong to a region
+#if CV_SIMD128
+    {
+      const int32_t *s = state + p, *up = s - W, *down = s + W;
+      const cv::v_int32x4 zero = cv::v_setzero_s32();
+      const cv::v_int32x4 a(s[1], s[-1], down[0], up[0]), c(down[1], up[-1], up[1], down[-1]);
+      owned &= static_cast<unsigned>(cv::v_signmask(a > zero)) | static_cast<unsigned>(cv::v_signmask(c > zero)) << 4;
+    }
+#endif
+    for (; owned; owned &= owned - 1) {
+      const int j = __builtin_ctz(owned);
       const int32_t owner = state[p + offset[j]];
       if (owner > 0 && active[owner - 1]) {
         claim(p, owner - 1, level, p % W - 1, p / W - 1);
@@ -733,11 +744,17 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         continue;
       }
       const int y = e.y, x = e.x;
-      cv::Vec4i& box = extent[k];
-      box[0] = std::min(box[0], x);
-      box[1] = std::min(box[1], y);
-      box[2] = std::max(box[2], x);
-      box[3] = std::max(box[3], y);
+#if CV_SIMD128
+      {  // (x0, y0, -x1, -y1): one 4-lane minimum
+        int32_t* box = &extent[k][0];
+        cv::v_store(box, cv::v_min(cv::v_load(box), cv::v_int32x4(x, y, -x, -y)));
+      }
+#else
+      extent[k][0] = std::min(extent[k][0], x);
+      extent[k][1] = std::min(extent[k][1], y);
+      extent[k][2] = std::min(extent[k][2], -x);
+      extent[k][3] = std::min(extent[k][3], -y);
+#endif
       // The free neighbours as a bit mask first (no branch per neighbour: which ones are free is
       // not predictable), then one claim per set bit in neighbour order. (A 4-lane test of the
       // three rows took fewer instructions but more time: its loads overlap the neighbours'
@@ -776,6 +793,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     }
     S.recycle(static_cast<size_t>(b));
   }
+  for (cv::Vec4i& e : extent) e = cv::Vec4i(e[0], e[1], -e[2], -e[3]);  // (x0, y0, x1, y1)
 
   // The region image: members keep k + 1; free, queued and invalid pixels are 0.
   if (grown_buffer) {
