@@ -372,7 +372,6 @@ constexpr int32_t kBlocked = std::numeric_limits<int32_t>::min();  // invalid pi
 struct QEntry {
   int32_t pixel;   // padded index
   int32_t region;  // < 0: the start of region -region - 1 (its minimum)
-  int32_t x, y;    // carried along: no division per pixel
   int32_t seq;     // push order (all levels)
 };
 // One level's FIFO is a chain of fixed-size chunks; a flooded level's chunks go back to a free
@@ -606,7 +605,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     base = std::min(base, grid_level(z[p], inv_step));
   }
   // (Inlined: as a call it cost some 10 instructions per queued pixel.)
-  auto push = [&](int64_t level, int32_t pp, int32_t region, int32_t x, int32_t y) __attribute__((always_inline)) {
+  auto push = [&](int64_t level, int32_t pp, int32_t region) __attribute__((always_inline)) {
     const int64_t b = level - base;
     if (b >= n_buckets) {
       if (b >= kMaxLevels)
@@ -624,13 +623,13 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       else S.head[b] = c;
       S.tail[b] = t = c;
     }
-    t->e[t->n++] = QEntry{pp, region, x, y, seq++};
+    t->e[t->n++] = QEntry{pp, region, seq++};
   };
 
   for (int k = 0; k < K; ++k)
     if (minimum[k] >= 0) {
       const int x = minimum[k] % cols, y = minimum[k] / cols;
-      push(grid_level(z[minimum[k]], inv_step), padded(x, y), -k - 1, x, y);
+      push(grid_level(z[minimum[k]], inv_step), padded(x, y), -k - 1);
     }
 
   int32_t offset[8];
@@ -644,10 +643,16 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // Holds every member ever added, as (x0, y0, -x1, -y1).
   std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, 1, 1));
 
-  // The raster index of padded pixel pp at (x, y) is pp - W - 1 - 2 y.
-  auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
+  // The raster index of padded pixel pp in raster row y is pp - W - 1 - 2 y.
+  auto claim = [&](int32_t q, int k, int64_t cur, int y) {
     state[q] = -(k + 1);
-    push(std::max(grid_level(z[q - W - 1 - 2 * y], inv_step), cur), q, k, x, y);
+    push(std::max(grid_level(z[q - W - 1 - 2 * y], inv_step), cur), q, k);
+  };
+  // The padded row of a padded index, pp / W, as the high half of pp * ceil(2^64 / W): exact for
+  // every pp < 2^64 / W (an entry is 12 bytes instead of carrying x and y along).
+  const uint64_t inv_w = ~uint64_t{0} / static_cast<uint64_t>(W) + 1;
+  auto padded_row = [inv_w](int32_t pp) {
+    return static_cast<int32_t>((static_cast<unsigned __int128>(static_cast<uint64_t>(pp)) * inv_w) >> 64);
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
   auto reoffer = [&](int32_t p, int64_t level) {
@@ -664,7 +669,7 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       const int j = __builtin_ctz(owned);
       const int32_t owner = state[p + offset[j]];
       if (owner > 0 && active[owner - 1]) {
-        claim(p, owner - 1, level, p % W - 1, p / W - 1);
+        claim(p, owner - 1, level, p / W - 1);
         return;
       }
     }
@@ -743,7 +748,8 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
         freeze(k, b, c, i);
         continue;
       }
-      const int y = e.y, x = e.x;
+      const int yp = padded_row(e.pixel);
+      const int y = yp - 1, x = e.pixel - yp * W - 1;
 #if CV_SIMD128
       {  // (x0, y0, -x1, -y1): one 4-lane minimum
         int32_t* box = &extent[k][0];
@@ -780,11 +786,11 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
 #endif
         for (; free; free &= free - 1) {
           const int j = __builtin_ctz(free);
-          claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
+          claim(e.pixel + offset[j], k, cur, y + kDy[j]);  // regions do not merge
         }
       } else {
         for (int j = 0; j < 4; ++j)
-          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
+          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, y + kDy[j]);
       }
     }
     for (int k = 0; k < K; ++k) {
