@@ -669,6 +669,60 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
   return true;
 }
 
+namespace {
+
+// binary = (depth < t) as 255 / 0 (NaN compares false: cv::compare's CMP_LT) and, in the same pass,
+// its cv::boundingRect (the rows with a pixel set; the columns from the OR of all rows).
+cv::Rect less_than_with_box(const cv::Mat& depth, float t, cv::Mat& binary) {
+  const int rows = depth.rows, cols = depth.cols;
+  binary.create(depth.size(), CV_8U);
+  thread_local std::vector<uint8_t> column_any;
+  std::vector<uint8_t>& any_col = column_any;
+  any_col.assign(cols, 0);
+  int y0 = rows, y1 = -1;
+  for (int y = 0; y < rows; ++y) {
+    const float* z = depth.ptr<float>(y);
+    uint8_t* b = binary.ptr<uint8_t>(y);
+    uint8_t* a = any_col.data();
+    unsigned row_any = 0;
+    int x = 0;
+#if CV_SIMD128
+    {
+      const cv::v_float32x4 vt = cv::v_setall_f32(t);
+      cv::v_uint8x16 acc = cv::v_setzero_u8();
+      for (; x + 16 <= cols; x += 16) {
+        const cv::v_int32x4 m0 = cv::v_reinterpret_as_s32(cv::v_load(z + x) < vt);
+        const cv::v_int32x4 m1 = cv::v_reinterpret_as_s32(cv::v_load(z + x + 4) < vt);
+        const cv::v_int32x4 m2 = cv::v_reinterpret_as_s32(cv::v_load(z + x + 8) < vt);
+        const cv::v_int32x4 m3 = cv::v_reinterpret_as_s32(cv::v_load(z + x + 12) < vt);
+        const cv::v_uint8x16 m = cv::v_reinterpret_as_u8(cv::v_pack(cv::v_pack(m0, m1), cv::v_pack(m2, m3)));
+        cv::v_store(b + x, m);
+        cv::v_store(a + x, cv::v_load(a + x) | m);
+        acc = acc | m;
+      }
+      row_any = cv::v_check_any(acc) ? 1u : 0u;
+    }
+#endif
+    for (; x < cols; ++x) {
+      const uint8_t m = z[x] < t ? 255 : 0;
+      b[x] = m;
+      a[x] |= m;
+      row_any |= m;
+    }
+    if (row_any) {
+      y0 = std::min(y0, y);
+      y1 = y;
+    }
+  }
+  if (y1 < 0) return cv::Rect();
+  int x0 = 0, x1 = cols - 1;
+  while (!any_col[x0]) ++x0;
+  while (!any_col[x1]) --x1;
+  return cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+}
+
+}  // namespace
+
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) { return find_seeds(depth, cfg, nullptr); }
 
 int soil_window_pixels(const SegmentConfig& cfg, double focal_px, double zref_mm, int max_px) {
@@ -768,18 +822,21 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
       const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vdmin = cv::v_setall_f32(dmin),
                             vinv = cv::v_setall_f32(inv_step);
       const cv::v_int32x4 vlast = cv::v_setall_s32(last_bin), vnone = cv::v_setall_s32(bins);
+      const cv::v_int32x4 vlane(0, 1, 2, 3);
+      int32_t* const hist4 = sub.data();  // (a local pointer: the stores below cannot move it)
       alignas(16) int32_t b4[4];
       for (; x + 4 <= cols; x += 4) {
         const cv::v_float32x4 v = cv::v_load(row + x);
         const cv::v_int32x4 ok = cv::v_reinterpret_as_s32(cv::v_abs(v) < inf);
         const cv::v_int32x4 b = cv::v_min(cv::v_trunc((v - vdmin) * vinv), vlast);
-        cv::v_store_aligned(b4, cv::v_select(ok, b, vnone));
-        if (lanes == 4) {
-          ++sub[static_cast<size_t>(b4[0]) * 4 + 0];
-          ++sub[static_cast<size_t>(b4[1]) * 4 + 1];
-          ++sub[static_cast<size_t>(b4[2]) * 4 + 2];
-          ++sub[static_cast<size_t>(b4[3]) * 4 + 3];
+        if (lanes == 4) {  // the sub-histogram index 4 bin + lane computed in the lanes
+          cv::v_store_aligned(b4, cv::v_shl<2>(cv::v_select(ok, b, vnone)) + vlane);
+          ++hist4[b4[0]];
+          ++hist4[b4[1]];
+          ++hist4[b4[2]];
+          ++hist4[b4[3]];
         } else {
+          cv::v_store_aligned(b4, cv::v_select(ok, b, vnone));
           ++sub[b4[0]];
           ++sub[b4[1]];
           ++sub[b4[2]];
@@ -804,6 +861,8 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   r.threshold_mm = dmin + (last + 1) * step;
   r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
   bool no_contrast = last == bins - 1;
+  cv::Rect binary_box;  // cv::boundingRect(r.binary), when the thresholding computed it
+  bool have_box = false;
   if (cfg.seed_rule == "soil_height") {
     // The far half of the histogram starts the soil fit.
     int mid = 0;
@@ -853,19 +912,22 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     }
     r.kept_fraction = static_cast<double>(kept) / static_cast<double>(n_valid);
   } else if (last == bins - 1) {
-    cv::compare(depth, depth, r.binary, cv::CMP_EQ);  // every valid pixel (NaN compares false)
+    // every valid pixel: the depth is finite or NaN (validated), and NaN compares false
+    binary_box = less_than_with_box(depth, INFINITY, r.binary);
+    have_box = true;
   } else {
     // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
     // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
     float t = static_cast<float>(dmin + (last + 1) * step);
     while (bin_of(t) > last) t = std::nextafter(t, -INFINITY);
     while (bin_of(t) <= last) t = std::nextafter(t, INFINITY);
-    cv::compare(depth, t, r.binary, cv::CMP_LT);
+    binary_box = less_than_with_box(depth, t, r.binary);
+    have_box = true;
   }
 
   // Label only the bounding box of the near pixels (the objects), on even coordinates so that
   // OpenCV's 2 x 2 block scan, and with it the label order, is the same as on the whole image.
-  cv::Rect box = cv::boundingRect(r.binary);
+  cv::Rect box = have_box ? binary_box : cv::boundingRect(r.binary);
   if (box.area() > 0) {
     const int x0 = box.x & ~1, y0 = box.y & ~1;
     box = cv::Rect(x0, y0, box.x + box.width - x0, box.y + box.height - y0);

@@ -227,6 +227,28 @@ def test_seed_components_match_opencv_on_the_whole_image(connectivity):
         np.testing.assert_allclose(s.centroids, centroids[s.seed_component].reshape(-1, 2), rtol=0, atol=1e-9)
 
 
+def test_seed_components_on_images_two_pixels_wide():
+    """The near pixels' box must hold every near pixel also on images 2-3 px wide, where OpenCV
+    4.6's cv::boundingRect (Debian) is one column short (measured: 209 of 200,000 random binaries
+    up to 12 x 40, all 2-3 px wide): the second pixel of the lower row was left unlabelled.
+    Oracle: opencv-python's labelling of the whole binary."""
+    cv2 = pytest.importorskip("cv2")
+    cfg = SegmentConfig(method="paper", seed_rule="nearest_fraction")
+    depth = np.array([[656.2, 657.4], [655.0, 655.8]], np.float32)
+    s = seeds(depth, cfg)
+    np.testing.assert_array_equal(s.binary, [[0, 0], [255, 255]])
+    np.testing.assert_array_equal(s.components, [[0, 0], [1, 1]])
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        h, w = int(rng.integers(1, 9)), int(rng.integers(1, 4))
+        depth = (700 + rng.normal(0, 5, (h, w))).astype(np.float32)
+        for connectivity in (4, 8):
+            s = seeds(depth, cfg.model_copy(update={"connectivity": connectivity, "min_seed_area_px": 1}))
+            n, labels = cv2.connectedComponents(s.binary, connectivity=connectivity, ltype=cv2.CV_32S)
+            np.testing.assert_array_equal(s.components, labels)
+            np.testing.assert_array_equal(s.component_area_px, np.bincount(labels.ravel(), minlength=n))
+
+
 def test_segment_keeps_no_state_between_calls():
     """segment() keeps its full-image scratch buffers per thread: a call must not see the previous
     one. Oracle: the same pipeline from the stateless parts (seeds, then the dynamic watershed),
