@@ -26,9 +26,12 @@
 #include <cstdint>
 #include <limits>
 #include <map>
+#include <memory>
+#include <stdexcept>
 #include <string>
 
 #include "excavision/errors.hpp"
+#include "bit_runs.hpp"
 
 namespace excavision {
 namespace {
@@ -183,6 +186,87 @@ int32_t descend(const cv::Mat& depth, cv::Point seed, int nn) {
   }
 }
 
+// The smoothing and labelling of each region on bit rows (bit_runs.hpp).
+struct BitScratch {
+  std::vector<int> half;  // the disc's rows as centred runs (half width per row, -1 empty)
+  std::vector<uint64_t> mask, m, t, src, rows;
+  RunLabels lab;
+};
+__attribute__((noinline)) BitScratch& bit_scratch() {
+  thread_local BitScratch s;
+  return s;
+}
+
+// The rows of a MORPH_ELLIPSE element as centred runs: half[dy + r] = w when row dy is [-w, w].
+void disc_rows(const cv::Mat& disc, std::vector<int>& half) {
+  const int kc = disc.cols / 2;
+  half.assign(disc.rows, -1);
+  for (int y = 0; y < disc.rows; ++y) {
+    const uint8_t* d = disc.ptr<uint8_t>(y);
+    int lo = disc.cols, hi = -1;
+    for (int x = 0; x < disc.cols; ++x)
+      if (d[x]) {
+        lo = std::min(lo, x);
+        hi = std::max(hi, x);
+      }
+    if (hi < 0) continue;
+    if (lo + hi != 2 * kc) throw std::logic_error("smooth_and_filter: the disc's rows are not centred runs");
+    half[y] = kc - lo;
+  }
+}
+
+// dst = erosion (min) or dilation (max) of the bit image src (h rows of nw words, w pixels wide)
+// by the element with rows `half`, anchored at its centre, everything outside the image neutral
+// (1 for the erosion, 0 for the dilation: OpenCV's default constant border of morphologyEx).
+// Per row, the horizontal extremes for every half width (each from the previous one), then the
+// extreme over the element's rows.
+void bit_morphology(const std::vector<uint64_t>& src_in, std::vector<uint64_t>& dst, int h, int nw, int w,
+                    const std::vector<int>& half, bool erode, BitScratch& bs) {
+  const uint64_t fill = erode ? ~uint64_t{0} : 0;
+  const uint64_t tail = w % 64 ? ~uint64_t{0} << (w % 64) : 0;  // the bits past the width
+  const int r = static_cast<int>(half.size()) / 2;
+  int wmax = 0;
+  for (int v : half) wmax = std::max(wmax, v);
+  const size_t plane = static_cast<size_t>(h) * nw;
+  std::vector<uint64_t>& src = bs.src;
+  src.assign(src_in.begin(), src_in.end());
+  if (erode && tail)
+    for (int y = 0; y < h; ++y) src[static_cast<size_t>(y) * nw + nw - 1] |= tail;
+  std::vector<uint64_t>& rows = bs.rows;  // rows[(v * h + y) * nw + j]: extreme over [x - v, x + v]
+  rows.resize(static_cast<size_t>(wmax + 1) * plane);
+  std::copy(src.begin(), src.end(), rows.begin());
+  for (int y = 0; y < h; ++y) {
+    const uint64_t* s = src.data() + static_cast<size_t>(y) * nw;
+    auto get = [&](int j) { return j < 0 || j >= nw ? fill : s[j]; };
+    for (int v = 1; v <= wmax; ++v) {
+      const uint64_t* prev = rows.data() + (static_cast<size_t>(v - 1) * h + y) * nw;
+      uint64_t* cur = rows.data() + (static_cast<size_t>(v) * h + y) * nw;
+      const int q = v / 64, b = v % 64;
+      for (int j = 0; j < nw; ++j) {
+        // pixel x + v (right neighbour v away) and x - v at bit x
+        const uint64_t right = b ? (get(j + q) >> b) | (get(j + q + 1) << (64 - b)) : get(j + q);
+        const uint64_t left = b ? (get(j - q) << b) | (get(j - q - 1) >> (64 - b)) : get(j - q);
+        cur[j] = erode ? prev[j] & right & left : prev[j] | right | left;
+      }
+    }
+  }
+  dst.resize(plane);
+  for (int y = 0; y < h; ++y) {
+    uint64_t* o = dst.data() + static_cast<size_t>(y) * nw;
+    std::fill(o, o + nw, fill);
+    for (int dy = -r; dy <= r; ++dy) {
+      const int v = half[dy + r];
+      if (v < 0 || y + dy < 0 || y + dy >= h) continue;  // outside: neutral
+      const uint64_t* hr = rows.data() + (static_cast<size_t>(v) * h + y + dy) * nw;
+      if (erode)
+        for (int j = 0; j < nw; ++j) o[j] &= hr[j];
+      else
+        for (int j = 0; j < nw; ++j) o[j] |= hr[j];
+    }
+    o[nw - 1] &= ~tail;
+  }
+}
+
 // Paper 4.3 (2), after growing: per region an opening then a closing with a disc (never onto
 // invalid pixels or another region), then each connected piece is a label, small ones dropped.
 // `regions` is continuous CV_32S; `valid(i)` says whether raster pixel i has depth.
@@ -216,59 +300,67 @@ cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConf
   }
   const int rad = cfg.smoothing_radius_px;
   const int pad = 2 * rad + 1;
-  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
-  const int conn = cfg.connectivity == 8 ? 8 : 4;
+  BitScratch& bs = bit_scratch();
+  if (rad > 0) {
+    const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * rad + 1, 2 * rad + 1));
+    disc_rows(disc, bs.half);
+  }
+  const bool eight = cfg.connectivity == 8;
   cv::Mat out(regions.size(), CV_32S, cv::Scalar(0));
   int32_t next = 0;
   for (const auto& [k, e] : extent) {
     cv::Rect box(e[0], e[1], e[2] - e[0] + 1, e[3] - e[1] + 1);
     if (rad > 0) box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) & image_rect;
-    cv::Mat m = (regions(box) == k);
+    const int bw = box.width, bh = box.height, nw = (bw + 63) / 64;
+    // The region's mask as bit rows (regions(box) == k).
+    bs.mask.assign(static_cast<size_t>(bh) * nw, 0);
+    for (int y = 0; y < bh; ++y) {
+      const int32_t* rr = regions.ptr<int32_t>(box.y + y) + box.x;
+      uint64_t* mr = bs.mask.data() + static_cast<size_t>(y) * nw;
+      int x = 0;
+#if CV_SIMD128
+      const cv::v_int32x4 vk = cv::v_setall_s32(k);
+      for (; x + 4 <= bw; x += 4)
+        mr[x >> 6] |= static_cast<uint64_t>(cv::v_signmask(cv::v_load(rr + x) == vk)) << (x & 63);
+#endif
+      for (; x < bw; ++x)
+        if (rr[x] == k) mr[x >> 6] |= uint64_t{1} << (x & 63);
+    }
     if (rad > 0) {
-      // Opening removes spurs and one-pixel bridges, closing fills notches; the closing may take
-      // only free valid pixels.
-      cv::morphologyEx(m, m, cv::MORPH_OPEN, disc);
-      cv::morphologyEx(m, m, cv::MORPH_CLOSE, disc);
-      for (int y = 0; y < box.height; ++y) {
-        uint8_t* mr = m.ptr<uint8_t>(y);
+      // Opening removes spurs and one-pixel bridges, closing fills notches (cv::morphologyEx with
+      // the disc, outside the box neutral: the same image); the closing may take only free valid
+      // pixels.
+      bit_morphology(bs.mask, bs.m, bh, nw, bw, bs.half, true, bs);   // open: erode,
+      bit_morphology(bs.m, bs.t, bh, nw, bw, bs.half, false, bs);     // then dilate
+      bit_morphology(bs.t, bs.m, bh, nw, bw, bs.half, false, bs);     // close: dilate,
+      bit_morphology(bs.m, bs.t, bh, nw, bw, bs.half, true, bs);      // then erode
+      for (int y = 0; y < bh; ++y) {
+        uint64_t* mr = bs.t.data() + static_cast<size_t>(y) * nw;
+        const uint64_t* kr = bs.mask.data() + static_cast<size_t>(y) * nw;
         const int32_t* rr = regions.ptr<int32_t>(box.y + y) + box.x;
         const int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
-        for (int x = 0; x < box.width; ++x) {
-          if (!mr[x] || rr[x] == k) continue;
-          const bool free = rr[x] <= 0 && orow[x] == 0 && valid((box.y + y) * cols + box.x + x);
-          if (!free) mr[x] = 0;
-        }
+        for (int j = 0; j < nw; ++j)
+          for (uint64_t added = mr[j] & ~kr[j]; added; added &= added - 1) {
+            const int x = 64 * j + __builtin_ctzll(added);
+            const bool free = rr[x] <= 0 && orow[x] == 0 && valid((box.y + y) * cols + box.x + x);
+            if (!free) mr[j] &= ~(uint64_t{1} << (x & 63));
+          }
       }
     }
-    // Labelling and the area filter: each connected piece of a region is its own label.
-    // OpenCV labels (the same labelling without its statistics: only the areas are needed, and
-    // counting them here is one cheap pass instead of per-pixel bounding boxes and centroids).
-    cv::Mat cc;
-    const int nc = cv::connectedComponents(m, cc, conn, CV_32S);
-    std::vector<int32_t> new_label(nc, 0), piece_area(nc, 0);
-    for (int y = 0; y < box.height; ++y) {
-      const int32_t* cr = cc.ptr<int32_t>(y);
-      // Counted by runs: one add per run instead of an increment per pixel, which chains every
-      // pixel of a run through the same counter in memory.
-      int32_t label = cr[0], run = 0;
-      for (int x = 0; x < box.width; ++x) {
-        if (cr[x] == label) {
-          ++run;
-        } else {
-          piece_area[label] += run;
-          label = cr[x];
-          run = 1;
-        }
-      }
-      piece_area[label] += run;
+    const std::vector<uint64_t>& m = rad > 0 ? bs.t : bs.mask;
+    // Labelling and the area filter: each connected piece of a region is its own label, numbered
+    // in cv::connectedComponents' order on the box (see label_runs).
+    RunLabels& lab = bs.lab;
+    label_runs(m, bh, nw, bw, eight, lab);
+    for (size_t c = 0; c < lab.order.size(); ++c) {
+      const int32_t root = lab.order[c];
+      lab.new_label[root] = lab.area[root] >= cfg.min_region_area_px ? ++next : 0;
     }
-    for (int c = 1; c < nc; ++c)
-      if (piece_area[c] >= cfg.min_region_area_px) new_label[c] = ++next;
-    for (int y = 0; y < box.height; ++y) {
-      const int32_t* cr = cc.ptr<int32_t>(y);
-      int32_t* orow = out.ptr<int32_t>(box.y + y) + box.x;
-      for (int x = 0; x < box.width; ++x)
-        if (cr[x] > 0 && new_label[cr[x]]) orow[x] = new_label[cr[x]];
+    for (const Run& r : lab.runs) {
+      const int32_t label = lab.new_label[lab.parent[r.id]];
+      if (!label) continue;
+      int32_t* orow = out.ptr<int32_t>(box.y + r.y) + box.x;
+      std::fill(orow + r.x0, orow + r.x1 + 1, label);
     }
   }
   return out;
@@ -280,15 +372,44 @@ constexpr int32_t kBlocked = std::numeric_limits<int32_t>::min();  // invalid pi
 struct QEntry {
   int32_t pixel;   // padded index
   int32_t region;  // < 0: the start of region -region - 1 (its minimum)
-  int32_t x, y;    // carried along: no division per pixel
   int32_t seq;     // push order (all levels)
+};
+// One level's FIFO is a chain of fixed-size chunks; a flooded level's chunks go back to a free
+// list and are handed to the next levels opened, so the queue's memory stays the size of the front
+// (and in cache), and an entry is never copied (growing a std::vector per level copied about
+// 0.75 MB per Kinect call, and each push was an out-of-line call).
+constexpr int kChunkEntries = 256;
+struct Chunk {
+  Chunk* next;
+  int32_t n;  // entries used
+  QEntry e[kChunkEntries];
 };
 struct FloodScratch {
   std::vector<int32_t> state;  // padded (rows + 2) x (cols + 2)
-  std::vector<std::vector<QEntry>> bucket;  // one FIFO per level, empty between calls
-  std::vector<std::vector<QEntry>> spare;   // storage of flooded levels, handed on to new ones
+  std::vector<Chunk*> head, tail;  // per level: the FIFO's first and last chunk, null when empty
+  std::vector<std::unique_ptr<Chunk>> chunks;  // all chunks ever made (owners)
+  std::vector<Chunk*> free_chunks;
   std::vector<int32_t> released;
   std::vector<std::pair<int32_t, int32_t>> pending;  // (push order, pixel)
+  void recycle(size_t b) {  // level b's chunks back to the free list
+    for (Chunk* c = head[b]; c;) {
+      Chunk* next = c->next;
+      free_chunks.push_back(c);
+      c = next;
+    }
+    head[b] = tail[b] = nullptr;
+  }
+  Chunk* new_chunk() {
+    if (free_chunks.empty()) {
+      chunks.emplace_back(new Chunk);
+      free_chunks.push_back(chunks.back().get());
+    }
+    Chunk* c = free_chunks.back();
+    free_chunks.pop_back();
+    c->next = nullptr;
+    c->n = 0;
+    return c;
+  }
 };
 
 // This thread's flood memory, reached once per call: a thread_local named in the loop is looked up
@@ -468,15 +589,9 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // fronts is split by geodesic distance. A pixel is queued at its own level, or at the current
   // level when it is lower (it was reached over a pass). Levels are counted from the lowest seed
   // minimum: nothing is ever queued below it, and a level once flooded is never pushed to again.
-  // A flooded level's storage is handed on to the next level opened, so the queue's memory stays
-  // the size of the front (and in cache) instead of growing with the flood.
-  std::vector<std::vector<QEntry>>& bucket = S.bucket;
-  std::vector<std::vector<QEntry>>& spare = S.spare;
-  for (auto& q : bucket)  // left over only by an exception
-    if (!q.empty()) {
-      q.clear();
-      spare.emplace_back().swap(q);
-    }
+  // A flooded level's chunks are handed on to the next levels opened (FloodScratch).
+  for (size_t b = 0; b < S.head.size(); ++b)  // left over only by an exception
+    if (S.head[b]) S.recycle(b);
   int32_t seq = 0;
   int64_t n_buckets = 0;
   int64_t base = std::numeric_limits<int64_t>::max();
@@ -490,26 +605,31 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     base = std::min(base, grid_level(z[p], inv_step));
   }
   // (Inlined: as a call it cost some 10 instructions per queued pixel.)
-  auto push = [&](int64_t level, int32_t pp, int32_t region, int32_t x, int32_t y) __attribute__((always_inline)) {
+  auto push = [&](int64_t level, int32_t pp, int32_t region) __attribute__((always_inline)) {
     const int64_t b = level - base;
     if (b >= n_buckets) {
       if (b >= kMaxLevels)
         throw InvalidInput("dynamic_watershed: the flood spans more than 2^20 levels of level_step_mm");
-      if (static_cast<int64_t>(bucket.size()) <= b) bucket.resize(static_cast<size_t>(b) + 1);
+      if (static_cast<int64_t>(S.head.size()) <= b) {
+        S.head.resize(static_cast<size_t>(b) + 1, nullptr);
+        S.tail.resize(static_cast<size_t>(b) + 1, nullptr);
+      }
       n_buckets = b + 1;
     }
-    std::vector<QEntry>& q = bucket[b];
-    if (q.capacity() == 0 && !spare.empty()) {
-      q.swap(spare.back());
-      spare.pop_back();
+    Chunk* t = S.tail[b];
+    if (!t || t->n == kChunkEntries) {
+      Chunk* c = S.new_chunk();
+      if (t) t->next = c;
+      else S.head[b] = c;
+      S.tail[b] = t = c;
     }
-    q.push_back({pp, region, x, y, seq++});
+    t->e[t->n++] = QEntry{pp, region, seq++};
   };
 
   for (int k = 0; k < K; ++k)
     if (minimum[k] >= 0) {
       const int x = minimum[k] % cols, y = minimum[k] / cols;
-      push(grid_level(z[minimum[k]], inv_step), padded(x, y), -k - 1, x, y);
+      push(grid_level(z[minimum[k]], inv_step), padded(x, y), -k - 1);
     }
 
   int32_t offset[8];
@@ -520,19 +640,36 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // Per region: pixels added at the current level, and the count at which this level's step is
   // too large (INT32_MAX while the rule does not apply yet).
   std::vector<int32_t> added(K, 0), limit(K, INT32_MAX);
-  std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, -1, -1));  // holds every member ever added
+  // Holds every member ever added, as (x0, y0, -x1, -y1).
+  std::vector<cv::Vec4i> extent(K, cv::Vec4i(cols, rows, 1, 1));
 
-  // The raster index of padded pixel pp at (x, y) is pp - W - 1 - 2 y.
-  auto claim = [&](int32_t q, int k, int64_t cur, int x, int y) {
+  // The raster index of padded pixel pp in raster row y is pp - W - 1 - 2 y.
+  auto claim = [&](int32_t q, int k, int64_t cur, int y) {
     state[q] = -(k + 1);
-    push(std::max(grid_level(z[q - W - 1 - 2 * y], inv_step), cur), q, k, x, y);
+    push(std::max(grid_level(z[q - W - 1 - 2 * y], inv_step), cur), q, k);
+  };
+  // The padded row of a padded index, pp / W, as the high half of pp * ceil(2^64 / W): exact for
+  // every pp < 2^64 / W (an entry is 12 bytes instead of carrying x and y along).
+  const uint64_t inv_w = ~uint64_t{0} / static_cast<uint64_t>(W) + 1;
+  auto padded_row = [inv_w](int32_t pp) {
+    return static_cast<int32_t>((static_cast<unsigned __int128>(static_cast<uint64_t>(pp)) * inv_w) >> 64);
   };
   // A pixel given back by a frozen region goes to the first neighbouring active region, if any.
   auto reoffer = [&](int32_t p, int64_t level) {
-    for (int j = 0; j < nn; ++j) {
+    unsigned owned = (1u << nn) - 1;  // the neighbours, in neighbour order, that belong to a region
+#if CV_SIMD128
+    {
+      const int32_t *s = state + p, *up = s - W, *down = s + W;
+      const cv::v_int32x4 zero = cv::v_setzero_s32();
+      const cv::v_int32x4 a(s[1], s[-1], down[0], up[0]), c(down[1], up[-1], up[1], down[-1]);
+      owned &= static_cast<unsigned>(cv::v_signmask(a > zero)) | static_cast<unsigned>(cv::v_signmask(c > zero)) << 4;
+    }
+#endif
+    for (; owned; owned &= owned - 1) {
+      const int j = __builtin_ctz(owned);
       const int32_t owner = state[p + offset[j]];
       if (owner > 0 && active[owner - 1]) {
-        claim(p, owner - 1, level, p % W - 1, p / W - 1);
+        claim(p, owner - 1, level, p / W - 1);
         return;
       }
     }
@@ -546,23 +683,34 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // after `at` or at a later level, that are still marked queued for it, in queueing order.
   std::vector<int32_t>& released = S.released;
   std::vector<std::pair<int32_t, int32_t>>& pending = S.pending;
-  auto freeze = [&](int k, int64_t b, size_t at) {
+  // `at`: the entry (chunk, index) of level b being flooded.
+  auto freeze = [&](int k, int64_t b, const Chunk* at_chunk, int at) {
     active[k] = 0;
     added[k] = 0;
     stop_level[k] = base + b;
     released.clear();
     pending.clear();
     const int32_t member = k + 1, queued = -(k + 1);
-    const std::vector<QEntry>& now = bucket[b];
-    for (size_t i = 0; i <= at; ++i) {
-      const QEntry& e = now[i];
-      if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
+    for (const Chunk* c = S.head[b];; c = c->next) {
+      const int end = c == at_chunk ? at + 1 : c->n;
+      for (int i = 0; i < end; ++i) {
+        const QEntry& e = c->e[i];
+        if ((e.region == k || e.region == queued) && state[e.pixel] == member) released.push_back(e.pixel);
+      }
+      if (c == at_chunk) break;
     }
-    for (size_t i = at + 1; i < now.size(); ++i)
-      if (now[i].region == k && state[now[i].pixel] == queued) pending.emplace_back(now[i].seq, now[i].pixel);
-    for (int64_t c = b + 1; c < n_buckets; ++c)
-      for (const QEntry& e : bucket[c])
-        if (e.region == k && state[e.pixel] == queued) pending.emplace_back(e.seq, e.pixel);
+    for (int i = at + 1; i < at_chunk->n; ++i) {
+      const QEntry& e = at_chunk->e[i];
+      if (e.region == k && state[e.pixel] == queued) pending.emplace_back(e.seq, e.pixel);
+    }
+    for (const Chunk* c = at_chunk->next; c; c = c->next)
+      for (int i = 0; i < c->n; ++i)
+        if (c->e[i].region == k && state[c->e[i].pixel] == queued) pending.emplace_back(c->e[i].seq, c->e[i].pixel);
+    for (int64_t l = b + 1; l < n_buckets; ++l)
+      for (const Chunk* c = S.head[l]; c; c = c->next)
+        for (int i = 0; i < c->n; ++i)
+          if (c->e[i].region == k && state[c->e[i].pixel] == queued)
+            pending.emplace_back(c->e[i].seq, c->e[i].pixel);
     std::sort(pending.begin(), pending.end());
     for (int32_t p : released) state[p] = 0;
     for (const auto& sp : pending) {
@@ -580,8 +728,11 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       limit[k] = active[k] && cur > first_level[k] && cur - first_level[k] >= rule.wait_levels
                      ? static_cast<int32_t>(std::min<int64_t>(rule.max_step_px, INT32_MAX))
                      : INT32_MAX;
-    for (size_t i = 0; i < bucket[b].size(); ++i) {
-      const QEntry e = bucket[b][i];  // by value: pushes below may move the FIFO
+    // The level's FIFO in order; entries pushed to this level meanwhile are appended to its last
+    // chunk (c->n and c->next are read again after every entry).
+    for (Chunk* c = S.head[b]; c; c = c->next)
+    for (int i = 0; i < c->n; ++i) {
+      const QEntry e = c->e[i];
       int k = e.region;
       if (k < 0) {
         k = -k - 1;
@@ -594,41 +745,61 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       }
       state[e.pixel] = k + 1;
       if (++added[k] >= limit[k]) {
-        freeze(k, b, i);
+        freeze(k, b, c, i);
         continue;
       }
-      const int y = e.y, x = e.x;
-      cv::Vec4i& box = extent[k];
-      box[0] = std::min(box[0], x);
-      box[1] = std::min(box[1], y);
-      box[2] = std::max(box[2], x);
-      box[3] = std::max(box[3], y);
+      const int yp = padded_row(e.pixel);
+      const int y = yp - 1, x = e.pixel - yp * W - 1;
+#if CV_SIMD128
+      {  // (x0, y0, -x1, -y1): one 4-lane minimum
+        int32_t* box = &extent[k][0];
+        cv::v_store(box, cv::v_min(cv::v_load(box), cv::v_int32x4(x, y, -x, -y)));
+      }
+#else
+      extent[k][0] = std::min(extent[k][0], x);
+      extent[k][1] = std::min(extent[k][1], y);
+      extent[k][2] = std::min(extent[k][2], -x);
+      extent[k][3] = std::min(extent[k][3], -y);
+#endif
       // The free neighbours as a bit mask first (no branch per neighbour: which ones are free is
       // not predictable), then one claim per set bit in neighbour order. (A 4-lane test of the
       // three rows took fewer instructions but more time: its loads overlap the neighbours'
       // states stored moments before, which defeats store-to-load forwarding.)
       if (nn == 8) {
         const int32_t* s = state + e.pixel;
-        unsigned free = 0;
+        const int32_t* up = s - W;
+        const int32_t* down = s + W;
+        unsigned free;
+#if CV_SIMD128
+        // Eight scalar loads gathered into two 4-lane compares (scalar loads forward from the
+        // stores of the claims just before; a 16-byte load over them would not), lanes in
+        // neighbour order (kDx, kDy).
+        {
+          const cv::v_int32x4 zero = cv::v_setzero_s32();
+          const cv::v_int32x4 a(s[1], s[-1], down[0], up[0]), c(down[1], up[-1], up[1], down[-1]);
+          free = static_cast<unsigned>(cv::v_signmask(a == zero)) |
+                 static_cast<unsigned>(cv::v_signmask(c == zero)) << 4;
+        }
+#else
+        free = 0;
         for (int j = 0; j < 8; ++j) free |= static_cast<unsigned>(s[offset[j]] == 0) << j;
+#endif
         for (; free; free &= free - 1) {
           const int j = __builtin_ctz(free);
-          claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);  // regions do not merge
+          claim(e.pixel + offset[j], k, cur, y + kDy[j]);  // regions do not merge
         }
       } else {
         for (int j = 0; j < 4; ++j)
-          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, x + kDx[j], y + kDy[j]);
+          if (state[e.pixel + offset[j]] == 0) claim(e.pixel + offset[j], k, cur, y + kDy[j]);
       }
     }
     for (int k = 0; k < K; ++k) {
       area[k] += added[k];
       added[k] = 0;
     }
-    if (bucket[b].capacity() > 0) {
-      bucket[b].clear();
-      spare.emplace_back().swap(bucket[b]);
-    }
+    S.recycle(static_cast<size_t>(b));
   }
+  for (cv::Vec4i& e : extent) e = cv::Vec4i(e[0], e[1], -e[2], -e[3]);  // (x0, y0, x1, y1)
 
   // The region image: members keep k + 1; free, queued and invalid pixels are 0.
   if (grown_buffer) {
