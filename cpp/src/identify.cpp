@@ -1018,6 +1018,43 @@ std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const 
   return finish;
 }
 
+// The type posterior compares each type at its best pose, so a runner-up type left in a wrong
+// basin makes the winner look certain. Each refined type other than the best is also started
+// from the best type's axis line, screened and refined as its own starts are, and keeps the
+// cheaper fit. (Not re-positioned for its own radius: position_axis fits a cylinder's circle,
+// which moves the axis off a nose seen end-on.) Random seed 24 image 38 (depth): an upright 90 mm
+// shell, nose in view, 16 % exposed; its 90 mm fit ended 4.8 deg / 3.8 mm off the true axis at
+// cost 3967, its pose on the true axis costs 3110, and the 75 mm fit 2974: typed 75 mm at 0.997.
+// From the 75 mm fit's axis the 90 mm fit reaches 3093 (1.8 deg off): 0.67.
+void cross_type_starts(const std::vector<Profile>& profiles, const SegmentData& sd, const MatchConfig& mc,
+                       const std::vector<char>& finish, std::vector<TypeFit>& fits) {
+  int best = -1;
+  for (size_t k = 0; k < fits.size(); ++k)
+    if (fits[k].ok && (best < 0 || fits[k].cost < fits[best].cost)) best = static_cast<int>(k);
+  if (best < 0) return;
+  const TypeFit& b = fits[best];
+  std::vector<TypeFit> better(fits.size());
+  for (size_t k = 0; k < fits.size(); ++k) {
+    if (static_cast<int>(k) == best || !finish[k]) continue;
+    const Profile& m = profiles[k];
+    TypeFit f;
+    f.cyl.axis = b.cyl.axis;
+    f.cyl.point = b.cyl.point;
+    f.cyl.rms_mm = mc.noise_mm;
+    slide_search(m, sd, mc, f, false, true);
+    refine_profile(m, sd, mc, f, 250, 60, false);
+    slide_search(m, sd, mc, f, false);
+    if (!std::isfinite(f.cost)) continue;
+    set_pending_inliers(m, sd, mc, f);
+    TypeScreen ts;
+    ts.starts.push_back(std::move(f));
+    TypeFit g = finish_type(m, sd, mc, ts);
+    if (g.ok && (!fits[k].ok || g.cost < fits[k].cost)) better[k] = std::move(g);
+  }
+  for (size_t k = 0; k < fits.size(); ++k)
+    if (better[k].ok) fits[k] = std::move(better[k]);
+}
+
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
                     int max_fev, bool inliers) {
   const AddElapsed tick(g_timers.refine);
@@ -1563,6 +1600,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         }
       for (size_t k = 0; k < catalog.size(); ++k)
         if (!finish[k]) fits[k] = any_ok ? screened_fit(sd, mc, screens[k]) : finish_type(profiles[k], sd, mc, screens[k]);
+      cross_type_starts(profiles, sd, mc, finish, fits);
     }
     t_fit += ms_since(tf);
     int best = -1;

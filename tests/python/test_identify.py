@@ -562,6 +562,31 @@ def test_fits_that_explain_no_standing_part_or_lie_outside_the_image_are_not_rep
     assert len(left) == 1 and left[0].position_mm[1] < -350.0  # the body beyond the bottom border
 
 
+def test_a_runner_up_type_left_in_a_wrong_basin_does_not_make_the_winner_certain():
+    """Random seed 24 image 38 (depth): an upright 90 mm shell (53 deg), 16 % exposed, its nose in
+    view; its segment (1,359 px) misses 345 px of its visible foot. Its 90 mm fit ended 4.8 deg
+    off the true axis at cost 3,967, where the true pose costs 3,110 (the fit's own cost) and the
+    75 mm fit 2,974: typed 75 mm at 0.997, 27 mm off along the axis, d2 273 under its covariance.
+    The runner-up type's starts never reached its basin; started from the winner's axis line it
+    reaches 3,093. A wrong type is then an undecided one, with the true type's candidate at the
+    truth, and the covariance (the type mixture) holds the position."""
+    scene, r, depth = _e2e_image(24, 38)
+    res = ev.identify(depth, scene.camera, CAT, ev.Config())
+    g = scene.ground_truth(r)[3]
+    info = g["info"]
+    assert g["obj_id"] == 2 and info["nose_visible"] and info["exposed_ratio"] < 0.2
+    p = np.asarray(info["position_mm"])
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm) - p))
+    assert np.degrees(np.arccos(np.dot(d.axis, info["axis"]))) <= 6.0
+    if d.obj_id != g["obj_id"]:
+        assert d.type_confidence < 0.9, d.type_confidence
+        assert d.runner_up_obj_id == g["obj_id"]
+    near = min(np.linalg.norm(np.asarray(c.position_mm) - p) for c in d.candidates if c.obj_id == g["obj_id"])
+    assert near <= 10.0, near
+    e = np.asarray(d.position_mm) - p
+    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+
+
 def _sight_counts(depth, cam, d):
     """The free-space gate's counts with the simulator's ray caster as the oracle: pixels whose
     range lies more than 20 mm behind the detection's rendered body, and on it."""
