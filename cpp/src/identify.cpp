@@ -5,6 +5,8 @@
 #include "excavision/identify.hpp"
 
 #include <algorithm>
+#include <array>
+#include <memory>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -129,6 +131,57 @@ struct Profile {
     const int k = static_cast<int>(u);
     const double t = u - k;
     return r[k] + t * (r[k + 1] - r[k]);
+  }
+};
+
+// A lower bound of the slide's cost (slide_cost, slide_cost_sorted) over every placement and both
+// nose directions, for a given axis: the cost is at least the sum over the segment points of
+// min(cap, (D(rho) / noise)^2) times the points' scale (the window's free-space term is >= 0),
+// where D(rho) = min over the profile's 0.25 mm bins k of dist(rho, [r_k, r_k+1]) / grad_k. A
+// point inside the model's length has |e| >= D(rho) / noise: its radial residual |rho - r(z)|
+// is at least the bin's distance, and the line-of-sight divisor max(g, 0.3 grad_k) is at most
+// grad_k (g = |rr - sign r' ar| <= sqrt(rr^2 + ar^2) sqrt(1 + r'^2) by Cauchy-Schwarz, the
+// radial and axial directions being orthonormal and the ray a unit vector); one outside it
+// costs the cap. D is 1-Lipschitz (each bin's term is 1 / grad_k-Lipschitz): tabulated every
+// 0.25 mm of rho, a point between two entries gets max(D_j - (rho - rho_j), D_j+1 - (rho_j+1 - rho)),
+// and beyond the table D(table end) (D grows with rho beyond the largest radius).
+struct SlideBound {
+  static constexpr double h = 0.25;
+  std::vector<double> D;
+  explicit SlideBound(const Profile& m) {
+    const double rmax = *std::max_element(m.r.begin(), m.r.end());
+    // Groups of 8 consecutive bins, each as one bin with their joint [low, high] and their largest
+    // grad: a smaller term than any of its bins', so still a lower bound (and 8x fewer terms).
+    // Consecutive groups with the same (low, high, grad) give the same term: the flat part is one.
+    std::vector<std::array<double, 3>> bins;
+    for (size_t k0 = 0; k0 + 1 < m.r.size(); k0 += 8) {
+      std::array<double, 3> b{INFINITY, -INFINITY, 0.0};
+      for (size_t k = k0; k < k0 + 8 && k + 1 < m.r.size(); ++k)
+        b = {std::min({b[0], m.r[k], m.r[k + 1]}), std::max({b[1], m.r[k], m.r[k + 1]}), std::max(b[2], m.grad[k])};
+      if (bins.empty() || bins.back() != b) bins.push_back(b);
+    }
+    D.assign(static_cast<size_t>(std::ceil((rmax + 20.0) / h)) + 1, INFINITY);
+    for (size_t j = 0; j < D.size(); ++j) {
+      const double rho = j * h;
+      for (const auto& b : bins) D[j] = std::min(D[j], (rho < b[0] ? b[0] - rho : rho > b[1] ? rho - b[1] : 0.0) / b[2]);
+    }
+  }
+  double at(double rho) const {
+    const size_t j = static_cast<size_t>(rho / h);
+    if (j + 1 >= D.size()) return D.back();
+    return std::max({0.0, D[j] - (rho - j * h), D[j + 1] - ((j + 1) * h - rho)});
+  }
+  // The bound for the axis (p, a) over the points X scaled by `scale` (the slide's fine subsample).
+  double cost(const std::vector<Eigen::Vector3d>& X, double scale, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+              double noise, double cap) const {
+    const double inv = 1.0 / noise;
+    double sum = 0.0;
+    for (const auto& x : X) {
+      const Eigen::Vector3d v = x - p;
+      const double e = at((v - v.dot(a) * a).norm()) * inv;
+      sum += std::min(e * e, cap);
+    }
+    return sum * scale;
   }
 };
 
@@ -921,6 +974,14 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   }
   // Every start is slid, given a quick refinement on a small subsample and slid again; only the
   // best few get the full refinement (the costly part).
+  // Only the kRefinedStarts lowest costs are read after the screening. Once that many starts are
+  // slid, a start whose refined axis cannot reach the highest of them at any placement
+  // (SlideBound, with a 1e-9 margin over the sums' rounding) is not slid again: it could not be
+  // among them. The kept starts and their costs are the same, bit for bit.
+  static_assert(kRefinedStarts == 2, "the bound below keeps the two lowest costs");
+  const bool bounded = !(g_reference & 32);
+  std::unique_ptr<SlideBound> bound;
+  double low[2] = {INFINITY, INFINITY};  // the two lowest costs of the starts slid again so far
   for (auto& f : starts) {
     if (f.cyl.rms_mm == 0.0) f.cyl.rms_mm = mc.noise_mm;
     slide_search(m, sd, mc, f, false, true);
@@ -929,7 +990,22 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
     // (Its inlier pass over all segment points waits: only the best kRefinedStarts starts are
     // used after the screening, and nothing before the ranking reads inliers or RMS.)
     refine_profile(m, sd, mc, f, 250, 60, false);
+    if (bounded && std::isfinite(low[1])) {
+      if (!bound) bound = std::make_unique<SlideBound>(m);
+      const double kCap = 9.0;  // slide_search's cap
+      if (bound->cost(sd.fine.seg, sd.fine.seg_scale, f.cyl.point, f.cyl.axis, mc.noise_mm, kCap) >
+          low[1] * (1.0 + 1e-9)) {
+        f.cost = INFINITY;  // ranked last, never read
+        continue;
+      }
+    }
     slide_search(m, sd, mc, f, false);
+    if (f.cost < low[0]) {
+      low[1] = low[0];
+      low[0] = f.cost;
+    } else if (f.cost < low[1]) {
+      low[1] = f.cost;
+    }
   }
   std::vector<int> order(starts.size());
   for (size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);

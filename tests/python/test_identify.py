@@ -391,7 +391,18 @@ def test_fast_slide_search_and_analytic_jacobian_match_the_reference(cond, model
     # Bit 8: Eigen's LevenbergMarquardt (QR of the m x 5 Jacobian) instead of small_lm (the same
     # MINPACK algorithm on the normal equations): the same fit up to rounding. Bit 16: the same for
     # fit_cylinder's refinement (Eigen's LM on the QR of the m x 4 Jacobian instead of small_lm).
+    # Bit 32: the screening slides every start again instead of dropping those whose refined axis
+    # provably cannot reach the two lowest costs (SlideBound): the same result, bit for bit.
     fast = _detections_with_reference(0, cond, model, seed)
+    bound_ref = _detections_with_reference(32, cond, model, seed)
+    assert len(fast) == len(bound_ref)
+    for d, b in zip(fast, bound_ref):
+        assert (d.obj_id, d.runner_up_obj_id, d.observable.axial, d.observable.nose_sign) == \
+            (b.obj_id, b.runner_up_obj_id, b.observable.axial, b.observable.nose_sign)
+        for name in ("position_mm", "axis", "covariance"):
+            np.testing.assert_array_equal(getattr(d, name), getattr(b, name))
+        assert (d.axial_min_mm, d.axial_max_mm, d.type_confidence, d.runner_up_confidence, d.score) == \
+            (b.axial_min_mm, b.axial_max_mm, b.type_confidence, b.runner_up_confidence, b.score)
     slide_ref = _detections_with_reference(1, cond, model, seed)
     jac_ref = _detections_with_reference(2, cond, model, seed)
     type_ref = _detections_with_reference(4, cond, model, seed)

@@ -77,7 +77,9 @@ namespace detail {
 /// covariance the same to ~1e-9); bit 8: the profile refinement with Eigen's LevenbergMarquardt
 /// (QR of the m x 5 Jacobian) instead of small_lm's normal equations (the same algorithm: the
 /// same pose up to rounding amplified by the following stages); bit 16: fit_cylinder's
-/// refinement with Eigen's LevenbergMarquardt (detail::set_cylinder_fit_reference). 0 = fast.
+/// refinement with Eigen's LevenbergMarquardt (detail::set_cylinder_fit_reference); bit 32: the
+/// type screening slides every start again, without its lower bound (the same result exactly).
+/// 0 = fast.
 void set_identify_reference(int flags);
 /// Labels are ids, not counts: when the largest label exceeds the pixel count (per-label tables
 /// would not fit), `compact` gets them renumbered 1..K in increasing order and `ids[k - 1]` the
