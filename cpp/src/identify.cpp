@@ -675,6 +675,8 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
                     int max_fev = 150, bool inliers = true);
 void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
+bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
+                 TypeFit& f);
 
 // The slide delta is measured from the axis point; moving the point along the axis by t moves
 // delta by -t.
@@ -1014,7 +1016,9 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   out.why = why;
   for (int k : order) out.starts.push_back(std::move(starts[k]));
   out.starts.resize(std::min<size_t>(out.starts.size(), kRefinedStarts));  // the others are never read
-  for (auto& f : out.starts) set_pending_inliers(m, sd, mc, f);
+  // The kept starts' inlier passes wait too: a start that finish_type refines gets its own pass
+  // there (which sets every field the screening's would have, unless it finds < 6 inliers; then
+  // the screening's runs, see refine_profile); types_to_finish and screened_fit run theirs.
   return out;
 }
 
@@ -1030,6 +1034,7 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
     refine_profile(m, sd, mc, f);
     slide_search(m, sd, mc, f, false);
     if (!(f.cost < best.cost)) continue;
+    set_pending_inliers(m, sd, mc, f);  // the screening's, if the refinement kept its pose
     f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
     f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
     if (f.ok) best = f;
@@ -1050,7 +1055,7 @@ double other_nose_weight(const TypeFit& g, double chi2_per_cost) {
 
 // A type left at its screening (see types_to_finish): its best screened start as it is, with
 // its covariance; no interval (the type carries no weight in the posterior).
-TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScreen& ts) {
+TypeFit screened_fit(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeScreen& ts) {
   TypeFit f;
   f.why = ts.why;
   if (ts.starts.empty() || !std::isfinite(ts.starts[0].cost)) {
@@ -1058,6 +1063,7 @@ TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScr
     return f;
   }
   f = ts.starts[0];
+  set_pending_inliers(m, sd, mc, f);
   f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
   f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
   if (!f.ok) f.why = "no start converged";
@@ -1073,7 +1079,8 @@ TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScr
 // the screened and the final best type differed twice, at gaps of 8 and 24.
 constexpr double kScreenGapCost = 1000.0, kScreenChi2 = 20.0;
 
-std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const MatchConfig& mc) {
+std::vector<char> types_to_finish(std::vector<TypeScreen>& screens, const std::vector<Profile>& profiles,
+                                  const SegmentData& sd, const MatchConfig& mc) {
   std::vector<char> finish(screens.size(), 1);
   if (g_reference & 4) return finish;  // the reference: every type refined
   int best = -1;
@@ -1082,6 +1089,7 @@ std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const 
         (best < 0 || screens[k].starts[0].cost < screens[best].starts[0].cost))
       best = static_cast<int>(k);
   if (best < 0) return finish;
+  set_pending_inliers(profiles[best], sd, mc, screens[best].starts[0]);  // its RMS is read below
   const TypeFit& b = screens[best].starts[0];
   // The posterior's scale (fit_segments), from the best screened start.
   const double sigma = std::clamp(b.ray_rms_mm > 0.0 ? b.ray_rms_mm : b.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
@@ -1156,22 +1164,27 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   f.cyl.axis = a;
   f.cyl.point = p + a * a.dot(f.cyl.point - p);
   f.delta = delta + (sign_dot(a, p, f.cyl.point));
+  const TypeFit::Pending older = f.pending;  // a pass left for later by the screening, if on
   f.pending = {true, pf.sign, a, p, delta};
-  if (inliers) set_pending_inliers(m, sd, mc, f);
+  if (!inliers) return;
+  f.pending.on = false;
+  // This pass sets every field the older one would have; only when it finds < 6 inliers (and
+  // leaves them) are the older pass's values read, as when that pass had run first.
+  if (!inlier_pass(m, sd, mc, f.pending, f) && older.on) inlier_pass(m, sd, mc, older, f);
 }
 
 // The inlier pass of a refinement (refine_profile) at the pose it ended at (f.pending), if not
 // run yet: inliers and RMS of the radial residuals (the covariance's model), and the RMS along
 // the line of sight over the same inliers (the scale of the slide's costs, for the type
 // posterior). Both from one pass: residual_pair gives residual()'s radial and line-of-sight values.
-void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
-  if (!f.pending.on) return;
-  f.pending.on = false;
+// inlier_pass: the pass at `pose`; false (f unchanged) when it finds fewer than 6 inliers.
+bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
+                 TypeFit& f) {
   ProfileFunctor pf;
   pf.m = &m;
-  pf.sign = f.pending.sign;
-  const Eigen::Vector3d &a = f.pending.a, &p = f.pending.p;
-  const double delta = f.pending.delta, c = std::max(1.0, 2.5 * mc.noise_mm);
+  pf.sign = pose.sign;
+  const Eigen::Vector3d &a = pose.a, &p = pose.p;
+  const double delta = pose.delta, c = std::max(1.0, 2.5 * mc.noise_mm);
   double ss = 0.0, ss_ray = 0.0;
   std::vector<int> in;
   for (size_t i = 0; i < sd.seg.size(); ++i) {
@@ -1183,11 +1196,17 @@ void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchCon
       ss_ray += std::min(er * er, 9.0 * c * c);
     }
   }
-  if (in.size() >= 6) {
-    f.cyl.inliers = in;
-    f.cyl.rms_mm = std::sqrt(ss / in.size());
-    f.ray_rms_mm = std::sqrt(ss_ray / in.size());
-  }
+  if (in.size() < 6) return false;
+  f.cyl.inliers = in;
+  f.cyl.rms_mm = std::sqrt(ss / in.size());
+  f.ray_rms_mm = std::sqrt(ss_ray / in.size());
+  return true;
+}
+
+void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
+  if (!f.pending.on) return;
+  f.pending.on = false;
+  inlier_pass(m, sd, mc, f.pending, f);
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
@@ -1629,7 +1648,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         profiles.emplace_back(m);
         screens.push_back(screen_type(m, profiles.back(), sd, mc, cam, shared));
       }
-      std::vector<char> finish = types_to_finish(screens, mc);
+      std::vector<char> finish = types_to_finish(screens, profiles, sd, mc);
       fits.resize(catalog.size());
       bool any_ok = false;
       for (size_t k = 0; k < catalog.size(); ++k)
@@ -1638,7 +1657,8 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
           any_ok = any_ok || fits[k].ok;
         }
       for (size_t k = 0; k < catalog.size(); ++k)
-        if (!finish[k]) fits[k] = any_ok ? screened_fit(sd, mc, screens[k]) : finish_type(profiles[k], sd, mc, screens[k]);
+        if (!finish[k])
+          fits[k] = any_ok ? screened_fit(profiles[k], sd, mc, screens[k]) : finish_type(profiles[k], sd, mc, screens[k]);
     }
     t_fit += ms_since(tf);
     int best = -1;
