@@ -330,7 +330,13 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
   Eigen::Vector3d a = best.axis, p = best.point;
   double r = best.radius;
   int iterations = 0;
-  // The first passes run on a subsample (they only have to reach the basin); the last on all.
+  // Every pass runs on a regular subsample of <= ~1500 points (a known-radius fit of 4
+  // parameters is well over-determined by them, and the identify start it gives is refined on
+  // the profile anyway); the inliers, RMS and extent below use every point. The last pass used to
+  // run on all points (~11,000 on a paper-rig shell): leaving that out moved the outputs of
+  // bench/identify_equality.py's 344 calls by at most 0.023 mm and 0.022 deg (no count, type,
+  // flag or note changed; bench/calibration.py 200 unchanged: type 0.985, NEES inside 95 %
+  // 0.966 / 0.964) and saved 10.5 M of fit_cylinder's 53.8 M instructions on paper condition 7.
   const int passes = 3;
   const size_t stride = std::max<size_t>(1, X.size() / 1500);
   // Radial residuals of every point at the current (a, p, r): computed once per pass, used by
@@ -344,8 +350,7 @@ Cylinder fit_cylinder(const PointsXYZ& points, const CylinderFitOptions& o) {
     std::vector<Eigen::Vector3d> Xi;
     std::vector<double> w;
     const double c = outer == 0 ? band : std::max(0.5 * band, 2.0 * out.rms_mm);
-    const size_t step = outer + 1 < passes ? stride : 1;
-    for (size_t ix = 0; ix < X.size(); ix += step) {
+    for (size_t ix = 0; ix < X.size(); ix += stride) {
       const Eigen::Vector3d& x = X[ix];
       const double e = res[ix];
       if (std::abs(e) < 3.0 * c) {

@@ -14,7 +14,8 @@ struct CylinderFitOptions {
   double radius_mm = 0.0;          ///< > 0: known radius (not estimated); 0: free radius
   double inlier_mm = 0.0;          ///< inlier band |dist - r|; 0 = automatic (3 % of r, >= 1 mm)
   int directions = 60;             ///< coarse axis directions tried (hemisphere lattice)
-  int max_sample_points = 300;     ///< points used by the hypothesis search (all are used to refine)
+  int max_sample_points = 300;     ///< points used by the hypothesis search (the refinement
+                                   ///< uses <= ~1500, the inliers and RMS all)
   int ransac_iterations = 25;      ///< per direction, circle hypotheses in the projected plane
   double min_radius_mm = 5.0;      ///< free radius: admissible range
   double max_radius_mm = 500.0;
