@@ -5,6 +5,8 @@
 #include "excavision/identify.hpp"
 
 #include <algorithm>
+#include <array>
+#include <memory>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -129,6 +131,57 @@ struct Profile {
     const int k = static_cast<int>(u);
     const double t = u - k;
     return r[k] + t * (r[k + 1] - r[k]);
+  }
+};
+
+// A lower bound of the slide's cost (slide_cost, slide_cost_sorted) over every placement and both
+// nose directions, for a given axis: the cost is at least the sum over the segment points of
+// min(cap, (D(rho) / noise)^2) times the points' scale (the window's free-space term is >= 0),
+// where D(rho) = min over the profile's 0.25 mm bins k of dist(rho, [r_k, r_k+1]) / grad_k. A
+// point inside the model's length has |e| >= D(rho) / noise: its radial residual |rho - r(z)|
+// is at least the bin's distance, and the line-of-sight divisor max(g, 0.3 grad_k) is at most
+// grad_k (g = |rr - sign r' ar| <= sqrt(rr^2 + ar^2) sqrt(1 + r'^2) by Cauchy-Schwarz, the
+// radial and axial directions being orthonormal and the ray a unit vector); one outside it
+// costs the cap. D is 1-Lipschitz (each bin's term is 1 / grad_k-Lipschitz): tabulated every
+// 0.25 mm of rho, a point between two entries gets max(D_j - (rho - rho_j), D_j+1 - (rho_j+1 - rho)),
+// and beyond the table D(table end) (D grows with rho beyond the largest radius).
+struct SlideBound {
+  static constexpr double h = 0.25;
+  std::vector<double> D;
+  explicit SlideBound(const Profile& m) {
+    const double rmax = *std::max_element(m.r.begin(), m.r.end());
+    // Groups of 8 consecutive bins, each as one bin with their joint [low, high] and their largest
+    // grad: a smaller term than any of its bins', so still a lower bound (and 8x fewer terms).
+    // Consecutive groups with the same (low, high, grad) give the same term: the flat part is one.
+    std::vector<std::array<double, 3>> bins;
+    for (size_t k0 = 0; k0 + 1 < m.r.size(); k0 += 8) {
+      std::array<double, 3> b{INFINITY, -INFINITY, 0.0};
+      for (size_t k = k0; k < k0 + 8 && k + 1 < m.r.size(); ++k)
+        b = {std::min({b[0], m.r[k], m.r[k + 1]}), std::max({b[1], m.r[k], m.r[k + 1]}), std::max(b[2], m.grad[k])};
+      if (bins.empty() || bins.back() != b) bins.push_back(b);
+    }
+    D.assign(static_cast<size_t>(std::ceil((rmax + 20.0) / h)) + 1, INFINITY);
+    for (size_t j = 0; j < D.size(); ++j) {
+      const double rho = j * h;
+      for (const auto& b : bins) D[j] = std::min(D[j], (rho < b[0] ? b[0] - rho : rho > b[1] ? rho - b[1] : 0.0) / b[2]);
+    }
+  }
+  double at(double rho) const {
+    const size_t j = static_cast<size_t>(rho / h);
+    if (j + 1 >= D.size()) return D.back();
+    return std::max({0.0, D[j] - (rho - j * h), D[j + 1] - ((j + 1) * h - rho)});
+  }
+  // The bound for the axis (p, a) over the points X scaled by `scale` (the slide's fine subsample).
+  double cost(const std::vector<Eigen::Vector3d>& X, double scale, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+              double noise, double cap) const {
+    const double inv = 1.0 / noise;
+    double sum = 0.0;
+    for (const auto& x : X) {
+      const Eigen::Vector3d v = x - p;
+      const double e = at((v - v.dot(a) * a).norm()) * inv;
+      sum += std::min(e * e, cap);
+    }
+    return sum * scale;
   }
 };
 
@@ -656,6 +709,8 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
                     int max_fev = 150, bool inliers = true);
 void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
+bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
+                 TypeFit& f);
 
 // The slide delta is measured from the axis point; moving the point along the axis by t moves
 // delta by -t.
@@ -955,6 +1010,14 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   }
   // Every start is slid, given a quick refinement on a small subsample and slid again; only the
   // best few get the full refinement (the costly part).
+  // Only the kRefinedStarts lowest costs are read after the screening. Once that many starts are
+  // slid, a start whose refined axis cannot reach the highest of them at any placement
+  // (SlideBound, with a 1e-9 margin over the sums' rounding) is not slid again: it could not be
+  // among them. The kept starts and their costs are the same, bit for bit.
+  static_assert(kRefinedStarts == 2, "the bound below keeps the two lowest costs");
+  const bool bounded = !(g_reference & 32);
+  std::unique_ptr<SlideBound> bound;
+  double low[2] = {INFINITY, INFINITY};  // the two lowest costs of the starts slid again so far
   for (auto& f : starts) {
     if (f.cyl.rms_mm == 0.0) f.cyl.rms_mm = mc.noise_mm;
     slide_search(m, sd, mc, f, false, true);
@@ -963,7 +1026,22 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
     // (Its inlier pass over all segment points waits: only the best kRefinedStarts starts are
     // used after the screening, and nothing before the ranking reads inliers or RMS.)
     refine_profile(m, sd, mc, f, 250, 60, false);
+    if (bounded && std::isfinite(low[1])) {
+      if (!bound) bound = std::make_unique<SlideBound>(m);
+      const double kCap = 9.0;  // slide_search's cap
+      if (bound->cost(sd.fine.seg, sd.fine.seg_scale, f.cyl.point, f.cyl.axis, mc.noise_mm, kCap) >
+          low[1] * (1.0 + 1e-9)) {
+        f.cost = INFINITY;  // ranked last, never read
+        continue;
+      }
+    }
     slide_search(m, sd, mc, f, false);
+    if (f.cost < low[0]) {
+      low[1] = low[0];
+      low[0] = f.cost;
+    } else if (f.cost < low[1]) {
+      low[1] = f.cost;
+    }
   }
   std::vector<int> order(starts.size());
   for (size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);
@@ -972,7 +1050,9 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   out.why = why;
   for (int k : order) out.starts.push_back(std::move(starts[k]));
   out.starts.resize(std::min<size_t>(out.starts.size(), kRefinedStarts));  // the others are never read
-  for (auto& f : out.starts) set_pending_inliers(m, sd, mc, f);
+  // The kept starts' inlier passes wait too: a start that finish_type refines gets its own pass
+  // there (which sets every field the screening's would have, unless it finds < 6 inliers; then
+  // the screening's runs, see refine_profile); types_to_finish and screened_fit run theirs.
   return out;
 }
 
@@ -988,6 +1068,7 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
     refine_profile(m, sd, mc, f);
     slide_search(m, sd, mc, f, false);
     if (!(f.cost < best.cost)) continue;
+    set_pending_inliers(m, sd, mc, f);  // the screening's, if the refinement kept its pose
     f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
     f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
     if (f.ok) best = f;
@@ -1008,7 +1089,7 @@ double other_nose_weight(const TypeFit& g, double chi2_per_cost) {
 
 // A type left at its screening (see types_to_finish): its best screened start as it is, with
 // its covariance; no interval (the type carries no weight in the posterior).
-TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScreen& ts) {
+TypeFit screened_fit(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeScreen& ts) {
   TypeFit f;
   f.why = ts.why;
   if (ts.starts.empty() || !std::isfinite(ts.starts[0].cost)) {
@@ -1016,6 +1097,7 @@ TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScr
     return f;
   }
   f = ts.starts[0];
+  set_pending_inliers(m, sd, mc, f);
   f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
   f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
   if (!f.ok) f.why = "no start converged";
@@ -1031,7 +1113,8 @@ TypeFit screened_fit(const SegmentData& sd, const MatchConfig& mc, const TypeScr
 // the screened and the final best type differed twice, at gaps of 8 and 24.
 constexpr double kScreenGapCost = 1000.0, kScreenChi2 = 20.0;
 
-std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const MatchConfig& mc) {
+std::vector<char> types_to_finish(std::vector<TypeScreen>& screens, const std::vector<Profile>& profiles,
+                                  const SegmentData& sd, const MatchConfig& mc) {
   std::vector<char> finish(screens.size(), 1);
   if (g_reference & 4) return finish;  // the reference: every type refined
   int best = -1;
@@ -1040,6 +1123,7 @@ std::vector<char> types_to_finish(const std::vector<TypeScreen>& screens, const 
         (best < 0 || screens[k].starts[0].cost < screens[best].starts[0].cost))
       best = static_cast<int>(k);
   if (best < 0) return finish;
+  set_pending_inliers(profiles[best], sd, mc, screens[best].starts[0]);  // its RMS is read below
   const TypeFit& b = screens[best].starts[0];
   // The posterior's scale (fit_segments), from the best screened start.
   const double sigma = std::clamp(b.ray_rms_mm > 0.0 ? b.ray_rms_mm : b.cyl.rms_mm, 0.5 * mc.noise_mm, 3.0 * mc.noise_mm);
@@ -1151,22 +1235,27 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   f.cyl.axis = a;
   f.cyl.point = p + a * a.dot(f.cyl.point - p);
   f.delta = delta + (sign_dot(a, p, f.cyl.point));
+  const TypeFit::Pending older = f.pending;  // a pass left for later by the screening, if on
   f.pending = {true, pf.sign, a, p, delta};
-  if (inliers) set_pending_inliers(m, sd, mc, f);
+  if (!inliers) return;
+  f.pending.on = false;
+  // This pass sets every field the older one would have; only when it finds < 6 inliers (and
+  // leaves them) are the older pass's values read, as when that pass had run first.
+  if (!inlier_pass(m, sd, mc, f.pending, f) && older.on) inlier_pass(m, sd, mc, older, f);
 }
 
 // The inlier pass of a refinement (refine_profile) at the pose it ended at (f.pending), if not
 // run yet: inliers and RMS of the radial residuals (the covariance's model), and the RMS along
 // the line of sight over the same inliers (the scale of the slide's costs, for the type
 // posterior). Both from one pass: residual_pair gives residual()'s radial and line-of-sight values.
-void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
-  if (!f.pending.on) return;
-  f.pending.on = false;
+// inlier_pass: the pass at `pose`; false (f unchanged) when it finds fewer than 6 inliers.
+bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
+                 TypeFit& f) {
   ProfileFunctor pf;
   pf.m = &m;
-  pf.sign = f.pending.sign;
-  const Eigen::Vector3d &a = f.pending.a, &p = f.pending.p;
-  const double delta = f.pending.delta, c = std::max(1.0, 2.5 * mc.noise_mm);
+  pf.sign = pose.sign;
+  const Eigen::Vector3d &a = pose.a, &p = pose.p;
+  const double delta = pose.delta, c = std::max(1.0, 2.5 * mc.noise_mm);
   double ss = 0.0, ss_ray = 0.0;
   std::vector<int> in;
   for (size_t i = 0; i < sd.seg.size(); ++i) {
@@ -1178,11 +1267,17 @@ void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchCon
       ss_ray += std::min(er * er, 9.0 * c * c);
     }
   }
-  if (in.size() >= 6) {
-    f.cyl.inliers = in;
-    f.cyl.rms_mm = std::sqrt(ss / in.size());
-    f.ray_rms_mm = std::sqrt(ss_ray / in.size());
-  }
+  if (in.size() < 6) return false;
+  f.cyl.inliers = in;
+  f.cyl.rms_mm = std::sqrt(ss / in.size());
+  f.ray_rms_mm = std::sqrt(ss_ray / in.size());
+  return true;
+}
+
+void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
+  if (!f.pending.on) return;
+  f.pending.on = false;
+  inlier_pass(m, sd, mc, f.pending, f);
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
@@ -1634,7 +1729,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         profiles.emplace_back(m);
         screens.push_back(screen_type(m, profiles.back(), sd, mc, cam, shared));
       }
-      std::vector<char> finish = types_to_finish(screens, mc);
+      std::vector<char> finish = types_to_finish(screens, profiles, sd, mc);
       fits.resize(catalog.size());
       bool any_ok = false;
       for (size_t k = 0; k < catalog.size(); ++k)
@@ -1643,7 +1738,8 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
           any_ok = any_ok || fits[k].ok;
         }
       for (size_t k = 0; k < catalog.size(); ++k)
-        if (!finish[k]) fits[k] = any_ok ? screened_fit(sd, mc, screens[k]) : finish_type(profiles[k], sd, mc, screens[k]);
+        if (!finish[k])
+          fits[k] = any_ok ? screened_fit(profiles[k], sd, mc, screens[k]) : finish_type(profiles[k], sd, mc, screens[k]);
       cross_type_starts(profiles, sd, mc, finish, fits);
     }
     t_fit += ms_since(tf);
