@@ -6,7 +6,32 @@
 #include <cstdint>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 namespace excavision {
+
+// The rows of a structuring element as centred runs: half[dy + r] = w when row dy is the run
+// [-w, w] (-1: empty). False when the element is not of that form.
+inline bool centred_runs(const cv::Mat& kernel, std::vector<int>& half) {
+  if (kernel.type() != CV_8U || kernel.rows % 2 == 0 || kernel.cols % 2 == 0) return false;
+  const int kc = kernel.cols / 2;
+  half.assign(kernel.rows, -1);
+  for (int y = 0; y < kernel.rows; ++y) {
+    const uint8_t* k = kernel.ptr<uint8_t>(y);
+    int lo = kernel.cols, hi = -1;
+    for (int x = 0; x < kernel.cols; ++x)
+      if (k[x]) {
+        lo = std::min(lo, x);
+        hi = std::max(hi, x);
+      }
+    if (hi < 0) continue;  // an empty row
+    if (lo + hi != 2 * kc) return false;  // not centred
+    for (int x = lo; x <= hi; ++x)
+      if (!k[x]) return false;  // not one run
+    half[y] = kc - lo;
+  }
+  return true;
+}
 
 // Bit rows: bit i of word j of a row is pixel 64 j + i; a row is nw = ceil(w / 64) words and the
 // bits past the width w are 0.

@@ -197,22 +197,10 @@ __attribute__((noinline)) BitScratch& bit_scratch() {
   return s;
 }
 
-// The rows of a MORPH_ELLIPSE element as centred runs: half[dy + r] = w when row dy is [-w, w].
+// The rows of a MORPH_ELLIPSE element as centred runs (bit_runs.hpp): half[dy + r] = w when row
+// dy is [-w, w].
 void disc_rows(const cv::Mat& disc, std::vector<int>& half) {
-  const int kc = disc.cols / 2;
-  half.assign(disc.rows, -1);
-  for (int y = 0; y < disc.rows; ++y) {
-    const uint8_t* d = disc.ptr<uint8_t>(y);
-    int lo = disc.cols, hi = -1;
-    for (int x = 0; x < disc.cols; ++x)
-      if (d[x]) {
-        lo = std::min(lo, x);
-        hi = std::max(hi, x);
-      }
-    if (hi < 0) continue;
-    if (lo + hi != 2 * kc) throw std::logic_error("smooth_and_filter: the disc's rows are not centred runs");
-    half[y] = kc - lo;
-  }
+  if (!centred_runs(disc, half)) throw std::logic_error("smooth_and_filter: the disc's rows are not centred runs");
 }
 
 // dst = erosion (min) or dilation (max) of the bit image src (h rows of nw words, w pixels wide)
