@@ -66,6 +66,8 @@ struct SegmentData {
 };
 
 constexpr size_t kFinePoints = 1200, kCoarsePoints = 300;
+// The slide's truncation (slide_cost's cap, in squared noise units), shared by SlideBound's users.
+constexpr double kSlideCap = 9.0;
 
 void subsample(const std::vector<Eigen::Vector3d>& X, size_t n, std::vector<Eigen::Vector3d>& out, double& scale) {
   const size_t stride = std::max<size_t>(1, (X.size() + n - 1) / n);
@@ -712,6 +714,16 @@ void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchCon
 bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
                  TypeFit& f);
 
+// A screening start's first steps: a coarse-only slide places the body, then a quick refinement
+// (the axis of a direction-only start can be tilted by 10-20 deg, which the slide alone does not
+// see through); the caller slides it again. (The refinement's inlier pass over all segment points
+// waits: only the best kRefinedStarts starts are used after the screening, and nothing before
+// the ranking reads inliers or RMS.)
+void place_and_quick_refine(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
+  slide_search(m, sd, mc, f, false, true);
+  refine_profile(m, sd, mc, f, 250, 60, false);
+}
+
 // The slide delta is measured from the axis point; moving the point along the axis by t moves
 // delta by -t.
 double sign_dot(const Eigen::Vector3d& a, const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
@@ -1020,16 +1032,10 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   double low[2] = {INFINITY, INFINITY};  // the two lowest costs of the starts slid again so far
   for (auto& f : starts) {
     if (f.cyl.rms_mm == 0.0) f.cyl.rms_mm = mc.noise_mm;
-    slide_search(m, sd, mc, f, false, true);
-    // A quick refinement (the axis of a direction-only start can be tilted by 10-20 deg, which
-    // the slide alone does not see through), then the slide again.
-    // (Its inlier pass over all segment points waits: only the best kRefinedStarts starts are
-    // used after the screening, and nothing before the ranking reads inliers or RMS.)
-    refine_profile(m, sd, mc, f, 250, 60, false);
+    place_and_quick_refine(m, sd, mc, f);
     if (bounded && std::isfinite(low[1])) {
       if (!bound) bound = std::make_unique<SlideBound>(m);
-      const double kCap = 9.0;  // slide_search's cap
-      if (bound->cost(sd.fine.seg, sd.fine.seg_scale, f.cyl.point, f.cyl.axis, mc.noise_mm, kCap) >
+      if (bound->cost(sd.fine.seg, sd.fine.seg_scale, f.cyl.point, f.cyl.axis, mc.noise_mm, kSlideCap) >
           low[1] * (1.0 + 1e-9)) {
         f.cost = INFINITY;  // ranked last, never read
         continue;
@@ -1136,6 +1142,14 @@ std::vector<char> types_to_finish(std::vector<TypeScreen>& screens, const std::v
   return finish;
 }
 
+// The index of the lowest-cost fit that is ok (the reported type), -1 when none is.
+int best_fit(const std::vector<TypeFit>& fits) {
+  int best = -1;
+  for (size_t k = 0; k < fits.size(); ++k)
+    if (fits[k].ok && (best < 0 || fits[k].cost < fits[best].cost)) best = static_cast<int>(k);
+  return best;
+}
+
 // The type posterior compares each type at its best pose, so a runner-up type left in a wrong
 // basin makes the winner look certain. Each refined type other than the best is also started
 // from the best type's axis line, screened and refined as its own starts are, and keeps the
@@ -1146,9 +1160,7 @@ std::vector<char> types_to_finish(std::vector<TypeScreen>& screens, const std::v
 // From the 75 mm fit's axis the 90 mm fit reaches 3093 (1.8 deg off): 0.67.
 void cross_type_starts(const std::vector<Profile>& profiles, const SegmentData& sd, const MatchConfig& mc,
                        const std::vector<char>& finish, std::vector<TypeFit>& fits) {
-  int best = -1;
-  for (size_t k = 0; k < fits.size(); ++k)
-    if (fits[k].ok && (best < 0 || fits[k].cost < fits[best].cost)) best = static_cast<int>(k);
+  const int best = best_fit(fits);
   if (best < 0) return;
   const TypeFit& b = fits[best];
   std::vector<TypeFit> better(fits.size());
@@ -1159,8 +1171,7 @@ void cross_type_starts(const std::vector<Profile>& profiles, const SegmentData& 
     f.cyl.axis = b.cyl.axis;
     f.cyl.point = b.cyl.point;
     f.cyl.rms_mm = mc.noise_mm;
-    slide_search(m, sd, mc, f, false, true);
-    refine_profile(m, sd, mc, f, 250, 60, false);
+    place_and_quick_refine(m, sd, mc, f);
     slide_search(m, sd, mc, f, false);
     if (!std::isfinite(f.cost)) continue;
     set_pending_inliers(m, sd, mc, f);
@@ -1299,7 +1310,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   const Cyl around = coarse_only ? Cyl() : window(sd.fine.around);
   const Cyl cseg = cylindrical(sd.coarse.seg, f.cyl.point, f.cyl.axis, &sd.eye, INFINITY, &sd.coarse.seg_ray);
   const Cyl caround = window(sd.coarse.around);
-  const double L = m.L, cap = 9.0;
+  const double L = m.L, cap = kSlideCap;
   const bool fast = !(g_reference & 1);
   // `bound`: see slide_cost (the exact cost when below it).
   // (The fine scans sort their points too when they run: a dozen placements or more per call.)
@@ -1743,9 +1754,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       cross_type_starts(profiles, sd, mc, finish, fits);
     }
     t_fit += ms_since(tf);
-    int best = -1;
-    for (size_t k = 0; k < fits.size(); ++k)
-      if (fits[k].ok && (best < 0 || fits[k].cost < fits[best].cost)) best = static_cast<int>(k);
+    const int best = best_fit(fits);
     if (best < 0) {
       out.notes.push_back("segment " + std::to_string(l) + ": no catalog type fits (" + fits[0].why + ")");
       continue;
