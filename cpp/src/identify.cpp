@@ -1617,18 +1617,32 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     for (int u = 0; u < labels.cols; ++u) max_label = std::max(max_label, labels.at<int>(v, u));
   std::vector<cv::Rect> box(max_label + 1, cv::Rect());
   std::vector<int> count(max_label + 1, 0);
+  std::vector<char> present(max_label + 1, 0);
   for (int v = 0; v < labels.rows; ++v)
     for (int u = 0; u < labels.cols; ++u) {
       const int l = labels.at<int>(v, u);
       if (l < 0) throw InvalidInput("labels must be >= 0");
-      if (l == 0 || std::isnan(depth.at<float>(v, u))) continue;
+      if (l == 0) continue;
+      present[l] = 1;
+      if (std::isnan(depth.at<float>(v, u))) continue;
       box[l] = count[l] ? (box[l] | cv::Rect(u, v, 1, 1)) : cv::Rect(u, v, 1, 1);
       ++count[l];
     }
   out.stage_ms["backproject"] = 0.0;
   double t_fit = 0.0;
+  // An empty result says why (issue 6: "empty results with reasons").
+  if (max_label == 0) {
+    bool any_depth = false;
+    for (int v = 0; v < depth.rows && !any_depth; ++v)
+      for (int u = 0; u < depth.cols && !any_depth; ++u) any_depth = !std::isnan(depth.at<float>(v, u));
+    out.notes.push_back(any_depth ? "no segment: every label is 0 (segmentation found no object standing out)"
+                                  : "no segment: the depth image has no valid pixel (all NaN)");
+  }
   for (int l = 1; l <= max_label; ++l) {
-    if (count[l] == 0) continue;
+    if (count[l] == 0) {
+      if (present[l]) out.notes.push_back("segment " + std::to_string(l) + ": none of its pixels has depth");
+      continue;
+    }
     if (count[l] < mc.min_segment_px) {
       out.notes.push_back("segment " + std::to_string(l) + ": " + std::to_string(count[l]) +
                           " px, below match.min_segment_px");

@@ -126,7 +126,13 @@ def test_bad_input():
         ev.identify(np.full((480, 640), 700.0, np.float32), cam, labels=np.zeros((480, 640)))
     nan = np.full((480, 640), np.nan, np.float32)
     res = ev.identify(nan, cam)
-    assert res.detections == []
+    assert res.detections == [] and res.notes == ["no segment: the depth image has no valid pixel (all NaN)"]
+    res = ev.identify(np.full((480, 640), 650.0, np.float32), cam)  # flat: nothing stands out
+    assert res.detections == [] and len(res.notes) == 1 and "every label is 0" in res.notes[0], res.notes
+    holes = np.zeros((480, 640), np.int32)
+    holes[10:40, 10:40] = 7  # a segment whose pixels all lack depth
+    res = ev.identify(nan, cam, labels=holes)
+    assert res.detections == [] and res.notes == ["segment 7: none of its pixels has depth"], res.notes
     with pytest.raises(ev.InvalidInputError, match="floating"):
         ev.identify(np.zeros((480, 640), np.int16), cam)
     with pytest.raises(ev.InvalidInputError, match="2-D"):
