@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <cstdlib>
 #include <limits>
 #include <sstream>
 
@@ -320,8 +319,6 @@ std::size_t kernel_workspace_bytes(const KernelBand& b) {
     add(cs * D);
   }
   add(4 * static_cast<std::size_t>(b.Dc));
-  add(4 * static_cast<std::size_t>(b.Dc));
-  add(4 * static_cast<std::size_t>(b.Dc));
   add(4 * n);
   add(4 * n);
   add(4 * static_cast<std::size_t>(b.W));
@@ -458,9 +455,6 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       b.texture_threshold = static_cast<float>(o.texture_threshold);
       b.lr_max_diff = o.lr_max_diff;
       b.lr_keep_occluded = o.lr_keep_occluded ? 1 : 0;
-      if (const char* e = std::getenv("EV_COMBINE")) b.combine = std::atoi(e);
-      if (const char* e = std::getenv("EV_SUBSUM")) b.subsum = std::atoi(e);
-      if (const char* e = std::getenv("EV_COMBINE_P")) b.combine_param = static_cast<float>(std::atof(e));
       b.out = out.ptr<float>(0);
       b.out_step = static_cast<std::ptrdiff_t>(out.step1());
       for (const PairPrep& q : prep) {
@@ -483,7 +477,6 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
         b.fused = b.fused && q.identity;
         ++b.np;
       }
-      if (b.np == 2 && b.combine != 0) b.fused = 0;
       if (b.np == 0) continue;  // seen by the reference alone: no depth
       // Row bands: one per thread, each re-initialising its column sums (2r+1 rows of overhead).
       const int rows = ys[iy + 1] - ys[iy];

@@ -41,9 +41,6 @@ struct KernelBand {
   int lr_max_diff = -1;
   int lr_pair = -1;                    ///< index of the horizontal pair for the reference-back check
   int lr_keep_occluded = 1;            ///< with two pairs, keep pixels the check finds occluded (see lr_check)
-  int combine = 0;                     ///< two pairs: 0 sum, 1 2 min, 2 sum if close else 2 min, 3 select by best cost
-  float combine_param = 0.f;
-  int subsum = 0;
   float* out = nullptr;                ///< disparity (common axis), NaN invalid
   std::ptrdiff_t out_step = 0;         ///< in floats
   void* workspace = nullptr;           ///< kernel_workspace_bytes(band)

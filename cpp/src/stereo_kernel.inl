@@ -248,8 +248,6 @@ void run_band_t(const KernelBand& b) {
     sad[a] = reinterpret_cast<C*>(carve(sizeof(C) * D));
   }
   float* comb = reinterpret_cast<float*>(carve(sizeof(float) * b.Dc));
-  float* comb2 = reinterpret_cast<float*>(carve(sizeof(float) * b.Dc));
-  float* comb3 = reinterpret_cast<float*>(carve(sizeof(float) * b.Dc));
   int* best_d = reinterpret_cast<int*>(carve(sizeof(int) * n));
   float* best_c = reinterpret_cast<float*>(carve(sizeof(float) * n));
   float* lr_cost = reinterpret_cast<float*>(carve(sizeof(float) * b.W));
@@ -280,43 +278,6 @@ void run_band_t(const KernelBand& b) {
         best = argmin_first(sad[0], b.Dc);
         out[x] = finish(sad[0], b.Dc, best, b, best_c[i], umask);
       } else {
-        if (nacc == 2 && b.combine != 0) {
-          float* cc[2] = {comb, comb2};
-          for (int a = 0; a < 2; ++a) {
-            const KernelPair& p = b.pairs[a];
-            const C* s = sad[a];
-            if (!p.idx) {
-              for (int k = 0; k < b.Dc; ++k) cc[a][k] = static_cast<float>(s[k]);
-            } else {
-              for (int k = 0; k < b.Dc; ++k)
-                cc[a][k] = (1.f - p.w[k]) * static_cast<float>(s[p.idx[k]]) + p.w[k] * static_cast<float>(s[p.idx[k] + 1]);
-            }
-          }
-          for (int k = 0; k < b.Dc; ++k) comb3[k] = comb[k] + comb2[k];
-          if (b.combine == 1) {
-            for (int k = 0; k < b.Dc; ++k) comb[k] = 2.f * (comb[k] < comb2[k] ? comb[k] : comb2[k]);
-          } else if (b.combine == 2) {
-            const float t = b.combine_param;
-            for (int k = 0; k < b.Dc; ++k) {
-              const float u = comb[k], v = comb2[k], s2 = u + v, d = u > v ? u - v : v - u;
-              comb[k] = d <= t * s2 ? s2 : 2.f * (u < v ? u : v);
-            }
-          } else {
-            float m0 = comb[0], m1 = comb2[0];
-            for (int k = 1; k < b.Dc; ++k) {
-              m0 = comb[k] < m0 ? comb[k] : m0;
-              m1 = comb2[k] < m1 ? comb2[k] : m1;
-            }
-            const float al = b.combine_param;
-            if (m1 > al * m0) {
-              for (int k = 0; k < b.Dc; ++k) comb[k] *= 2.f;
-            } else if (m0 > al * m1) {
-              for (int k = 0; k < b.Dc; ++k) comb[k] = 2.f * comb2[k];
-            } else {
-              for (int k = 0; k < b.Dc; ++k) comb[k] += comb2[k];
-            }
-          }
-        } else {
         for (int k = 0; k < b.Dc; ++k) comb[k] = 0.f;
         for (int a = 0; a < nacc; ++a) {
           const KernelPair& p = b.pairs[a];
@@ -329,16 +290,8 @@ void run_band_t(const KernelBand& b) {
                          p.w[k] * static_cast<float>(s[p.idx[k] + 1]);
           }
         }
-        }
         best = argmin_scan(comb, b.Dc);
         out[x] = finish(comb, b.Dc, best, b, best_c[i], static_cast<const float*>(nullptr));
-        if (b.subsum && nacc == 2 && b.combine != 0 && out[x] == out[x]) {
-          const float cm = comb3[best - 1], c0 = comb3[best], cp = comb3[best + 1];
-          if (c0 < cm && c0 < cp) {
-            const float den = 2.f * ((cm > cp ? cm : cp) - c0);
-            out[x] = static_cast<float>(b.dmin + best) + (cm - cp) / den;
-          }
-        }
       }
       best_d[i] = b.dmin + best;
     }
