@@ -650,7 +650,7 @@ bool fit_soil_plane(const cv::Mat& depth, double median_mm, double level_step_mm
 namespace {
 
 // binary = (depth < t) as 255 / 0 (NaN compares false: cv::compare's CMP_LT) and, in the same pass,
-// its cv::boundingRect (the rows with a pixel set; the columns from the OR of all rows).
+// its bounding box (the rows with a pixel set; the columns from the OR of all rows).
 cv::Rect less_than_with_box(const cv::Mat& depth, float t, cv::Mat& binary) {
   const int rows = depth.rows, cols = depth.cols;
   binary.create(depth.size(), CV_8U);
@@ -839,8 +839,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   r.threshold_mm = dmin + (last + 1) * step;
   r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
   bool no_contrast = last == bins - 1;
-  cv::Rect binary_box;  // cv::boundingRect(r.binary), when the thresholding computed it
-  bool have_box = false;
+  cv::Rect binary_box;  // the bounding box of r.binary's set pixels (empty: none), from its thresholding
   if (cfg.seed_rule == "soil_height") {
     // The far half of the histogram starts the soil fit.
     int mid = 0;
@@ -869,17 +868,38 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
       smooth_valid(s, 1.5, r.height_fine_mm);
       const bool jumps = cfg.jump_mm > 0;
       if (jumps) depth_jumps_into(depth, cfg.jump_mm, s, s.jumps);
-      // binary = smoothed height > min_seed_height_mm (NaN compares false), without the depth steps.
+      // binary = smoothed height > min_seed_height_mm (NaN compares false), without the depth steps,
+      // and its bounding box in the same pass (the rows with a pixel set; the columns from the OR
+      // of all rows). Not cv::boundingRect: OpenCV 4.6's is one column short on some 8-bit images
+      // (test_soil_height_seed_components_on_images_two_pixels_wide).
       const float t = static_cast<float>(cfg.min_seed_height_mm);
+      thread_local std::vector<uint8_t> column_any;
+      std::vector<uint8_t>& any_col = column_any;
+      any_col.assign(cols, 0);
+      int y0 = rows, y1 = -1;
       for (int y = 0; y < rows; ++y) {
         const float* hs = r.height_smooth_mm.ptr<float>(y);
         const uint8_t* j = jumps ? s.jumps.ptr<uint8_t>(y) : nullptr;
         uint8_t* b = r.binary.ptr<uint8_t>(y);
+        uint8_t* a = any_col.data();
+        int64_t row_kept = 0;
         for (int x = 0; x < cols; ++x) {
           const bool on = hs[x] > t && !(j && j[x]);
           b[x] = on ? 255 : 0;
-          kept += on;
+          a[x] |= b[x];
+          row_kept += on;
         }
+        if (row_kept) {
+          y0 = std::min(y0, y);
+          y1 = y;
+        }
+        kept += row_kept;
+      }
+      if (y1 >= 0) {
+        int x0 = 0, x1 = cols - 1;
+        while (!any_col[x0]) ++x0;
+        while (!any_col[x1]) --x1;
+        binary_box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
       }
       if (jumps) {
         // The smoothing must not carry an object's height over its silhouette onto the soil:
@@ -892,7 +912,6 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   } else if (last == bins - 1) {
     // every valid pixel: the depth is finite or NaN (validated), and NaN compares false
     binary_box = less_than_with_box(depth, INFINITY, r.binary);
-    have_box = true;
   } else {
     // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
     // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
@@ -900,12 +919,11 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     while (bin_of(t) > last) t = std::nextafter(t, -INFINITY);
     while (bin_of(t) <= last) t = std::nextafter(t, INFINITY);
     binary_box = less_than_with_box(depth, t, r.binary);
-    have_box = true;
   }
 
   // Label only the bounding box of the near pixels (the objects), on even coordinates so that
   // OpenCV's 2 x 2 block scan, and with it the label order, is the same as on the whole image.
-  cv::Rect box = have_box ? binary_box : cv::boundingRect(r.binary);
+  cv::Rect box = binary_box;
   if (box.area() > 0) {
     const int x0 = box.x & ~1, y0 = box.y & ~1;
     box = cv::Rect(x0, y0, box.x + box.width - x0, box.y + box.height - y0);

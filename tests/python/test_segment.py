@@ -249,6 +249,37 @@ def test_seed_components_on_images_two_pixels_wide():
             np.testing.assert_array_equal(s.component_area_px, np.bincount(labels.ravel(), minlength=n))
 
 
+def test_soil_height_seed_components_on_images_two_pixels_wide():
+    """The same for seed_rule "soil_height", whose binary (smoothed height above the local soil)
+    was boxed with cv::boundingRect: on a 13 x 2 image with a ridge along row 3 the binary is that
+    row, and OpenCV 4.6 (Debian) boxed it one column short, so (3, 1) was left unlabelled and the
+    component's area was 1 instead of 2. Oracle: opencv-python's labelling of the whole binary
+    (an independent build), on that image and on random 2-3 px wide images."""
+    cv2 = pytest.importorskip("cv2")
+    y = np.arange(13, dtype=np.float64)[:, None]
+    depth = (700.0 - 22.0 * np.exp(-((y - 3.0) ** 2) / (2 * 1.5**2)) + np.zeros((1, 2))).astype(np.float32)
+    s = seeds(depth, SegmentConfig(seed_rule="soil_height"))
+    expected_binary = np.zeros((13, 2), np.uint8)
+    expected_binary[3] = 255
+    np.testing.assert_array_equal(s.binary, expected_binary)
+    np.testing.assert_array_equal(s.components, expected_binary // 255)
+    np.testing.assert_array_equal(s.component_area_px, [24, 2])
+    rng = np.random.default_rng(1)
+    checked = 0
+    for _ in range(600):
+        h, w = int(rng.integers(9, 20)), int(rng.integers(2, 4))
+        depth = (700 + rng.normal(0, rng.uniform(1, 30), (h, w))).astype(np.float32)
+        for connectivity in (4, 8):
+            cfg = SegmentConfig(seed_rule="soil_height", connectivity=connectivity, min_seed_area_px=1,
+                                soil_window_px=int(rng.integers(0, 30)))
+            s = seeds(depth, cfg)
+            n, labels = cv2.connectedComponents(s.binary, connectivity=connectivity, ltype=cv2.CV_32S)
+            np.testing.assert_array_equal(s.components, labels)
+            np.testing.assert_array_equal(s.component_area_px, np.bincount(labels.ravel(), minlength=n))
+            checked += n > 1
+    assert checked > 20  # binaries with near pixels were among them
+
+
 def test_segment_keeps_no_state_between_calls():
     """segment() keeps its full-image scratch buffers per thread: a call must not see the previous
     one. Oracle: the same pipeline from the stateless parts (seeds, then the dynamic watershed),
