@@ -236,12 +236,24 @@ namespace {
 void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
   if (max_px <= 0 || cv::countNonZero(labels) == 0) return;
   // Full-image masks and the distance images kept per thread (fresh, they page-fault per call).
-  thread_local cv::Mat invalid, labelled, dist, nearest;
+  thread_local cv::Mat invalid, dist, nearest;
   cv::compare(valid, 0, invalid, cv::CMP_EQ);
   if (cv::countNonZero(invalid) == 0) return;
-  // Only the neighbourhood of the labels matters: the bounding box of the labels, padded.
-  cv::compare(labels, 0, labelled, cv::CMP_GT);
-  cv::Rect box = cv::boundingRect(labelled);
+  // Only the neighbourhood of the labels matters: the bounding box of the labels, padded. (A plain
+  // scan, not cv::boundingRect of labels > 0: OpenCV 4.6's is one column short on some 8-bit images.)
+  int bx0 = labels.cols, by0 = labels.rows, bx1 = -1, by1 = -1;
+  for (int y = 0; y < labels.rows; ++y) {
+    const int32_t* l = labels.ptr<int32_t>(y);
+    int x0 = 0, x1 = labels.cols - 1;
+    while (x0 <= x1 && l[x0] <= 0) ++x0;
+    if (x0 > x1) continue;
+    while (l[x1] <= 0) --x1;
+    bx0 = std::min(bx0, x0);
+    bx1 = std::max(bx1, x1);
+    by0 = std::min(by0, y);
+    by1 = y;
+  }
+  cv::Rect box(bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1);  // not empty: countNonZero(labels) > 0
   const int pad = max_px + 1;
   box = cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
         cv::Rect(0, 0, labels.cols, labels.rows);
