@@ -244,10 +244,18 @@ void fill_invalid(cv::Mat& labels, const cv::Mat& valid, int max_px) {
   int bx0 = labels.cols, by0 = labels.rows, bx1 = -1, by1 = -1;
   for (int y = 0; y < labels.rows; ++y) {
     const int32_t* l = labels.ptr<int32_t>(y);
-    int x0 = 0, x1 = labels.cols - 1;
-    while (x0 <= x1 && l[x0] <= 0) ++x0;
-    if (x0 > x1) continue;
-    while (l[x1] <= 0) --x1;
+    const int cols = labels.cols;
+    int x0 = 0, x1 = cols - 1;
+#if CV_SIMD128
+    const cv::v_int32x4 zero = cv::v_setzero_s32();  // four pixels a step to the first label
+    while (x0 + 4 <= cols && !cv::v_check_any(cv::v_load(l + x0) > zero)) x0 += 4;
+#endif
+    while (x0 < cols && l[x0] <= 0) ++x0;
+    if (x0 == cols) continue;
+#if CV_SIMD128
+    while (x1 - 3 > x0 && !cv::v_check_any(cv::v_load(l + x1 - 3) > zero)) x1 -= 4;  // and to the last
+#endif
+    while (l[x1] <= 0) --x1;  // stops at x0 at the latest
     bx0 = std::min(bx0, x0);
     bx1 = std::max(bx1, x1);
     by0 = std::min(by0, y);
