@@ -669,6 +669,13 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   // pixels the region added at this level are its entries in this level's FIFO up to entry `at`
   // that it holds, in flooding order; the ones it still has queued are its entries, at this level
   // after `at` or at a later level, that are still marked queued for it, in queueing order.
+  // (Why the step is flooded before it is judged: what a region takes at a level depends on the
+  // other fronts in the same FIFO, on pixels other regions give back during the level, and the
+  // moment of the freeze decides which pixels the others could not take meanwhile and where the
+  // offers below land in the later FIFOs; a count of the level's candidate area ahead only bounds
+  // the step from above. Measured on Kinect learn33, paper pipeline: 5 freezes per call, 6.5k
+  // pixels flooded and given back of 47.8k, 5.5k queued and given back of 53.3k pushes, about
+  // 1.8 M of the call's 20.7 M instructions.)
   std::vector<int32_t>& released = S.released;
   std::vector<std::pair<int32_t, int32_t>>& pending = S.pending;
   // `at`: the entry (chunk, index) of level b being flooded.
