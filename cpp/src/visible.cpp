@@ -303,6 +303,11 @@ double in_view_fraction(const Detection& d, const BodyOfRevolution& model, const
     u1 = std::max(u1, uv.x());
     v1 = std::max(v1, uv.y());
   }
+  // Every sample below lies in [floor(u0), u1] x [floor(v0), v1]: when that is inside the image,
+  // every sample that hits is in view and the fraction is 1 (as it is when none hits), so the
+  // rays need not be cast. (Paper condition 7: these casts were 18.3 M of identify_segments'
+  // 369.7 M instructions, for two bodies wholly in view.)
+  if (std::floor(u0) >= -0.5 && std::floor(v0) >= -0.5 && u1 < cam.width - 0.5 && v1 < cam.height - 0.5) return 1.0;
   const double area = (u1 - u0 + 1.0) * (v1 - v0 + 1.0);
   const double step = std::max(1.0, std::ceil(std::sqrt(area / 250000.0)));
   const BodyCaster body(model, d.pose_m2c, cam);
