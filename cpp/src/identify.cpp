@@ -437,10 +437,16 @@ struct ProfileFunctor {
   const Eigen::Vector3d* eye = nullptr;  ///< camera centre: residuals along the line of sight
   const std::vector<Eigen::Vector3d>* rays = nullptr;  ///< with eye: X's unit lines of sight (rays_to)
   std::vector<double> w;
+  // Free space (match.refine_free_space; needs eye): window points whose line of sight passes
+  // through the body by more than fs_margin, as slide_cost counts them with lines of sight. A
+  // point's residual is its line of sight's penetration r(z*) - rho* - fs_margin at its nearest
+  // approach (z*, rho*) to the axis (sight_cylindrical's), 0 where that is <= 0.
+  const std::vector<Eigen::Vector3d>* win = nullptr;
+  double fs_margin = 0.0;
   Eigen::Vector3d a0, p0, e1, e2;
   int sign = 1;
   int inputs() const { return 5; }
-  int values() const { return static_cast<int>(X->size()); }
+  int values() const { return static_cast<int>(X->size() + (win ? win->size() : 0)); }
   void unpack(const Eigen::VectorXd& x, Eigen::Vector3d& a, Eigen::Vector3d& p, double& delta) const {
     a = (a0 + x[0] * e1 + x[1] * e2).normalized();
     p = p0 + x[2] * e1 + x[3] * e2;
@@ -488,6 +494,11 @@ struct ProfileFunctor {
     double delta;
     unpack(x, a, p, delta);
     for (size_t i = 0; i < X->size(); ++i) f[i] = w[i] * residual((*X)[i], a, p, delta, rays ? &(*rays)[i] : nullptr);
+    if (win) {
+      const State st = state(Eigen::Matrix<double, 5, 1>(x));
+      double J[5];
+      for (size_t j = 0; j < win->size(); ++j) f[X->size() + j] = free_row(j, st, J);
+    }
     return 0;
   }
   // Analytic Jacobian of the residuals above (it replaced forward differences, which cost six
@@ -564,6 +575,14 @@ struct ProfileFunctor {
         J(static_cast<Eigen::Index>(i), j) = w[i] * (cr * drho[j] + cz * dz);
       }
     }
+    if (win) {
+      const State st = state(Eigen::Matrix<double, 5, 1>(x));
+      double Jr[5];
+      for (size_t j = 0; j < win->size(); ++j) {
+        free_row(j, st, Jr);
+        for (int l = 0; l < 5; ++l) J(static_cast<Eigen::Index>(X->size() + j), l) = Jr[l];
+      }
+    }
     return 6;
   }
   // The same residuals and Jacobian summed into the normal equations for small_lm, point by
@@ -637,6 +656,39 @@ struct ProfileFunctor {
     for (int j = 0; j < 5; ++j) J[j] = wi * (drho[j] + cz * (sign * (ds[j] - (j == 4 ? 1.0 : 0.0))));
     return wi * residual(xi, a, st.p, st.delta, rays ? &(*rays)[i] : nullptr);
   }
+  // The nearest point to the axis (a, p) of the line of sight from the eye to x, on the stretch
+  // from the eye to x (sight_cylindrical's).
+  Eigen::Vector3d sight_nearest(const Eigen::Vector3d& x, const Eigen::Vector3d& a, const Eigen::Vector3d& p) const {
+    const Eigen::Vector3d w0 = *eye - p, d = x - *eye;
+    const Eigen::Vector3d q0 = w0 - w0.dot(a) * a, q1 = d - d.dot(a) * a;
+    const double qq = q1.squaredNorm();
+    const double t = qq > 1e-12 ? std::clamp(-q0.dot(q1) / qq, 0.0, 1.0) : 1.0;
+    return *eye + t * d;
+  }
+  // Window point j's free-space residual (its penetration, or 0) and its gradient
+  // J[5]. The nearest approach moves with the axis, but the penetration's derivative is taken at
+  // the fixed point y of the line of sight: exact for rho* (the nearest approach is a minimum
+  // over the line, so its derivative along the line is 0, or the stretch's end holds it), and on
+  // the cylinder part (r' = 0); on the tapered ends it leaves out r'(z*) dz*/dt dt.
+  // At y it is minus the radial residual rho - r(z) of the profile fit, with its derivatives.
+  double free_row(size_t j, const State& st, double* J) const {
+    for (int l = 0; l < 5; ++l) J[l] = 0.0;
+    const Eigen::Vector3d v = sight_nearest((*win)[j], st.a, st.p) - st.p;
+    const double s = v.dot(st.a);
+    const Eigen::Vector3d radial = v - s * st.a;
+    const double rho = radial.norm();
+    const double z = sign * (s - st.delta);
+    if (!(z > 0.0 && z < m->L)) return 0.0;
+    const double pen = m->at(z) - rho - fs_margin;
+    if (!(pen > 0.0)) return 0.0;
+    const int k = static_cast<int>(z * m->inv_step);
+    const double cz = -m->slope[k];
+    const Eigen::Vector3d g = rho > 1e-12 ? Eigen::Vector3d(radial / rho) : Eigen::Vector3d::Zero();
+    const double ds[5] = {v.dot(st.da0), v.dot(st.da1), -st.ae1, -st.ae2, 0.0};
+    const double drho[5] = {-s * g.dot(st.da0), -s * g.dot(st.da1), -g.dot(e1), -g.dot(e2), 0.0};
+    for (int l = 0; l < 5; ++l) J[l] = -(drho[l] + cz * (sign * (ds[l] - (l == 4 ? 1.0 : 0.0))));
+    return pen;
+  }
   // small_lm's functor: the sum of squares (operator()'s residuals), and A = J'J, g = J'f.
   double sum_sq(const Eigen::Matrix<double, 5, 1>& x) const {
     const State st = state(x);
@@ -645,14 +697,23 @@ struct ProfileFunctor {
       const double r = w[i] * residual((*X)[i], st.a, st.p, st.delta, rays ? &(*rays)[i] : nullptr);
       ss += r * r;
     }
+    if (win) {
+      double J[5];
+      for (size_t j = 0; j < win->size(); ++j) {
+        const double r = free_row(j, st, J);
+        ss += r * r;
+      }
+    }
     return ss;
   }
   void normal_equations(const Eigen::Matrix<double, 5, 1>& x, Eigen::Matrix<double, 5, 5>& A,
                         Eigen::Matrix<double, 5, 1>& g) const {
     const State st = state(x);
     double a[15] = {}, b[5] = {}, J[5];
-    for (size_t i = 0; i < X->size(); ++i) {
-      const double r = row(i, st, J);
+    const size_t nx = X->size(), n_all = nx + (win ? win->size() : 0);
+    for (size_t i = 0; i < n_all; ++i) {
+      const double r = i < nx ? row(i, st, J) : free_row(i - nx, st, J);
+      if (i >= nx && r == 0.0) continue;  // J is 0 too
       for (int j = 0, n = 0; j < 5; ++j) {
         b[j] += J[j] * r;
         for (int l = j; l < 5; ++l) a[n++] += J[j] * J[l];
@@ -709,7 +770,7 @@ Eigen::Matrix4d fit_covariance(const Cylinder& c, const std::vector<Eigen::Vecto
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
                   bool coarse_only = false);
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
-                    int max_fev = 150, bool inliers = true);
+                    int max_fev = 150, bool inliers = true, bool free_space = false);
 void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
 bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
                  TypeFit& f);
@@ -1071,7 +1132,7 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
   for (int r = 0; r < refined; ++r) {
     TypeFit& f = ts.starts[r];
     if (!std::isfinite(f.cost)) continue;
-    refine_profile(m, sd, mc, f);
+    refine_profile(m, sd, mc, f, 600, 150, true, mc.refine_free_space);
     slide_search(m, sd, mc, f, false);
     if (!(f.cost < best.cost)) continue;
     set_pending_inliers(m, sd, mc, f);  // the screening's, if the refinement kept its pose
@@ -1185,7 +1246,7 @@ void cross_type_starts(const std::vector<Profile>& profiles, const SegmentData& 
 }
 
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points,
-                    int max_fev, bool inliers) {
+                    int max_fev, bool inliers, bool free_space) {
   const AddElapsed tick(g_timers.refine);
   // The refinement runs on at most ~n_points points (a regular subsample); inliers use all.
   std::vector<Eigen::Vector3d> sub, sub_ray;
@@ -1206,6 +1267,19 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
   Eigen::VectorXd x = Eigen::VectorXd::Zero(5);
   x[4] = f.delta;
   const double c = std::max(1.0, 2.5 * mc.noise_mm);
+  // Free space (finish_type's refinements, match.refine_free_space): the window's points at the
+  // segment's stride, each weighing as one segment point of the subsample, unweighted (the
+  // penetration is past a 3-noise margin already: the camera saw the point, so the body cannot
+  // be in front of it). Without it the refinement sees only the segment, and a segment that
+  // misses the shell's foot (the pixels whose noise lowered them went to the soil) pulls the body
+  // into the soil that the foot's pixels show: random seed 24 image 19 (depth), started at its
+  // screened pose 5.4 deg / 22 mm off the true axis, ended 12.7 deg / 50 mm off, where 605
+  // window points lie behind it (slide cost 9,858 against 5,636 at the truth), and the fit came
+  // out nose-flipped. Per outer pass only the points whose line of sight comes within `band` of
+  // violating at the pass's start pose are kept (the others cannot reach the body within it).
+  std::vector<Eigen::Vector3d> win;
+  const double band = 0.5 * *std::max_element(m.r.begin(), m.r.end());
+  if (free_space && !sd.around.empty()) pf.fs_margin = 3.0 * mc.noise_mm;
   for (int outer = 0; outer < 2; ++outer) {
     Eigen::Vector3d a, p;
     double delta;
@@ -1214,6 +1288,19 @@ void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& 
     for (size_t i = 0; i < sub.size(); ++i) {
       const double e = pf.residual(sub[i], a, p, delta, &sub_ray[i]) / c;
       pf.w[i] = 1.0 / std::sqrt(1.0 + e * e);
+    }
+    if (free_space && !sd.around.empty()) {
+      win.clear();
+      for (size_t j = 0; j < sd.around.size(); j += stride) {
+        const Eigen::Vector3d y = pf.sight_nearest(sd.around[j], a, p) - p;
+        const double s = y.dot(a);
+        const double z = pf.sign * (s - delta);
+        if (!(z > -band && z < m.L + band)) continue;
+        const double pen = m.at(std::clamp(z, 0.0, m.L)) - (y - s * a).norm() - pf.fs_margin;
+        if (!(pen > -band)) continue;
+        win.push_back(sd.around[j]);
+      }
+      pf.win = &win;
     }
     if (g_reference & 2) {  // the reference: forward differences
       Eigen::NumericalDiff<ProfileFunctor> nd(pf);

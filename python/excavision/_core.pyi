@@ -411,6 +411,7 @@ class StereoConfig:
 class MatchConfig:
     free_space_gate: bool
     line_of_sight: bool
+    refine_free_space: bool
     refit_residual: bool
     refit_visible: bool
     def __init__(self) -> None:

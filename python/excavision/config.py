@@ -128,6 +128,11 @@ class MatchConfig(_Section):
     # passes through the model (the camera would have seen the model in front of it); False: only
     # when the point lies inside the model's volume (a body floating over observed soil is free).
     line_of_sight: bool = True
+    # The full profile refinement's free space: a window point whose line of sight passes through
+    # the refined body by more than 3 noise (as the slide counts it) pulls the body off its line of
+    # sight by its penetration. False: the refinement sees the segment's points only (a segment
+    # that misses the shell's foot then lets the body sink into the soil it hides).
+    refine_free_space: bool = True
     # A detection whose fitted body has less than this fraction of its silhouette inside the
     # image is not reported: it rests on the little of it in view, and nothing beyond the border
     # can contradict it (no range there). 0 = off.

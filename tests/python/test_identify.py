@@ -532,6 +532,7 @@ def test_a_body_the_camera_would_see_through_is_not_reported():
     assert cfg.match.free_space_gate and cfg.match.line_of_sight
     vol = cfg.model_copy(deep=True)
     vol.match.line_of_sight = False
+    vol.match.refine_free_space = False  # the refinement's free space is by lines of sight too
     off = vol.model_copy(deep=True)
     off.match.free_space_gate = False
     res_off = ev.identify(depth, scene.camera, CAT, off)
@@ -603,6 +604,37 @@ def test_a_runner_up_type_left_in_a_wrong_basin_does_not_make_the_winner_certain
     assert near <= 10.0, near
     e = np.asarray(d.position_mm) - p
     assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+
+
+def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_misses():
+    """Random seed 24 image 19 (depth): a 90 mm shell at 22 deg, 20 % exposed, nose in view. Its
+    segment (1,997 px of 2,887) misses the foot: the pixels whose range noise lowered them went
+    to the soil, those it raised stayed (range 1.2 mm nearer than the truth over the segment,
+    3.8 mm within 2 px of the true silhouette). Seeing only the segment, the full profile
+    refinement took the screened pose nearest the truth (5.4 deg / 22 mm off the axis, slide cost
+    5,859) to 12.7 deg / 50 mm off, where 605 window points lie behind the body (cost 9,858; the
+    truth 5,636), and a nose-flipped fit won: 149 mm off, nose claimed observable. With the
+    window's free space in the refinement (match.refine_free_space) the nose is right: typed
+    75 mm at 0.72 (the true mask's fit is 75 mm at 0.51 as well), 8.8 deg off, the truth inside
+    the covariance."""
+    scene, r, depth = _e2e_image(24, 19)
+    g = scene.ground_truth(r)[1]
+    info = g["info"]
+    assert g["obj_id"] == 2 and info["nose_visible"] and info["exposed_ratio"] < 0.25
+    p, ta = np.asarray(info["position_mm"]), np.asarray(info["axis"])
+    nose = {}
+    for fs in (True, False):
+        cfg = ev.Config()
+        cfg.match.refine_free_space = fs
+        res = ev.identify(depth, scene.camera, CAT, cfg)
+        d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+        nose[fs] = float(np.dot(d.axis, ta))
+        if fs:
+            assert nose[fs] > math.cos(math.radians(10.0)), nose  # 8.8 deg: the 75 mm type (0.72)
+            e = np.asarray(d.position_mm).ravel() - p
+            assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+            assert d.obj_id == g["obj_id"] or d.type_confidence < 0.9, (d.name, d.type_confidence)
+    assert nose[False] < 0.0, nose  # the segment alone: flipped
 
 
 def _sight_counts(depth, cam, d):

@@ -138,6 +138,11 @@ struct MatchConfig {
   /// front of it); false: only when the point lies inside the model's volume (a model floating in
   /// front of observed soil then costs nothing).
   bool line_of_sight = true;
+  /// The full profile refinement's free space: a window point whose line of sight passes through
+  /// the refined body by more than 3 noise (as the slide counts it) pulls the body off its line of
+  /// sight by its penetration; false: the refinement sees the segment's points only (a segment
+  /// that misses the shell's foot then lets the body sink into the soil it hides).
+  bool refine_free_space = true;
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.
   double min_in_view_fraction = 0.2;
