@@ -132,7 +132,9 @@ class MatchConfig(_Section):
     # the refined body by more than 3 noise (as the slide counts it) pulls the body off its line of
     # sight by its penetration. False: the refinement sees the segment's points only (a segment
     # that misses the shell's foot then lets the body sink into the soil it hides).
-    refine_free_space: bool = True
+    # Off by default: on, it fixed random seed 24 image 19 (nose flipped 149 mm -> right) but flipped
+    # the random preset's image 26 (138 mm, claimed observable) and moved seed 24 image 35 (19 mm).
+    refine_free_space: bool = False
     # A detection whose fitted body has less than this fraction of its silhouette inside the
     # image is not reported: it rests on the little of it in view, and nothing beyond the border
     # can contradict it (no range there). 0 = off.

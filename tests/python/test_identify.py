@@ -622,7 +622,8 @@ def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_m
     truth 5,636), and a nose-flipped fit won: 149 mm off, nose claimed observable. With the
     window's free space in the refinement (match.refine_free_space) the nose is right: typed
     75 mm at 0.72 (the true mask's fit is 75 mm at 0.51 as well), 8.8 deg off, the truth inside
-    the covariance."""
+    the covariance. The option is off by default: on, the random preset's image 26 gets a
+    nose-flipped fit 138 mm off that was "not a catalog object" before (stop 9's note)."""
     scene, r, depth = _e2e_image(24, 19)
     g = scene.ground_truth(r)[1]
     info = g["info"]

@@ -142,7 +142,9 @@ struct MatchConfig {
   /// the refined body by more than 3 noise (as the slide counts it) pulls the body off its line of
   /// sight by its penetration; false: the refinement sees the segment's points only (a segment
   /// that misses the shell's foot then lets the body sink into the soil it hides).
-  bool refine_free_space = true;
+  /// Off by default: on, it fixed random seed 24 image 19 (nose flipped 149 mm -> right) but flipped
+  /// random preset image 26 (138 mm, claimed observable, d2 19,674) and seed 24 image 35 (19 mm).
+  bool refine_free_space = false;
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.
   double min_in_view_fraction = 0.2;
