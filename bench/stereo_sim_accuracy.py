@@ -17,29 +17,18 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 import excavision as ev
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "python"))
-from _stereo_scenes import sim_accuracy, sim_paper_scenes  # noqa: E402
+from _stereo_scenes import add_scene_arguments, scenes_from_arguments, sim_accuracy  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--count", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--cache", type=Path, default=None, help="npz of the rendered scenes (written when missing)")
+    add_scene_arguments(ap)
     ap.add_argument("--classes", action="store_true", help="split the silhouette counts by occlusion class")
-    ap.add_argument("overrides", nargs="*", help="StereoConfig key=value")
     a = ap.parse_args()
-    over = dict(kv.split("=", 1) for kv in a.overrides)
-    if a.cache is not None and a.cache.exists():
-        scenes = list(np.load(a.cache, allow_pickle=True)["scenes"])
-    else:
-        scenes = sim_paper_scenes(a.count, a.seed)
-        if a.cache is not None:
-            np.savez(a.cache, scenes=np.array(scenes, dtype=object))
+    scenes, over = scenes_from_arguments(a)
     r = sim_accuracy(scenes, ev.Config(stereo=over), classes=a.classes)
     print(f"{len(scenes)} scenes, stereo overrides {over or '{}'}")
     print(f"shells: cover {r['cover']:.4f}, median |dz| {r['median_mm']:.4f} mm, bad-1 {100 * r['bad1']:.3f} %")

@@ -26,28 +26,19 @@ import excavision as ev
 from excavision import _core
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "python"))
-from _stereo_scenes import occluded, silhouette_band, sim_paper_scenes  # noqa: E402
+from _stereo_scenes import add_scene_arguments, occluded, scenes_from_arguments, silhouette_band  # noqa: E402
 
 NAMES = ("neither", "horizontal", "vertical", "both")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--count", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--cache", type=Path, default=None, help="npz of the rendered scenes (written when missing)")
+    add_scene_arguments(ap)
     ap.add_argument("--raw", action="store_true", help="plain SAD (no refinement, no window correction)")
-    ap.add_argument("overrides", nargs="*", help="StereoConfig key=value")
     a = ap.parse_args()
-    over = dict(kv.split("=", 1) for kv in a.overrides)
+    scenes, over = scenes_from_arguments(a)
     if a.raw:
         over.update(slanted_refinement="false", window_correction="false")
-    if a.cache is not None and a.cache.exists():
-        scenes = list(np.load(a.cache, allow_pickle=True)["scenes"])
-    else:
-        scenes = sim_paper_scenes(a.count, a.seed)
-        if a.cache is not None:
-            np.savez(a.cache, scenes=np.array(scenes, dtype=object))
     config = ev.Config(stereo=over)
     cfg = config.stereo
     opt = _core.MatchOptions.from_config(config.to_native().stereo)

@@ -109,6 +109,28 @@ def sim_paper_scenes(count: int = 1, seed: int = 0) -> list[dict]:
     return out
 
 
+def add_scene_arguments(ap) -> None:
+    """The bench scripts' common arguments: which paper scenes, their npz cache, StereoConfig overrides."""
+    from pathlib import Path
+
+    ap.add_argument("--count", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cache", type=Path, default=None, help="npz of the rendered scenes (written when missing)")
+    ap.add_argument("overrides", nargs="*", help="StereoConfig key=value")
+
+
+def scenes_from_arguments(a) -> tuple[list[dict], dict]:
+    """sim_paper_scenes(a.count, a.seed), read from / written to the npz a.cache when given, and the
+    key=value overrides as a dict."""
+    over = dict(kv.split("=", 1) for kv in a.overrides)
+    if a.cache is not None and a.cache.exists():
+        return list(np.load(a.cache, allow_pickle=True)["scenes"]), over
+    scenes = sim_paper_scenes(a.count, a.seed)
+    if a.cache is not None:
+        np.savez(a.cache, scenes=np.array(scenes, dtype=object))
+    return scenes, over
+
+
 def silhouette_band(labels: np.ndarray, depth: np.ndarray, f: float, margin_px: int, mm: float = 5.0) -> np.ndarray:
     """Pixels within `mm` (at their true depth) of a label boundary, on either side (soil or
     object), outside a `margin_px` image border."""
