@@ -1722,7 +1722,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     bool any_depth = false;
     for (int v = 0; v < depth.rows && !any_depth; ++v)
       for (int u = 0; u < depth.cols && !any_depth; ++u) any_depth = !std::isnan(depth.at<float>(v, u));
-    out.notes.push_back(any_depth ? "no segment: every label is 0 (segmentation found no object standing out)"
+    out.notes.push_back(any_depth ? "no segment: every label is 0 (segmentation found no object, or the labels given hold none)"
                                   : "no segment: the depth image has no valid pixel (all NaN)");
   }
   for (int l = 1; l <= max_label; ++l) {
