@@ -234,6 +234,14 @@ Cyl cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p,
 // radius at the nearest approach, a slight under-count. A point inside the volume (the old test)
 // has its nearest approach at or before it, so it still counts; a point in front of the model
 // (soil above a buried part, an object lying on it) does not.
+// The parameter t in [0, 1] of the nearest approach to an axis of the line of sight eye + t d
+// (d = x - eye, from the eye to the point x), given both parts' components across the axis:
+// q0 = (eye - p) across a, q1 = d across a. t = 1 (the point itself) when d runs along the axis.
+inline double nearest_approach_t(const Eigen::Vector3d& q0, const Eigen::Vector3d& q1) {
+  const double qq = q1.squaredNorm();
+  return qq > 1e-12 ? std::clamp(-q0.dot(q1) / qq, 0.0, 1.0) : 1.0;
+}
+
 Cyl sight_cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector3d& p, const Eigen::Vector3d& a,
                       const Eigen::Vector3d& eye, double max_rho) {
   Cyl c;
@@ -246,8 +254,7 @@ Cyl sight_cylindrical(const std::vector<Eigen::Vector3d>& X, const Eigen::Vector
     const Eigen::Vector3d d = x - eye;  // t in [0, 1] runs from the eye to x
     const double da = d.dot(a);
     const Eigen::Vector3d q1 = d - da * a;
-    const double qq = q1.squaredNorm();
-    const double t = qq > 1e-12 ? std::clamp(-q0.dot(q1) / qq, 0.0, 1.0) : 1.0;
+    const double t = nearest_approach_t(q0, q1);
     const double rho = (q0 + t * q1).norm();
     if (rho > max_rho) continue;
     c.s.push_back(s0 + t * da);
@@ -660,10 +667,7 @@ struct ProfileFunctor {
   // from the eye to x (sight_cylindrical's).
   Eigen::Vector3d sight_nearest(const Eigen::Vector3d& x, const Eigen::Vector3d& a, const Eigen::Vector3d& p) const {
     const Eigen::Vector3d w0 = *eye - p, d = x - *eye;
-    const Eigen::Vector3d q0 = w0 - w0.dot(a) * a, q1 = d - d.dot(a) * a;
-    const double qq = q1.squaredNorm();
-    const double t = qq > 1e-12 ? std::clamp(-q0.dot(q1) / qq, 0.0, 1.0) : 1.0;
-    return *eye + t * d;
+    return *eye + nearest_approach_t(w0 - w0.dot(a) * a, d - d.dot(a) * a) * d;
   }
   // Window point j's free-space residual (its penetration, or 0) and its gradient
   // J[5]. The nearest approach moves with the axis, but the penetration's derivative is taken at
