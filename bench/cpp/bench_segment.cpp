@@ -40,23 +40,33 @@ int main(int argc, char** argv) {
   std::sort(ms.begin(), ms.end());
   if (cfg.method == "paper" && cfg.seed_rule == "nearest_fraction") {
     // The paper pipeline's two stages on their own (segment = validation + these two).
-    std::vector<double> t_seeds, t_flood;
+    // (segment() takes the points from find_seed_points; find_seeds makes every product.)
+    std::vector<double> t_seeds, t_points, t_flood;
     excavision::SeedWorkspace ws;
     cv::Mat grown;
     for (int i = 0; i <= repeat; ++i) {
       const double t0 = cpu_ms();
       const excavision::SeedResult s = excavision::find_seeds(depth, cfg, &ws);
       const double t1 = cpu_ms();
-      excavision::dynamic_watershed(depth, s.seeds, cfg, &grown);
+      const std::vector<cv::Point> points = excavision::find_seed_points(depth, cfg);
       const double t2 = cpu_ms();
+      excavision::dynamic_watershed(depth, points, cfg, &grown);
+      const double t3 = cpu_ms();
+      if (points != s.seeds) {
+        std::fprintf(stderr, "find_seed_points differs from find_seeds\n");
+        return 1;
+      }
       if (i == 0) continue;
       t_seeds.push_back(t1 - t0);
-      t_flood.push_back(t2 - t1);
+      t_points.push_back(t2 - t1);
+      t_flood.push_back(t3 - t2);
     }
-    std::sort(t_seeds.begin(), t_seeds.end());
-    std::sort(t_flood.begin(), t_flood.end());
-    std::printf("find_seeds median %.3f ms, dynamic_watershed median %.3f ms\n", t_seeds[t_seeds.size() / 2],
-                t_flood[t_flood.size() / 2]);
+    auto median = [](std::vector<double>& v) {
+      std::sort(v.begin(), v.end());
+      return v[v.size() / 2];
+    };
+    std::printf("find_seeds median %.3f ms, find_seed_points median %.3f ms, dynamic_watershed median %.3f ms\n",
+                median(t_seeds), median(t_points), median(t_flood));
   }
   uint64_t sum = 0;
   for (int y = 0; y < labels.rows; ++y)

@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -29,25 +30,31 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   int i = 0;
 #if CV_SIMD128
   {
-    // OpenCV's universal intrinsics, four pixels a step: the same comparisons lane by lane, the
-    // non-finite lanes replaced by -/+inf before min/max (exact: min and max do not round).
-    const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), ninf = cv::v_setall_f32(-INFINITY),
-                          zero = cv::v_setzero_f32();
-    cv::v_float32x4 vlo = cv::v_setall_f32(lo_out), vhi = cv::v_setall_f32(hi_out);
-    cv::v_int32x4 vcount = cv::v_setzero_s32(), vbad = cv::v_setzero_s32();
-    for (; i + 4 <= n; i += 4) {
-      const cv::v_float32x4 v = cv::v_load(z + i);
-      const cv::v_float32x4 ok = cv::v_abs(v) < inf;  // NaN compares false
-      const cv::v_float32x4 good = ok & (v > zero);    // good implies not NaN
-      vbad = vbad | cv::v_reinterpret_as_s32((v == v) ^ good);
-      vcount = vcount - cv::v_reinterpret_as_s32(ok);  // a true lane is -1
-      vlo = cv::v_min(vlo, cv::v_select(ok, v, inf));
-      vhi = cv::v_max(vhi, cv::v_select(ok, v, ninf));
+    // OpenCV's universal intrinsics, eight pixels a step in two independent halves. A NaN lane
+    // leaves the minimum and the maximum as they are (v_min / v_max return their second operand
+    // when one is NaN, as MINPS / MAXPS); every other lane is finite and > 0 unless `bad` is set,
+    // and then validate_depth throws: the same range and count as the scalar rule (exact: min and
+    // max do not round).
+    const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), zero = cv::v_setzero_f32();
+    cv::v_float32x4 vlo0 = cv::v_setall_f32(lo_out), vhi0 = cv::v_setall_f32(hi_out), vlo1 = vlo0, vhi1 = vhi0;
+    cv::v_int32x4 vcount0 = cv::v_setzero_s32(), vcount1 = vcount0, vbad = cv::v_setzero_s32();
+    auto lanes = [&](const cv::v_float32x4& v, cv::v_float32x4& vlo, cv::v_float32x4& vhi, cv::v_int32x4& vcount) {
+      const cv::v_float32x4 number = v == v;  // NaN compares false
+      const cv::v_float32x4 good = (v > zero) & (v < inf);  // good implies not NaN
+      vbad = vbad | cv::v_reinterpret_as_s32(number ^ good);
+      vcount = vcount - cv::v_reinterpret_as_s32(number);  // a true lane is -1
+      vlo = cv::v_min(v, vlo);
+      vhi = cv::v_max(v, vhi);
+    };
+    for (; i + 8 <= n; i += 8) {
+      lanes(cv::v_load(z + i), vlo0, vhi0, vcount0);
+      lanes(cv::v_load(z + i + 4), vlo1, vhi1, vcount1);
     }
-    count += cv::v_reduce_sum(vcount);
+    for (; i + 4 <= n; i += 4) lanes(cv::v_load(z + i), vlo0, vhi0, vcount0);
+    count += cv::v_reduce_sum(vcount0 + vcount1);
     any_bad = cv::v_check_any(vbad);
-    cv::v_store(lo, vlo);
-    cv::v_store(hi, vhi);
+    cv::v_store(lo, cv::v_min(vlo0, vlo1));
+    cv::v_store(hi, cv::v_max(vhi0, vhi1));
   }
 #endif
   for (; i + 4 <= n; i += 4)
@@ -699,6 +706,156 @@ cv::Rect less_than_with_box(const cv::Mat& depth, float t, cv::Mat& binary) {
   return cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
 }
 
+void check_seed_config(const SegmentConfig& cfg) {
+  if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
+    throw InvalidInput("segment.nearest_fraction must be in (0, 1]");
+  if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
+    throw InvalidInput("segment.level_step_mm must be finite and > 0");
+  if (cfg.min_seed_area_px < 1) throw InvalidInput("segment.min_seed_area_px must be >= 1");
+  if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
+  if (cfg.seed_rule != "soil_height" && cfg.seed_rule != "nearest_fraction")
+    throw InvalidInput("segment.seed_rule must be 'soil_height' or 'nearest_fraction'");
+  if (!(std::isfinite(cfg.min_seed_height_mm) && cfg.min_seed_height_mm > 0.0))
+    throw InvalidInput("segment.min_seed_height_mm must be finite and > 0");
+}
+
+// The histogram of the finite depths, bin = min(bins - 1, trunc((z - dmin) * inv_step)) in float,
+// added to h[0 .. bins) (which the caller zeroes).
+void depth_histogram(const cv::Mat& depth, float dmin, float inv_step, int bins, int32_t* h) {
+  const int rows = depth.rows, cols = depth.cols, last_bin = bins - 1;
+  auto bin_of = [dmin, inv_step, last_bin](float z) {
+    return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
+  };
+  // Neighbouring pixels fall in the same bin: four interleaved sub-histograms keep the
+  // increments from waiting on each other.
+  // Bin `bins` takes the non-finite pixels of the vectorised loop and is not counted; four
+  // non-finite pixels in a row are skipped (the dropouts of a range sensor come in patches).
+  const int lanes = bins <= (1 << 16) ? 4 : 1;
+  std::vector<int32_t> sub(static_cast<size_t>(bins + 1) * lanes, 0);
+  for (int y = 0; y < rows; ++y) {
+    const float* row = depth.ptr<float>(y);
+    int x = 0;
+#if CV_SIMD128
+    // bin_of four pixels at a time: the same float subtraction and multiplication, truncation
+    // (v_trunc) and clamp, lane by lane.
+    const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vdmin = cv::v_setall_f32(dmin),
+                          vinv = cv::v_setall_f32(inv_step);
+    const cv::v_int32x4 vlast = cv::v_setall_s32(last_bin), vnone = cv::v_setall_s32(bins);
+    const cv::v_int32x4 vlane(0, 1, 2, 3);
+    int32_t* const hist4 = sub.data();  // (a local pointer: the stores below cannot move it)
+    alignas(16) int32_t b4[4];
+    for (; x + 4 <= cols; x += 4) {
+      const cv::v_float32x4 v = cv::v_load(row + x);
+      const cv::v_int32x4 ok = cv::v_reinterpret_as_s32(cv::v_abs(v) < inf);
+      if (!cv::v_check_any(ok)) continue;
+      const cv::v_int32x4 b = cv::v_min(cv::v_trunc((v - vdmin) * vinv), vlast);
+      if (lanes == 4) {  // the sub-histogram index 4 bin + lane computed in the lanes
+        cv::v_store_aligned(b4, cv::v_shl<2>(cv::v_select(ok, b, vnone)) + vlane);
+        ++hist4[b4[0]];
+        ++hist4[b4[1]];
+        ++hist4[b4[2]];
+        ++hist4[b4[3]];
+      } else {
+        cv::v_store_aligned(b4, cv::v_select(ok, b, vnone));
+        ++sub[b4[0]];
+        ++sub[b4[1]];
+        ++sub[b4[2]];
+        ++sub[b4[3]];
+      }
+    }
+#endif
+    for (; x < cols; ++x)
+      if (std::isfinite(row[x])) ++sub[static_cast<size_t>(bin_of(row[x])) * lanes + (x & (lanes - 1))];
+  }
+  for (int b = 0; b < bins; ++b)
+    for (int l = 0; l < lanes; ++l) h[b] += sub[static_cast<size_t>(b) * lanes + l];
+}
+
+// find_seed_points' memory, kept per thread.
+struct PointScratch {
+  std::vector<uint64_t> bits, column_any;
+  std::vector<int32_t> sample, final_of, area;
+  std::vector<uint64_t> sx, sy;
+  RunLabels lab;
+};
+__attribute__((noinline)) PointScratch& point_scratch() {
+  thread_local PointScratch s;
+  return s;
+}
+
+// One pass over the depth: `bits` (bit rows of nw words, bits.size() = rows * nw) of depth < t_hi,
+// the counts of depth < t_hi and of depth < t_lo (NaN compares false), and the bounding box of
+// the set bits (empty: none).
+struct ThresholdCounts {
+  int64_t below_hi = 0, below_lo = 0;
+  cv::Rect box;
+};
+// Set bits per byte value.
+constexpr std::array<uint8_t, 256> kBitCount = [] {
+  std::array<uint8_t, 256> t{};
+  for (int i = 0; i < 256; ++i) t[i] = static_cast<uint8_t>((i & 1) + t[i / 2]);
+  return t;
+}();
+ThresholdCounts threshold_bits(const cv::Mat& depth, float t_hi, float t_lo, PointScratch& s, int nw) {
+  const int rows = depth.rows, cols = depth.cols;
+  s.bits.assign(static_cast<size_t>(rows) * nw, 0);
+  s.column_any.assign(nw, 0);
+  ThresholdCounts out;
+  int y0 = rows, y1 = -1;
+  int64_t hi_count = 0, lo_count = 0;
+  for (int y = 0; y < rows; ++y) {
+    const float* z = depth.ptr<float>(y);
+    uint64_t* r = s.bits.data() + static_cast<size_t>(y) * nw;
+    int x = 0;
+#if CV_SIMD128
+    {
+      const cv::v_float32x4 vh = cv::v_setall_f32(t_hi), vl = cv::v_setall_f32(t_lo);
+      for (; x + 16 <= cols; x += 16) {  // x & 63 is 0, 16, 32 or 48: the 16 bits stay in one word
+        const cv::v_float32x4 a = cv::v_load(z + x), b = cv::v_load(z + x + 4), c = cv::v_load(z + x + 8),
+                              d = cv::v_load(z + x + 12);
+        const cv::v_int16x8 h0 = cv::v_pack(cv::v_reinterpret_as_s32(a < vh), cv::v_reinterpret_as_s32(b < vh));
+        const cv::v_int16x8 h1 = cv::v_pack(cv::v_reinterpret_as_s32(c < vh), cv::v_reinterpret_as_s32(d < vh));
+        const unsigned mh = static_cast<unsigned>(cv::v_signmask(cv::v_pack(h0, h1)));
+        if (!mh) continue;  // nothing below t_hi, so nothing below t_lo <= t_hi
+        const cv::v_int16x8 l0 = cv::v_pack(cv::v_reinterpret_as_s32(a < vl), cv::v_reinterpret_as_s32(b < vl));
+        const cv::v_int16x8 l1 = cv::v_pack(cv::v_reinterpret_as_s32(c < vl), cv::v_reinterpret_as_s32(d < vl));
+        const unsigned ml = static_cast<unsigned>(cv::v_signmask(cv::v_pack(l0, l1)));
+        r[x >> 6] |= static_cast<uint64_t>(mh) << (x & 63);
+        // the counts from the packed masks' sign bits (no POPCNT in the x86-64 baseline)
+        hi_count += kBitCount[mh & 0xff] + kBitCount[mh >> 8];
+        lo_count += kBitCount[ml & 0xff] + kBitCount[ml >> 8];
+      }
+    }
+#endif
+    for (; x < cols; ++x) {
+      if (!(z[x] < t_hi)) continue;
+      r[x >> 6] |= uint64_t{1} << (x & 63);
+      ++hi_count;
+      lo_count += z[x] < t_lo;
+    }
+    uint64_t any = 0;
+    for (int j = 0; j < nw; ++j) {
+      any |= r[j];
+      s.column_any[j] |= r[j];
+    }
+    if (any) {
+      y0 = std::min(y0, y);
+      y1 = y;
+    }
+  }
+  out.below_hi = hi_count;
+  out.below_lo = lo_count;
+  if (y1 >= 0) {
+    int j0 = 0, j1 = nw - 1;
+    while (!s.column_any[j0]) ++j0;
+    while (!s.column_any[j1]) --j1;
+    const int x0 = 64 * j0 + __builtin_ctzll(s.column_any[j0]);
+    const int x1 = 64 * j1 + 63 - __builtin_clzll(s.column_any[j1]);
+    out.box = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+  }
+  return out;
+}
+
 }  // namespace
 
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg) { return find_seeds(depth, cfg, nullptr); }
@@ -714,16 +871,7 @@ int soil_window_pixels(const SegmentConfig& cfg, double focal_px, double zref_mm
 SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorkspace* ws, double focal_px) {
   if (depth.empty() || depth.type() != CV_32FC1)
     throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
-  if (!(cfg.nearest_fraction > 0.0 && cfg.nearest_fraction <= 1.0))
-    throw InvalidInput("segment.nearest_fraction must be in (0, 1]");
-  if (!(std::isfinite(cfg.level_step_mm) && cfg.level_step_mm > 0.0))
-    throw InvalidInput("segment.level_step_mm must be finite and > 0");
-  if (cfg.min_seed_area_px < 1) throw InvalidInput("segment.min_seed_area_px must be >= 1");
-  if (cfg.connectivity != 4 && cfg.connectivity != 8) throw InvalidInput("segment.connectivity must be 4 or 8");
-  if (cfg.seed_rule != "soil_height" && cfg.seed_rule != "nearest_fraction")
-    throw InvalidInput("segment.seed_rule must be 'soil_height' or 'nearest_fraction'");
-  if (!(std::isfinite(cfg.min_seed_height_mm) && cfg.min_seed_height_mm > 0.0))
-    throw InvalidInput("segment.min_seed_height_mm must be finite and > 0");
+  check_seed_config(cfg);
 
   SeedResult r;
   if (ws) {  // create() below keeps these buffers when the size matches
@@ -785,49 +933,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   auto bin_of = [dmin, inv_step, last_bin](float z) {
     return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
   };
-  {
-    // Neighbouring pixels fall in the same bin: four interleaved sub-histograms keep the
-    // increments from waiting on each other.
-    // Bin `bins` takes the non-finite pixels of the vectorised loop and is not counted.
-    const int lanes = bins <= (1 << 16) ? 4 : 1;
-    std::vector<int32_t> sub(static_cast<size_t>(bins + 1) * lanes, 0);
-    for (int y = 0; y < rows; ++y) {
-      const float* row = depth.ptr<float>(y);
-      int x = 0;
-#if CV_SIMD128
-      // bin_of four pixels at a time: the same float subtraction and multiplication, truncation
-      // (v_trunc) and clamp, lane by lane.
-      const cv::v_float32x4 inf = cv::v_setall_f32(INFINITY), vdmin = cv::v_setall_f32(dmin),
-                            vinv = cv::v_setall_f32(inv_step);
-      const cv::v_int32x4 vlast = cv::v_setall_s32(last_bin), vnone = cv::v_setall_s32(bins);
-      const cv::v_int32x4 vlane(0, 1, 2, 3);
-      int32_t* const hist4 = sub.data();  // (a local pointer: the stores below cannot move it)
-      alignas(16) int32_t b4[4];
-      for (; x + 4 <= cols; x += 4) {
-        const cv::v_float32x4 v = cv::v_load(row + x);
-        const cv::v_int32x4 ok = cv::v_reinterpret_as_s32(cv::v_abs(v) < inf);
-        const cv::v_int32x4 b = cv::v_min(cv::v_trunc((v - vdmin) * vinv), vlast);
-        if (lanes == 4) {  // the sub-histogram index 4 bin + lane computed in the lanes
-          cv::v_store_aligned(b4, cv::v_shl<2>(cv::v_select(ok, b, vnone)) + vlane);
-          ++hist4[b4[0]];
-          ++hist4[b4[1]];
-          ++hist4[b4[2]];
-          ++hist4[b4[3]];
-        } else {
-          cv::v_store_aligned(b4, cv::v_select(ok, b, vnone));
-          ++sub[b4[0]];
-          ++sub[b4[1]];
-          ++sub[b4[2]];
-          ++sub[b4[3]];
-        }
-      }
-#endif
-      for (; x < cols; ++x)
-        if (std::isfinite(row[x])) ++sub[static_cast<size_t>(bin_of(row[x])) * lanes + (x & (lanes - 1))];
-    }
-    for (int b = 0; b < bins; ++b)
-      for (int l = 0; l < lanes; ++l) h[b] += sub[static_cast<size_t>(b) * lanes + l];
-  }
+  depth_histogram(depth, dmin, inv_step, bins, h);
   const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
   int last = 0;
   int64_t cum = 0;
@@ -974,6 +1080,142 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   }
   keep();
   return r;
+}
+
+std::vector<cv::Point> find_seed_points(const cv::Mat& depth, const SegmentConfig& cfg) {
+  if (depth.empty() || depth.type() != CV_32FC1)
+    throw InvalidInput("find_seeds: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
+  check_seed_config(cfg);
+  if (cfg.seed_rule != "nearest_fraction") return find_seeds(depth, cfg).seeds;
+  const int rows = depth.rows, cols = depth.cols;
+  float lo = INFINITY, hi = -INFINITY;
+  int64_t n_valid = 0;
+  bool bad = false;
+  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi, bad);
+  if (bad) validate_depth(depth);  // throws, naming the first bad pixel
+  if (n_valid == 0) return {};
+  const float dmin = lo, dmax = hi;
+  const double step = cfg.level_step_mm;
+  const double span = (static_cast<double>(dmax) - dmin) / step;
+  if (span >= double(1 << 24))
+    throw InvalidInput("find_seeds: depth range / level_step_mm needs more than 2^24 histogram bins");
+  const int bins = static_cast<int>(span) + 1;
+  const float inv_step = static_cast<float>(1.0 / step);
+  const int last_bin = bins - 1;
+  auto bin_of = [dmin, inv_step, last_bin](float z) {
+    return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
+  };
+  // find_seeds' threshold: the first bin whose cumulative count reaches the wanted count (capped
+  // to the last bin); "bin <= b" is "depth < first_above(b)" (bin_of is monotone).
+  const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
+  auto reaches = [wanted](int64_t cum) { return static_cast<double>(cum) >= wanted - 1e-9; };
+  auto first_above = [&](int b) {
+    if (b >= last_bin) return INFINITY;
+    if (b < 0) return -INFINITY;
+    float t = static_cast<float>(dmin + (b + 1) * step);
+    while (bin_of(t) > b) t = std::nextafter(t, -INFINITY);
+    while (bin_of(t) <= b) t = std::nextafter(t, INFINITY);
+    return t;
+  };
+  PointScratch& s = point_scratch();
+  const int nw = (cols + 63) / 64;
+  // A guess of that bin from every 8th row's histogram, checked exactly by the counts below and
+  // above it (cum(g - 1) < wanted <= cum(g)) in the thresholding pass itself; when the guess is
+  // wrong, the whole histogram decides and the pass is run again.
+  int last = -1;
+  {
+    std::vector<int32_t>& h = s.sample;
+    h.assign(bins, 0);
+    int64_t n = 0;
+    for (int y = 0; y < rows; y += 8) {
+      const float* z = depth.ptr<float>(y);
+      for (int x = 0; x < cols; ++x)
+        if (std::isfinite(z[x])) {
+          ++h[bin_of(z[x])];
+          ++n;
+        }
+    }
+    const double part = cfg.nearest_fraction * static_cast<double>(n);
+    int64_t cum = 0;
+    for (int b = 0; b < bins && n > 0; ++b) {
+      cum += h[b];
+      if (static_cast<double>(cum) >= part - 1e-9) {
+        last = b;
+        break;
+      }
+    }
+  }
+  ThresholdCounts tc;
+  bool exact = false;
+  if (last >= 0) {
+    tc = threshold_bits(depth, first_above(last), first_above(last - 1), s, nw);
+    exact = reaches(tc.below_hi) && (last == 0 || !reaches(tc.below_lo));
+  }
+  if (!exact) {
+    std::vector<int32_t>& h = s.sample;
+    h.assign(bins, 0);
+    depth_histogram(depth, dmin, inv_step, bins, h.data());
+    int64_t cum = 0;
+    for (last = 0; last < bins; ++last) {
+      cum += h[last];
+      if (reaches(cum)) break;
+    }
+    last = std::min(last, last_bin);
+    if (last < last_bin) tc = threshold_bits(depth, first_above(last), -INFINITY, s, nw);
+  }
+  // Every valid pixel kept (constant depth, or a range inside one bin): nothing stands out, no seeds.
+  if (last >= last_bin || tc.box.area() == 0) return {};
+
+  // find_seeds' labelling on the bounding box at even coordinates, on the whole width here: the
+  // same pieces in the same order (the box starts on an even row and column, so its 2 x 2 blocks
+  // are the image's), and the centres of gravity from the sums in the box's coordinates, as there.
+  const int bx = tc.box.x & ~1, by = tc.box.y & ~1;
+  RunLabels& L = s.lab;
+  label_runs(s.bits, rows, nw, cols, cfg.connectivity == 8, L);
+  const int n = static_cast<int>(L.order.size()) + 1;
+  s.final_of.assign(L.runs.size(), 0);
+  for (int c = 1; c < n; ++c) s.final_of[L.order[c - 1]] = c;
+  s.area.assign(n, 0);
+  s.sx.assign(n, 0);
+  s.sy.assign(n, 0);
+  for (const Run& r : L.runs) {
+    const int32_t f = s.final_of[L.parent[r.id]];
+    const int len = r.x1 - r.x0 + 1;
+    s.area[f] += len;
+    s.sx[f] += static_cast<uint64_t>(r.x0 - bx + r.x1 - bx) * static_cast<uint64_t>(len) / 2;
+    s.sy[f] += static_cast<uint64_t>(r.y - by) * static_cast<uint64_t>(len);
+  }
+  auto label_at = [&](cv::Point p) {  // the component of pixel p (0: none); runs are in raster order
+    const auto it = std::lower_bound(L.runs.begin(), L.runs.end(), p, [](const Run& r, const cv::Point& q) {
+      return r.y < q.y || (r.y == q.y && r.x1 < q.x);
+    });
+    return it != L.runs.end() && it->y == p.y && it->x0 <= p.x ? s.final_of[L.parent[it->id]] : 0;
+  };
+  std::vector<cv::Point> seeds;
+  for (int c = 1; c < n; ++c) {
+    if (s.area[c] <= cfg.min_seed_area_px) continue;
+    const double a = s.area[c];
+    const cv::Point2d g(static_cast<double>(s.sx[c]) / a + bx, static_cast<double>(s.sy[c]) / a + by);
+    cv::Point p(static_cast<int>(std::lround(g.x)), static_cast<int>(std::lround(g.y)));
+    p.x = std::clamp(p.x, 0, cols - 1);
+    p.y = std::clamp(p.y, 0, rows - 1);
+    if (label_at(p) != c) {
+      // The centre of gravity is off the component: its nearest pixel (raster order on ties).
+      double best = INFINITY;
+      for (const Run& r : L.runs) {
+        if (s.final_of[L.parent[r.id]] != c) continue;
+        for (int x = r.x0; x <= r.x1; ++x) {
+          const double d2 = (x - g.x) * (x - g.x) + (r.y - g.y) * (r.y - g.y);
+          if (d2 < best) {
+            best = d2;
+            p = cv::Point(x, r.y);
+          }
+        }
+      }
+    }
+    seeds.push_back(p);
+  }
+  return seeds;
 }
 
 }  // namespace excavision

@@ -312,6 +312,9 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   thread_local SeedWorkspace seed_buffers;
   thread_local cv::Mat grown_buffer, relief_buffer, valid_buffer;
   if (!(std::isfinite(focal_px) && focal_px >= 0.0)) throw InvalidInput("segment: focal_px must be finite and >= 0");
+  // The paper's pipeline needs only the seed points (find_seed_points: the same points as find_seeds).
+  if (cfg.method == "paper" && cfg.seed_rule == "nearest_fraction")
+    return dynamic_watershed(depth, find_seed_points(depth, cfg), cfg, &grown_buffer).labels;
   const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers, focal_px);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));

@@ -201,6 +201,59 @@ TEST(Seeds, DegenerateInputs) {
   EXPECT_THROW(find_seeds(cv::Mat(3, 3, CV_64F, cv::Scalar(1.0)), SegmentConfig()), InvalidInput);
 }
 
+TEST(Seeds, SeedPointsAreFindSeedsPoints) {
+  // find_seed_points (segment()'s paper pipeline) guesses the threshold bin from every 8th row and
+  // checks it: the same points as find_seeds on random scenes of blobs, rings and NaN holes, also
+  // where the guess is wrong (every 8th row nearer than the rest) or the range is one bin.
+  cv::RNG rng(11);
+  int compared = 0, with_seeds = 0;
+  for (int trial = 0; trial < 240; ++trial) {
+    const int sizes[][2] = {{1, 1}, {2, 2}, {1, 9}, {9, 1}, {37, 53}, {120, 161}, {97, 250}, {240, 320}};
+    const int rows = sizes[trial % 8][0], cols = sizes[trial % 8][1];
+    cv::Mat depth(rows, cols, CV_32F);
+    rng.fill(depth, cv::RNG::NORMAL, 700.0, rng.uniform(0.0, 3.0));
+    const int blobs = rng.uniform(0, 6);
+    for (int b = 0; b < blobs; ++b) {
+      const double cy = rng.uniform(0.0, double(rows)), cx = rng.uniform(0.0, double(cols));
+      const double r = rng.uniform(2.0, std::max(3.0, cols / 4.0)), hole = trial % 3 == 0 ? 0.6 * r : -1.0;
+      const float top = static_cast<float>(rng.uniform(10.0, 60.0));
+      for (int y = 0; y < rows; ++y)
+        for (int x = 0; x < cols; ++x) {
+          const double d = std::hypot(y - cy, x - cx);
+          if (d < r && d > hole) depth.at<float>(y, x) -= top * static_cast<float>(std::sqrt(1.0 - d * d / (r * r)));
+        }
+    }
+    if (trial % 4 == 1)  // every 8th row nearest: the sampled histogram guesses the wrong bin
+      for (int y = 0; y < rows; y += 8) depth.row(y).setTo(600.0f + static_cast<float>(rng.uniform(0.0, 5.0)));
+    if (trial % 5 == 2) depth.setTo(650.0f + static_cast<float>(rng.uniform(0.0, 0.5)));  // one bin
+    const double holes = trial % 2 ? rng.uniform(0.0, 0.5) : 0.0;
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x)
+        if (rng.uniform(0.0, 1.0) < holes) depth.at<float>(y, x) = kNaN;
+    SegmentConfig cfg = paper_cfg();
+    const double fractions[] = {0.02, 0.1, 0.2, 0.5, 1.0};
+    const double steps[] = {1.0, 0.25, 3.0};
+    cfg.nearest_fraction = fractions[trial % 5];
+    cfg.level_step_mm = steps[trial % 3];
+    cfg.connectivity = trial % 7 < 3 ? 4 : 8;
+    cfg.min_seed_area_px = rows * cols > 100 ? 20 : 1;
+    const SeedResult full = find_seeds(depth, cfg);
+    const std::vector<cv::Point> points = find_seed_points(depth, cfg);
+    ASSERT_EQ(points, full.seeds) << "trial " << trial;
+    ++compared;
+    with_seeds += !points.empty();
+  }
+  EXPECT_EQ(compared, 240);
+  EXPECT_GT(with_seeds, 60);  // the comparison is not only of empty lists
+  // The same exceptions.
+  EXPECT_THROW(find_seed_points(cv::Mat(3, 3, CV_64F, cv::Scalar(1.0)), paper_cfg()), InvalidInput);
+  EXPECT_THROW(find_seed_points(cv::Mat(3, 3, CV_32F, cv::Scalar(-1.0)), paper_cfg()), InvalidInput);
+  SegmentConfig bad = paper_cfg();
+  bad.nearest_fraction = 0.0;
+  EXPECT_THROW(find_seed_points(cv::Mat(3, 3, CV_32F, cv::Scalar(700.0)), bad), InvalidInput);
+  EXPECT_TRUE(find_seed_points(cv::Mat(30, 40, CV_32F, cv::Scalar(kNaN)), paper_cfg()).empty());
+}
+
 // ------------------------------------------------------------------ dynamic watershed (4.3 (2))
 TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
   cv::Mat truth;

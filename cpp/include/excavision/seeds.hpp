@@ -107,4 +107,13 @@ struct SeedWorkspace {
 /// plane's depth (soil_window_pixels).
 SeedResult find_seeds(const cv::Mat& depth_mm, const SegmentConfig& cfg, SeedWorkspace* ws, double focal_px = 0.0);
 
+/// find_seeds(depth_mm, cfg).seeds, the same points, without the image products (histogram,
+/// binary, components): segment()'s paper pipeline needs only the points. seed_rule
+/// "nearest_fraction": the threshold bin is guessed from every 8th row's histogram and checked
+/// exactly by the counts below it and below the previous bin, taken in the thresholding pass
+/// itself (the whole histogram decides when the guess is wrong); the components are labelled as
+/// bit runs (label_runs) and a seed's component looked up in its row's runs. Other seed rules:
+/// find_seeds(depth_mm, cfg).seeds. The same exceptions as find_seeds.
+std::vector<cv::Point> find_seed_points(const cv::Mat& depth_mm, const SegmentConfig& cfg);
+
 }  // namespace excavision
