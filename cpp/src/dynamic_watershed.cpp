@@ -257,7 +257,8 @@ void bit_morphology(const std::vector<uint64_t>& src_in, std::vector<uint64_t>& 
 
 // Paper 4.3 (2), after growing: per region an opening then a closing with a disc (never onto
 // invalid pixels or another region), then each connected piece is a label, small ones dropped.
-// `regions` is continuous CV_32S; `valid(i)` says whether raster pixel i has depth.
+// `regions` is CV_32S, read by rows (members > 0; a value <= 0 is no region); `valid(i)` says
+// whether raster pixel i has depth.
 // `known` (optional): a bounding box (x0, y0, x1, y1) per label that holds all its pixels.
 template <typename Valid>
 cv::Mat smooth_and_filter(const cv::Mat& regions, Valid valid, const SegmentConfig& cfg,
@@ -378,7 +379,8 @@ struct FloodScratch {
   std::vector<std::unique_ptr<Chunk>> chunks;  // all chunks ever made (owners)
   std::vector<Chunk*> free_chunks;
   std::vector<int32_t> released;
-  std::vector<std::pair<int32_t, int32_t>> pending;  // (push order, pixel)
+  std::vector<std::pair<int32_t, int32_t>> pending, merge_buffer;  // (push order, pixel)
+  std::vector<size_t> pending_runs;
   void recycle(size_t b) {  // level b's chunks back to the free list
     for (Chunk* c = head[b]; c;) {
       Chunk* next = c->next;
@@ -399,6 +401,25 @@ struct FloodScratch {
     return c;
   }
 };
+
+// v: sorted runs [runs[i], runs[i + 1]) (runs.back() = v.size(), or v empty) merged in place into
+// one sorted sequence, pairwise (std::merge, stable), with `buffer` as scratch.
+// (Out of line: it is rare, and inside the flood's freeze it made the pixel loop's code worse.)
+__attribute__((noinline)) void merge_runs(std::vector<std::pair<int32_t, int32_t>>& v, std::vector<size_t>& runs,
+                                          std::vector<std::pair<int32_t, int32_t>>& buffer) {
+  while (runs.size() > 2) {
+    buffer.resize(v.size());
+    size_t kept = 0;
+    for (size_t i = 0; i + 1 < runs.size(); i += 2) {
+      const size_t a = runs[i], m = runs[i + 1], e = i + 2 < runs.size() ? runs[i + 2] : m;
+      std::merge(v.begin() + a, v.begin() + m, v.begin() + m, v.begin() + e, buffer.begin() + a);
+      runs[kept++] = a;
+    }
+    runs[kept++] = v.size();
+    runs.resize(kept);
+    v.swap(buffer);
+  }
+}
 
 // This thread's flood memory, reached once per call: a thread_local named in the loop is looked up
 // again (__tls_get_addr in a shared library) at every use, some 200,000 times per Kinect image.
@@ -522,8 +543,14 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   return dynamic_watershed(depth_in, seeds, cfg, nullptr);
 }
 
-DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
-                                         const SegmentConfig& cfg, cv::Mat* grown_buffer) {
+namespace {
+
+// dynamic_watershed; with make_grown false, res.grown stays empty and the smoothing reads the
+// regions from the flood's own state image: once the queue is empty it holds k + 1 for the
+// members, 0 for free and given-back pixels and kBlocked (< 0) for invalid ones, so the same
+// masks and the same free pixels as the region image (an invalid pixel is never free).
+DynamicWatershedResult flood_regions(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
+                                     const SegmentConfig& cfg, cv::Mat* grown_buffer, bool make_grown) {
   if (depth_in.empty() || depth_in.type() != CV_32FC1)
     throw InvalidInput("dynamic_watershed: depth must be a non-empty CV_32FC1 image (mm, NaN invalid)");
   check_config(cfg);
@@ -679,7 +706,9 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   std::vector<int32_t>& released = S.released;
   std::vector<std::pair<int32_t, int32_t>>& pending = S.pending;
   // `at`: the entry (chunk, index) of level b being flooded.
-  auto freeze = [&](int k, int64_t b, const Chunk* at_chunk, int at) {
+  // (Inlined: called out of line, it took the pixel loop's locals it captures into memory, about
+  // 1 M instructions more per Kinect call.)
+  auto freeze = [&](int k, int64_t b, const Chunk* at_chunk, int at) __attribute__((always_inline)) {
     active[k] = 0;
     added[k] = 0;
     stop_level[k] = base + b;
@@ -694,6 +723,11 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
       }
       if (c == at_chunk) break;
     }
+    // In push order: a level's FIFO is in push order, so `pending` is a run per level, each
+    // sorted; merged, they are what sorting all of them by push order gives (orders are unique).
+    std::vector<size_t>& runs = S.pending_runs;  // where each level's run starts
+    runs.clear();
+    runs.push_back(0);
     for (int i = at + 1; i < at_chunk->n; ++i) {
       const QEntry& e = at_chunk->e[i];
       if (e.region == k && state[e.pixel] == queued) pending.emplace_back(e.seq, e.pixel);
@@ -701,12 +735,15 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
     for (const Chunk* c = at_chunk->next; c; c = c->next)
       for (int i = 0; i < c->n; ++i)
         if (c->e[i].region == k && state[c->e[i].pixel] == queued) pending.emplace_back(c->e[i].seq, c->e[i].pixel);
-    for (int64_t l = b + 1; l < n_buckets; ++l)
+    for (int64_t l = b + 1; l < n_buckets; ++l) {
+      if (pending.size() > runs.back()) runs.push_back(pending.size());
       for (const Chunk* c = S.head[l]; c; c = c->next)
         for (int i = 0; i < c->n; ++i)
           if (c->e[i].region == k && state[c->e[i].pixel] == queued)
             pending.emplace_back(c->e[i].seq, c->e[i].pixel);
-    std::sort(pending.begin(), pending.end());
+    }
+    if (pending.size() > runs.back()) runs.push_back(pending.size());
+    merge_runs(pending, runs, S.merge_buffer);
     for (int32_t p : released) state[p] = 0;
     for (const auto& sp : pending) {
       state[sp.second] = 0;
@@ -797,21 +834,23 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   for (cv::Vec4i& e : extent) e = cv::Vec4i(e[0], e[1], -e[2], -e[3]);  // (x0, y0, x1, y1)
 
   // The region image: members keep k + 1; free, queued and invalid pixels are 0.
-  if (grown_buffer) {
-    grown_buffer->create(depth.size(), CV_32S);  // kept when the size matches
-    res.grown = *grown_buffer;
-  } else {
-    res.grown = cv::Mat(depth.size(), CV_32S);
-  }
-  for (int y = 0; y < rows; ++y) {
-    const int32_t* s = state + static_cast<size_t>(y + 1) * W + 1;
-    int32_t* g = res.grown.ptr<int32_t>(y);
-    int x = 0;
+  if (make_grown) {
+    if (grown_buffer) {
+      grown_buffer->create(depth.size(), CV_32S);  // kept when the size matches
+      res.grown = *grown_buffer;
+    } else {
+      res.grown = cv::Mat(depth.size(), CV_32S);
+    }
+    for (int y = 0; y < rows; ++y) {
+      const int32_t* s = state + static_cast<size_t>(y + 1) * W + 1;
+      int32_t* g = res.grown.ptr<int32_t>(y);
+      int x = 0;
 #if CV_SIMD128
-    const cv::v_int32x4 zero = cv::v_setzero_s32();
-    for (; x + 4 <= cols; x += 4) cv::v_store(g + x, cv::v_max(cv::v_load(s + x), zero));
+      const cv::v_int32x4 zero = cv::v_setzero_s32();
+      for (; x + 4 <= cols; x += 4) cv::v_store(g + x, cv::v_max(cv::v_load(s + x), zero));
 #endif
-    for (; x < cols; ++x) g[x] = s[x] > 0 ? s[x] : 0;
+      for (; x < cols; ++x) g[x] = s[x] > 0 ? s[x] : 0;
+    }
   }
 
   for (int k = 0; k < K; ++k) {
@@ -822,8 +861,23 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vec
   std::map<int32_t, cv::Vec4i> boxes;
   for (int k = 0; k < K; ++k)
     if (extent[k][2] >= 0) boxes.emplace(k + 1, extent[k]);
-  res.labels = smooth_and_filter(res.grown, [z](int i) { return std::isfinite(z[i]); }, cfg, &boxes);
+  // (The state image without its padding: a view, rows W apart.)
+  const cv::Mat regions = make_grown ? res.grown
+                                     : cv::Mat(rows, cols, CV_32S, state + W + 1, static_cast<size_t>(W) * sizeof(int32_t));
+  res.labels = smooth_and_filter(regions, [z](int i) { return std::isfinite(z[i]); }, cfg, &boxes);
   return res;
+}
+
+}  // namespace
+
+DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_in, const std::vector<cv::Point>& seeds,
+                                         const SegmentConfig& cfg, cv::Mat* grown_buffer) {
+  return flood_regions(depth_in, seeds, cfg, grown_buffer, true);
+}
+
+cv::Mat dynamic_watershed_labels(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
+                                 const SegmentConfig& cfg) {
+  return flood_regions(depth_mm, seeds, cfg, nullptr, false).labels;
 }
 
 cv::Mat smooth_and_filter_regions(const cv::Mat& regions, const cv::Mat& valid, const SegmentConfig& cfg) {

@@ -312,9 +312,10 @@ cv::Mat segment(const cv::Mat& depth_in, const SegmentConfig& cfg, const Roi& ro
   thread_local SeedWorkspace seed_buffers;
   thread_local cv::Mat grown_buffer, relief_buffer, valid_buffer;
   if (!(std::isfinite(focal_px) && focal_px >= 0.0)) throw InvalidInput("segment: focal_px must be finite and >= 0");
-  // The paper's pipeline needs only the seed points (find_seed_points: the same points as find_seeds).
+  // The paper's pipeline needs only the seed points and the labels (find_seed_points,
+  // dynamic_watershed_labels: the same as find_seeds' points and dynamic_watershed's labels).
   if (cfg.method == "paper" && cfg.seed_rule == "nearest_fraction")
-    return dynamic_watershed(depth, find_seed_points(depth, cfg), cfg, &grown_buffer).labels;
+    return dynamic_watershed_labels(depth, find_seed_points(depth, cfg), cfg);
   const SeedResult seeds = find_seeds(depth, cfg, &seed_buffers, focal_px);
   const bool soil = cfg.seed_rule == "soil_height";
   if (soil && seeds.seeds.empty()) return cv::Mat(depth.size(), CV_32S, cv::Scalar(0));

@@ -273,6 +273,50 @@ TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
   }
 }
 
+TEST(DynamicWatershed, LabelsOnlyAreTheLabels) {
+  // dynamic_watershed_labels (segment()'s paper pipeline) smooths the regions read from the
+  // flood's padded state image (invalid pixels kBlocked there, 0 in the region image): the same
+  // labels as dynamic_watershed on random blob scenes with NaN holes, regions that freeze (small
+  // area steps) and give pixels back, regions that touch, both connectivities, with and without
+  // smoothing. (It fails when the view onto the state is one pixel off.)
+  cv::RNG rng(5);
+  int frozen = 0, labelled = 0;
+  for (int trial = 0; trial < 60; ++trial) {
+    const int rows = 60 + rng.uniform(0, 120), cols = 60 + rng.uniform(0, 160);
+    cv::Mat depth(rows, cols, CV_32F);
+    rng.fill(depth, cv::RNG::NORMAL, 700.0, 1.0);
+    for (int b = 0; b < 5; ++b) {
+      const double cy = rng.uniform(0.0, double(rows)), cx = rng.uniform(0.0, double(cols));
+      const double r = rng.uniform(6.0, 30.0);
+      const float top = static_cast<float>(rng.uniform(15.0, 50.0));
+      for (int y = 0; y < rows; ++y)
+        for (int x = 0; x < cols; ++x) {
+          const double d = std::hypot(y - cy, x - cx);
+          if (d < r) depth.at<float>(y, x) -= top * static_cast<float>(std::sqrt(1.0 - d * d / (r * r)));
+        }
+    }
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x)
+        if (rng.uniform(0.0, 1.0) < 0.05) depth.at<float>(y, x) = kNaN;
+    SegmentConfig cfg = paper_cfg();
+    cfg.nearest_fraction = 0.15;
+    cfg.min_seed_area_px = 10;
+    cfg.connectivity = trial % 2 ? 8 : 4;
+    cfg.smoothing_radius_px = trial % 3;
+    cfg.max_area_step_px = trial % 4 == 0 ? 40 : 300;
+    cfg.min_region_area_px = 20;
+    const std::vector<cv::Point> seeds = find_seeds(depth, cfg).seeds;
+    const DynamicWatershedResult full = dynamic_watershed(depth, seeds, cfg);
+    const cv::Mat labels = dynamic_watershed_labels(depth, seeds, cfg);
+    ASSERT_EQ(labels.size(), full.labels.size());
+    ASSERT_EQ(cv::countNonZero(labels != full.labels), 0) << "trial " << trial;
+    for (double l : full.level_mm) frozen += std::isfinite(l);
+    labelled += cv::countNonZero(labels) > 0;
+  }
+  EXPECT_GT(frozen, 30);    // regions that gave pixels back
+  EXPECT_GT(labelled, 40);  // and images with labels
+}
+
 TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
   // A 300 mm shell lying at 700 mm: its top band widens by 2 x 220 px x (dw/dh) per 1 mm level,
   // over 1300 px in the first millimetres, so the literal rule stops there; waiting until the

@@ -47,6 +47,11 @@ DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vec
 DynamicWatershedResult dynamic_watershed(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
                                          const SegmentConfig& cfg, cv::Mat* grown_buffer);
 
+/// dynamic_watershed(depth_mm, seeds, cfg).labels, the same image, without the region image
+/// `grown` (segment()'s paper pipeline: the smoothing reads the regions from the flood's state).
+cv::Mat dynamic_watershed_labels(const cv::Mat& depth_mm, const std::vector<cv::Point>& seeds,
+                                 const SegmentConfig& cfg);
+
 /// The same rule as a component tree (max-tree on distance, DESIGN.md): each seed climbs the tree
 /// of lower level sets from its minimum's node until one step adds >= max_area_step_px or the next
 /// node would hold another seed's minimum; a region therefore stops one level before it would
