@@ -201,6 +201,59 @@ TEST(Seeds, DegenerateInputs) {
   EXPECT_THROW(find_seeds(cv::Mat(3, 3, CV_64F, cv::Scalar(1.0)), SegmentConfig()), InvalidInput);
 }
 
+TEST(Seeds, SeedPointsAreFindSeedsPoints) {
+  // find_seed_points (segment()'s paper pipeline) guesses the threshold bin from every 8th row and
+  // checks it: the same points as find_seeds on random scenes of blobs, rings and NaN holes, also
+  // where the guess is wrong (every 8th row nearer than the rest) or the range is one bin.
+  cv::RNG rng(11);
+  int compared = 0, with_seeds = 0;
+  for (int trial = 0; trial < 240; ++trial) {
+    const int sizes[][2] = {{1, 1}, {2, 2}, {1, 9}, {9, 1}, {37, 53}, {120, 161}, {97, 250}, {240, 320}};
+    const int rows = sizes[trial % 8][0], cols = sizes[trial % 8][1];
+    cv::Mat depth(rows, cols, CV_32F);
+    rng.fill(depth, cv::RNG::NORMAL, 700.0, rng.uniform(0.0, 3.0));
+    const int blobs = rng.uniform(0, 6);
+    for (int b = 0; b < blobs; ++b) {
+      const double cy = rng.uniform(0.0, double(rows)), cx = rng.uniform(0.0, double(cols));
+      const double r = rng.uniform(2.0, std::max(3.0, cols / 4.0)), hole = trial % 3 == 0 ? 0.6 * r : -1.0;
+      const float top = static_cast<float>(rng.uniform(10.0, 60.0));
+      for (int y = 0; y < rows; ++y)
+        for (int x = 0; x < cols; ++x) {
+          const double d = std::hypot(y - cy, x - cx);
+          if (d < r && d > hole) depth.at<float>(y, x) -= top * static_cast<float>(std::sqrt(1.0 - d * d / (r * r)));
+        }
+    }
+    if (trial % 4 == 1)  // every 8th row nearest: the sampled histogram guesses the wrong bin
+      for (int y = 0; y < rows; y += 8) depth.row(y).setTo(600.0f + static_cast<float>(rng.uniform(0.0, 5.0)));
+    if (trial % 5 == 2) depth.setTo(650.0f + static_cast<float>(rng.uniform(0.0, 0.5)));  // one bin
+    const double holes = trial % 2 ? rng.uniform(0.0, 0.5) : 0.0;
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x)
+        if (rng.uniform(0.0, 1.0) < holes) depth.at<float>(y, x) = kNaN;
+    SegmentConfig cfg = paper_cfg();
+    const double fractions[] = {0.02, 0.1, 0.2, 0.5, 1.0};
+    const double steps[] = {1.0, 0.25, 3.0};
+    cfg.nearest_fraction = fractions[trial % 5];
+    cfg.level_step_mm = steps[trial % 3];
+    cfg.connectivity = trial % 7 < 3 ? 4 : 8;
+    cfg.min_seed_area_px = rows * cols > 100 ? 20 : 1;
+    const SeedResult full = find_seeds(depth, cfg);
+    const std::vector<cv::Point> points = find_seed_points(depth, cfg);
+    ASSERT_EQ(points, full.seeds) << "trial " << trial;
+    ++compared;
+    with_seeds += !points.empty();
+  }
+  EXPECT_EQ(compared, 240);
+  EXPECT_GT(with_seeds, 60);  // the comparison is not only of empty lists
+  // The same exceptions.
+  EXPECT_THROW(find_seed_points(cv::Mat(3, 3, CV_64F, cv::Scalar(1.0)), paper_cfg()), InvalidInput);
+  EXPECT_THROW(find_seed_points(cv::Mat(3, 3, CV_32F, cv::Scalar(-1.0)), paper_cfg()), InvalidInput);
+  SegmentConfig bad = paper_cfg();
+  bad.nearest_fraction = 0.0;
+  EXPECT_THROW(find_seed_points(cv::Mat(3, 3, CV_32F, cv::Scalar(700.0)), bad), InvalidInput);
+  EXPECT_TRUE(find_seed_points(cv::Mat(30, 40, CV_32F, cv::Scalar(kNaN)), paper_cfg()).empty());
+}
+
 // ------------------------------------------------------------------ dynamic watershed (4.3 (2))
 TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
   cv::Mat truth;
@@ -218,6 +271,50 @@ TEST(DynamicWatershed, IsolatedPartlyBuriedCylindersAreFound) {
     EXPECT_GT(r.level_mm[k], kSoilMm - 3.0);
     EXPECT_LE(r.level_mm[k], kSoilMm + 1.0);
   }
+}
+
+TEST(DynamicWatershed, LabelsOnlyAreTheLabels) {
+  // dynamic_watershed_labels (segment()'s paper pipeline) smooths the regions read from the
+  // flood's padded state image (invalid pixels kBlocked there, 0 in the region image): the same
+  // labels as dynamic_watershed on random blob scenes with NaN holes, regions that freeze (small
+  // area steps) and give pixels back, regions that touch, both connectivities, with and without
+  // smoothing. (It fails when the view onto the state is one pixel off.)
+  cv::RNG rng(5);
+  int frozen = 0, labelled = 0;
+  for (int trial = 0; trial < 60; ++trial) {
+    const int rows = 60 + rng.uniform(0, 120), cols = 60 + rng.uniform(0, 160);
+    cv::Mat depth(rows, cols, CV_32F);
+    rng.fill(depth, cv::RNG::NORMAL, 700.0, 1.0);
+    for (int b = 0; b < 5; ++b) {
+      const double cy = rng.uniform(0.0, double(rows)), cx = rng.uniform(0.0, double(cols));
+      const double r = rng.uniform(6.0, 30.0);
+      const float top = static_cast<float>(rng.uniform(15.0, 50.0));
+      for (int y = 0; y < rows; ++y)
+        for (int x = 0; x < cols; ++x) {
+          const double d = std::hypot(y - cy, x - cx);
+          if (d < r) depth.at<float>(y, x) -= top * static_cast<float>(std::sqrt(1.0 - d * d / (r * r)));
+        }
+    }
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x)
+        if (rng.uniform(0.0, 1.0) < 0.05) depth.at<float>(y, x) = kNaN;
+    SegmentConfig cfg = paper_cfg();
+    cfg.nearest_fraction = 0.15;
+    cfg.min_seed_area_px = 10;
+    cfg.connectivity = trial % 2 ? 8 : 4;
+    cfg.smoothing_radius_px = trial % 3;
+    cfg.max_area_step_px = trial % 4 == 0 ? 40 : 300;
+    cfg.min_region_area_px = 20;
+    const std::vector<cv::Point> seeds = find_seeds(depth, cfg).seeds;
+    const DynamicWatershedResult full = dynamic_watershed(depth, seeds, cfg);
+    const cv::Mat labels = dynamic_watershed_labels(depth, seeds, cfg);
+    ASSERT_EQ(labels.size(), full.labels.size());
+    ASSERT_EQ(cv::countNonZero(labels != full.labels), 0) << "trial " << trial;
+    for (double l : full.level_mm) frozen += std::isfinite(l);
+    labelled += cv::countNonZero(labels) > 0;
+  }
+  EXPECT_GT(frozen, 30);    // regions that gave pixels back
+  EXPECT_GT(labelled, 40);  // and images with labels
 }
 
 TEST(DynamicWatershed, LiteralAreaRuleStopsAtTheTopOfALongShell) {
