@@ -84,12 +84,14 @@ cv::Mat texture_map(const cv::Mat& img, const cv::Mat& pref, bool vertical, cons
   return t;
 }
 
-/// The target linearised so that disparities are contiguous (see KernelPair::tgt), with 32 spare
-/// bytes at the end of each row for the AVX2 kernel's whole-vector reads.
-cv::Mat linearised_target(const cv::Mat& t, bool vertical, uchar fill) {
+/// The target linearised so that disparities are contiguous (see KernelPair::tgt), with `spare`
+/// bytes at the end of each row: 32 for the AVX2 kernel's whole-vector reads, plus the disparity
+/// range for the partial stripe (KernelPair::partial), whose windows read past the target's first
+/// column or row for the disparities they then mask.
+cv::Mat linearised_target(const cv::Mat& t, bool vertical, uchar fill, int spare) {
   const int rows = vertical ? t.cols : t.rows, cols = vertical ? t.rows : t.cols;
-  cv::Mat padded(rows, cols + 32, CV_8UC1);
-  padded.colRange(cols, cols + 32).setTo(cv::Scalar(fill));
+  cv::Mat padded(rows, cols + spare, CV_8UC1);
+  padded.colRange(cols, cols + spare).setTo(cv::Scalar(fill));
   cv::Mat roi = padded.colRange(0, cols);
   if (vertical) cv::rotate(t, roi, cv::ROTATE_90_CLOCKWISE);  // transpose, then mirror each row
   else cv::flip(t, roi, 1);
@@ -284,6 +286,9 @@ struct PairPrep {
   std::vector<float> w;
   bool identity = true;
   int lo = 0, hi = -1;  ///< valid pixel centres along the baseline direction (x or y), inclusive
+  /// [plo, lo): the partial stripe, where the window stays inside the target for own disparities
+  /// j <= centre - r only (plo: the first centre with j = jmin among them)
+  int plo = 0;
 };
 
 }  // namespace
@@ -376,6 +381,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     // The pixel range whose window stays inside the target over the whole disparity range.
     q.lo = r + std::max(q.jmin + q.D - 1, 0);
     q.hi = extent - 1 - r + std::min(q.jmin, 0);
+    q.plo = std::min(r + std::max(q.jmin, 0), q.lo);
     if (q.hi < q.lo) {
       std::ostringstream s;
       s << "disparity range [" << dmin << ", " << dmin + Dc << ") (x" << sp.scale << " for " << name
@@ -409,7 +415,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     q.ref = prefiltered(reference, q.vertical, o);
     q.tgt_plain = prefiltered(pairs[p].target, q.vertical, o);
     q.tgt = linearised_target(q.tgt_plain, q.vertical,
-                              static_cast<uchar>(o.prefilter == "none" ? 0 : o.prefilter_cap));
+                              static_cast<uchar>(o.prefilter == "none" ? 0 : o.prefilter_cap), 32 + q.D);
     q.texture = texture_map(reference, q.ref, q.vertical, o);
   }
   const int max_ad = o.prefilter == "sobel" ? 2 * o.prefilter_cap : 255;
@@ -420,6 +426,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   std::vector<int> xs{r, W - r}, ys{r, H - r};
   for (const PairPrep& q : prep) {
     auto& v = q.vertical ? ys : xs;
+    v.push_back(q.plo);
     v.push_back(q.lo);
     v.push_back(q.hi + 1);
   }
@@ -457,10 +464,24 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       b.lr_keep_occluded = o.lr_keep_occluded ? 1 : 0;
       b.out = out.ptr<float>(0);
       b.out_step = static_cast<std::ptrdiff_t>(out.step1());
+      // A pair takes part where its window stays inside its target over the whole range, and in
+      // its partial stripe (for the disparities it can evaluate) where another pair takes part
+      // too: with two pairs, the stripe along the left side (top side) is then matched by both
+      // pairs up to the disparity the horizontal (vertical) pair reaches and by the other one
+      // beyond, not by one pair alone for every disparity (in the corner both are partial).
+      // Binocular, the stripe stays empty (as StereoBM's).
+      int joining = 0;
       for (const PairPrep& q : prep) {
         const int at = q.vertical ? ys[iy] : xs[ix];
-        if (at < q.lo || at > q.hi) continue;
+        joining += at >= q.plo && at <= q.hi;
+      }
+      for (const PairPrep& q : prep) {
+        const int at = q.vertical ? ys[iy] : xs[ix];
+        const bool partial = joining >= 2 && at >= q.plo && at < q.lo;
+        if (!partial && (at < q.lo || at > q.hi)) continue;
         KernelPair& kp = b.pairs[b.np];
+        kp.partial = partial ? 1 : 0;
+        if (partial) b.fused = 0;
         kp.ref = q.ref.ptr<uint8_t>(0);
         kp.ref_step = static_cast<std::ptrdiff_t>(q.ref.step);
         kp.tgt = q.tgt.ptr<uint8_t>(0);

@@ -23,6 +23,10 @@ struct KernelPair {
   const uint16_t* texture = nullptr; ///< window sum of |derivative| along this pair's baseline
   std::ptrdiff_t texture_step = 0;     ///< in uint16 elements
   double scale = 1.0;
+  /// 0: the window stays inside the target over the whole range. 1: a stripe along the image side
+  /// where it does only for own disparities j <= (x or y) - r (the window's far side reaches the
+  /// target's first column or row); the kernel masks the rest (generic path only, never fused).
+  int partial = 0;
 };
 
 struct KernelBand {

@@ -278,20 +278,50 @@ void run_band_t(const KernelBand& b) {
         best = argmin_first(sad[0], b.Dc);
         out[x] = finish(sad[0], b.Dc, best, b, best_c[i], umask);
       } else {
+        // kend[a]: the common indices [0, kend) where pair a's window is inside its target.
+        int kend[2] = {b.Dc, b.Dc};
+        for (int a = 0; a < nacc; ++a) {
+          const KernelPair& p = b.pairs[a];
+          if (!p.partial) continue;
+          const int jlast = (p.vertical ? y : x) - r;  // the last own disparity it can evaluate
+          if (!p.idx) {
+            kend[a] = std::clamp(jlast - b.dmin + 1, 0, b.Dc);
+          } else {
+            int k = 0;
+            while (k < b.Dc && p.jmin + p.idx[k] + 1 <= jlast) ++k;
+            kend[a] = k;
+          }
+        }
         for (int k = 0; k < b.Dc; ++k) comb[k] = 0.f;
         for (int a = 0; a < nacc; ++a) {
           const KernelPair& p = b.pairs[a];
           const C* s = sad[a];
           if (!p.idx) {
-            for (int k = 0; k < b.Dc; ++k) comb[k] += static_cast<float>(s[k]);
+            for (int k = 0; k < kend[a]; ++k) comb[k] += static_cast<float>(s[k]);
           } else {
-            for (int k = 0; k < b.Dc; ++k)
+            for (int k = 0; k < kend[a]; ++k)
               comb[k] += (1.f - p.w[k]) * static_cast<float>(s[p.idx[k]]) +
                          p.w[k] * static_cast<float>(s[p.idx[k] + 1]);
           }
         }
+        if (nacc == 2 && (kend[0] < b.Dc || kend[1] < b.Dc)) {
+          // Where one pair cannot evaluate a disparity, the other's cost twice (the mean of the
+          // available pairs x 2), so the summed cost stays comparable across the range; where
+          // neither can, no candidate.
+          const int klo = std::min(kend[0], kend[1]), khi = std::max(kend[0], kend[1]);
+          for (int k = klo; k < khi; ++k) comb[k] *= 2.f;
+          for (int k = khi; k < b.Dc; ++k) comb[k] = 3.0e38f;
+        }
         best = argmin_scan(comb, b.Dc);
-        out[x] = finish(comb, b.Dc, best, b, best_c[i], static_cast<const float*>(nullptr));
+        const int kv = std::max(kend[0], nacc == 2 ? kend[1] : 0);
+        if (kv < b.Dc && best >= kv - 1) {
+          // The winner on the last evaluable disparity (or none evaluable): a slope towards one the
+          // window cannot reach, as a minimum on the range end.
+          best_c[i] = comb[best];
+          out[x] = __builtin_nanf("");
+        } else {
+          out[x] = finish(comb, b.Dc, best, b, best_c[i], static_cast<const float*>(nullptr));
+        }
       }
       best_d[i] = b.dmin + best;
     }

@@ -1,6 +1,7 @@
 // The SAD band kernel built for AVX2 (16 disparities per 256-bit vector instead of 8), selected at
 // run time when the CPU has it. The target pragma comes after every include, and the kernel uses
 // no inline library code, so nothing AVX2 can leak into baseline code through the linker.
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <type_traits>

@@ -1,4 +1,5 @@
 // The SAD band kernel for the baseline instruction set (SSE2 on x86-64).
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <type_traits>
