@@ -248,6 +248,11 @@ void run_band_t(const KernelBand& b) {
     sad[a] = reinterpret_cast<C*>(carve(sizeof(C) * D));
   }
   float* comb = reinterpret_cast<float*>(carve(sizeof(float) * b.Dc));
+  C* icomb = reinterpret_cast<C*>(comb);  // sizeof(C) <= sizeof(float): the same buffer
+  // The partial stripe's integer combination: two identity pairs whose doubled single cost fits C
+  // below its largest value (kept for "no candidate").
+  const bool int_comb = !b.fused && nacc == 2 && !b.pairs[0].idx && !b.pairs[1].idx &&
+                        2.0 * (2 * r + 1) * (2 * r + 1) * b.max_ad < static_cast<double>(C(~C(0)));
   int* best_d = reinterpret_cast<int*>(carve(sizeof(int) * n));
   float* best_c = reinterpret_cast<float*>(carve(sizeof(float) * n));
   float* lr_cost = reinterpret_cast<float*>(carve(sizeof(float) * b.W));
@@ -277,6 +282,29 @@ void run_band_t(const KernelBand& b) {
       if (b.fused) {
         best = argmin_first(sad[0], b.Dc);
         out[x] = finish(sad[0], b.Dc, best, b, best_c[i], umask);
+      } else if (int_comb) {
+        // Two pairs on the identity axis, one or both partial: the summed cost in C (vector
+        // minimum and uniqueness as in the fused case), the other pair's cost doubled where one
+        // cannot evaluate a disparity, the largest value where neither can.
+        int kend[2];
+        for (int a = 0; a < 2; ++a) {
+          const KernelPair& p = b.pairs[a];
+          kend[a] = p.partial ? std::clamp((p.vertical ? y : x) - r - b.dmin + 1, 0, b.Dc) : b.Dc;
+        }
+        const int klo = std::min(kend[0], kend[1]), khi = std::max(kend[0], kend[1]);
+        const C* __restrict s0 = sad[0];
+        const C* __restrict s1 = sad[1];
+        const C* __restrict so = kend[0] >= kend[1] ? s0 : s1;
+        for (int k = 0; k < klo; ++k) icomb[k] = static_cast<C>(s0[k] + s1[k]);
+        for (int k = klo; k < khi; ++k) icomb[k] = static_cast<C>(2 * so[k]);
+        for (int k = khi; k < b.Dc; ++k) icomb[k] = static_cast<C>(~C(0));
+        best = argmin_first(icomb, b.Dc);
+        if (khi < b.Dc && best >= khi - 1) {
+          best_c[i] = static_cast<float>(icomb[best]);
+          out[x] = __builtin_nanf("");
+        } else {
+          out[x] = finish(icomb, b.Dc, best, b, best_c[i], umask);
+        }
       } else {
         // kend[a]: the common indices [0, kend) where pair a's window is inside its target.
         int kend[2] = {b.Dc, b.Dc};
