@@ -73,7 +73,15 @@ class StereoConfig(_Section):
     """Paper Sections 4.1-4.2: SAD block matching."""
 
     block_size: int = Field(15, ge=3)
-    min_depth_mm: float = Field(400.0, gt=0.0)
+    # The disparity range's near end. The camera is 700 mm above the soil and the longest catalog
+    # body standing fully exposed (90 mm shell, 335 mm) reaches ~365 mm: 400 cut such tops off
+    # (random seed 24 image 21: a standing shell missed on stereo, nearest detection 151 mm away;
+    # found at 0.8 mm with 330). With the partial stripes (a pair takes part along the image side
+    # for the disparities it can evaluate) the wider range costs no accuracy on the simulator's
+    # paper scenes (bench/stereo_sim_accuracy.py, 18 scenes): 400 -> 330 cover 0.9502 -> 0.9486,
+    # median 0.4871 -> 0.4857 mm, bad-1 1.212 -> 1.179 % (main with 400: 0.9523, 0.4960, 1.330 %).
+    # 330 rather than 300: 35 mm of margin over the tallest body, 300 loses cover (0.9474).
+    min_depth_mm: float = Field(330.0, gt=0.0)
     max_depth_mm: float = Field(900.0, gt=0.0)
     subpixel: Literal["equiangular", "parabola", "none"] = "equiangular"
     prefilter: Literal["sobel", "none"] = "sobel"

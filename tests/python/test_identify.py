@@ -725,6 +725,7 @@ def test_a_tilted_start_is_not_parked_off_its_segment_by_the_line_of_sight_term(
     scene = ev.sim.random_scene(24 * 100003 + 24)
     r = scene.render_depth()
     cfg = ev.Config()
+    cfg.stereo.min_depth_mm = 400.0  # the case needs its shell's top cut by the range (the default before issue 7's stop 9)
     depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
     g = scene.ground_truth(r)[1]
     assert g["obj_id"] == 2 and g["info"]["theta_deg"] > 60.0

@@ -822,3 +822,84 @@ def test_stacked_shells_stay_apart_on_the_stereo_range(make, pair):
         p = np.asarray(gt[k]["info"]["position_mm"])
         e = min((np.asarray(d.position_mm).ravel() - p for d in res.detections), key=lambda v: np.abs(v).max())
         assert np.abs(e).max() <= 5.0, (k, e, res.notes)
+
+
+def test_a_pair_takes_part_in_its_partial_stripe_for_the_disparities_it_can_evaluate():
+    """Along the left side (top side) the horizontal (vertical) pair's window leaves its target for
+    the far disparities only (d > x - r, or y - r): the matcher sums both pairs where both can
+    evaluate d and doubles the other pair's cost where one cannot (no candidate where neither
+    can); a winner on the last evaluable disparity is dropped, as one on the range end. Against
+    a brute-force SAD (numpy, raw images, no validation) at pixels in the left stripe, the top
+    stripe, their corner and the inside; binocular, the stripe stays empty."""
+    rng = np.random.default_rng(7)
+    H, W, r, dmin, D = 90, 120, 7, 2, 40
+    ref, th, tv = (rng.integers(0, 256, (H, W), dtype=np.uint8) for _ in range(3))
+    opts = dict(subpixel="none", prefilter="none", uniqueness_ratio=0, texture_threshold=0, lr_max_diff=-1,
+                speckle_window_px=0, window_correction=False, slanted_refinement=False, threads=1)
+    got = ev.stereo.match_multibaseline(ref, [th, tv], ["horizontal", "vertical"], dmin, D, **opts)
+
+    def cost(x, y, d, vertical):
+        a = ref[y - r:y + r + 1, x - r:x + r + 1].astype(int)
+        if vertical:
+            if y - r - d < 0:
+                return None
+            b = tv[y - r - d:y + r + 1 - d, x - r:x + r + 1]
+        else:
+            if x - r - d < 0:
+                return None
+            b = th[y - r:y + r + 1, x - r - d:x + r + 1 - d]
+        return int(np.abs(a - b).sum())
+
+    def expected(x, y):
+        c = []
+        for d in range(dmin, dmin + D):
+            ch, cv = cost(x, y, d, False), cost(x, y, d, True)
+            c.append(np.inf if ch is None and cv is None else 2 * (cv if ch is None else ch) if ch is None or cv is None
+                     else ch + cv)
+        c = np.asarray(c, float)
+        last = int(np.flatnonzero(np.isfinite(c))[-1]) if np.isfinite(c).any() else -1
+        best = int(np.argmin(c))
+        if best == 0 or best == D - 1 or not np.isfinite(c[best]) or (last < D - 1 and best >= last):
+            return np.nan
+        return float(dmin + best)
+
+    lo = r + dmin + D - 1  # where a pair sees the whole range
+    pts = [(x, y) for x in (r + dmin, r + dmin + 5, 30, lo - 1, lo, 80) for y in (r + dmin + 3, 25, lo - 1, lo, 70)]
+    stripe = 0
+    for x, y in pts:
+        e = expected(x, y)
+        assert (np.isnan(e) and np.isnan(got[y, x])) or got[y, x] == e, (x, y, e, got[y, x])
+        stripe += (x < lo or y < lo) and np.isfinite(e)
+    assert stripe >= 10  # the stripes and the corner do get depth
+    # left of the horizontal pair's stripe the vertical pair alone, where it sees the whole range
+    # (as before); with its own window partial too, nothing (one pair for part of the range)
+    assert np.isfinite(got[lo:H - r, r:r + dmin]).any()
+    assert np.isnan(got[:lo, :r + dmin]).all() and np.isnan(got[:r + dmin, :lo]).all()
+    bino = ev.stereo.match_multibaseline(ref, [th], ["horizontal"], dmin, D, **opts)
+    assert np.isnan(bino[:, :lo]).all() and np.isfinite(bino[:, lo:W - r]).any()
+
+
+@pytest.mark.slow
+def test_the_default_depth_range_reaches_the_top_of_a_standing_shell():
+    """Random seed 24 image 21: a 90 mm shell standing, its top 361 mm from the camera. With
+    stereo.min_depth_mm = 400 (the default before issue 7's stop 9) the matcher had no disparity
+    for its top and the shell was missed on stereo (nearest detection 151 mm away); the default
+    (330) finds it at 0.8 mm."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(24 * 100003 + 21)
+    r = scene.render_depth()
+    g = max(scene.ground_truth(r), key=lambda g: g["info"]["position_mm"][2])
+    assert g["obj_id"] == 2 and np.nanmin(r.depth_mm) < 365.0
+    p = np.asarray(g["info"]["position_mm"])
+    err = {}
+    for md in (None, 400.0):
+        cfg = ev.Config()
+        if md is not None:
+            cfg.stereo.min_depth_mm = md
+        depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+        res = ev.identify(depth, scene.camera, ev.Catalog.builtin(), cfg.for_source("stereo"))
+        near = [d for d in res.detections if d.obj_id == 2]
+        err[md] = min((float(np.abs(np.asarray(d.position_mm).ravel() - p).max()) for d in near), default=np.inf)
+    assert err[None] < 5.0, err
+    assert err[400.0] > 50.0, err  # the old default: missed (the check has teeth)

@@ -78,7 +78,10 @@ struct AxisConfig {
 
 struct StereoConfig {
   int block_size = 15;               ///< paper 4.1: SAD 15 x 15
-  double min_depth_mm = 400.0;       ///< disparity range from a depth range
+  /// Disparity range from a depth range. 330: the camera is 700 mm above the soil and the longest
+  /// catalog body standing fully exposed (335 mm) reaches ~365 mm; 400 cut such tops off (random
+  /// seed 24 image 21 missed on stereo). See python/excavision/config.py for the numbers.
+  double min_depth_mm = 330.0;
   double max_depth_mm = 900.0;
   std::string subpixel = "equiangular";  ///< "equiangular" (no pixel-locking) | "parabola" | "none"
   std::string prefilter = "sobel";   ///< derivative along each baseline, clipped (StereoBM XSOBEL) | "none"
