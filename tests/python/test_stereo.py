@@ -111,10 +111,13 @@ def test_trinocular_depth_on_textured_shell(textured_scene):
     # bad-1 2.59 -> 2.55 %; 2.39 % before the rival fill: the refined result has 60 shell pixels the
     # plain one lacks, 25 of them > 1 px off, at the top limb and beside the caps, against 26 and 6
     # before it; before the refinement's neighbour-support rule 0.609 mm and 3.90 %, its planes moved
-    # pixels one window half-width inside the silhouette off the shell).
+    # pixels one window half-width inside the silhouette off the shell). With min_depth_mm 330 and
+    # the partial stripes (issue 7 stop 9) both got better and the bad-1 order flipped by a hair:
+    # plain 0.476 mm / 2.204 %, refined 0.462 mm / 2.222 % (with 400 on the same code: plain
+    # 0.481 / 2.592 %, refined 0.463 / 2.553 %), so bad-1 may exceed the plain one by 0.1 point.
     plain, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"slanted_refinement": False}))
     _, med0, bad10, _ = _shell_stats(plain, depth, label)
-    assert med <= med0 + 0.005 and bad1 <= bad10, (med0, med, bad10, bad1)
+    assert med <= med0 + 0.005 and bad1 <= bad10 + 0.001, (med0, med, bad10, bad1)
     cfg = ev.Config(stereo={"block_size": 9, "prefilter": "none"})
     z9, _ = ev.stereo.range_from_trinocular(images, ev.stereo.Rig.from_cameras(cams), cfg)
     cover, med, bad1, _ = _shell_stats(z9, depth, label)
@@ -174,6 +177,9 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     # 10738 missing + 2445 wrong, horizontal pair 13664 + 3386. Before the refinement's rival fill
     # (holes whose plane clearly beats the surfaces on either side) 0.804, with 13097 + 2473 and
     # 15901 + 3453, bad-1 1.39 %, median 0.490 mm, cover 0.942; the bounds below catch regressions.
+    # Issue 7 stop 9 (partial stripes, min_depth_mm 400 -> 330): median 0.486 mm, bias +0.04 mm,
+    # bad-1 1.18 %, cover 0.9486, ratio 0.753 (8637 + 1850 against 11261 + 2658; the band is
+    # 52,903 px instead of 64,452: it is restricted to where both pairs see the whole range).
     r = sim_accuracy(sim_scenes, classes=True)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
     assert r["cover"] > 0.945 and r["bad1"] < 0.0137, r
@@ -188,9 +194,12 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     # Keeping the pixels occluded in the horizontal view: fewer missing, few more wrong
     # (measured 0.773 vs 0.817; 10738 vs 11542 missing, 2445 vs 2380 wrong; before the rival fill,
     # which now recovers part of those pixels, 0.804 vs 0.876, 13097 vs 14569, 2473 vs 2387).
+    # With min_depth_mm 330 (stop 9; smaller band, see above): 0.753 vs 0.789, 8637 vs 9173
+    # missing, 1850 vs 1813 wrong (10487 vs 10986 bad); same code with 400: 0.773 vs 0.816,
+    # 13178 vs 13919 bad. Bounds 0.03 and 400 px (were 0.04 and 500 on the larger band).
     drop = sim_accuracy(sim_scenes, ev.Config(stereo={"lr_keep_occluded": False}))
-    assert r["sil_ratio"] < drop["sil_ratio"] - 0.04, (r, drop)
-    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 500, (r, drop)
+    assert r["sil_ratio"] < drop["sil_ratio"] - 0.03, (r, drop)
+    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 400, (r, drop)
     assert drop["hor_missing"] == r["hor_missing"] and drop["hor_wrong"] == r["hor_wrong"]  # one pair: unchanged
     # The smoothing of the correction must beat the plain step, without bias (same pixels).
     plain = sim_accuracy(sim_scenes, ev.Config(stereo={"window_correction_smoothing_px": 1}))
@@ -728,8 +737,11 @@ def test_stereo_segment_does_not_grow_over_the_soil():
     depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
     st = cfg.for_source("stereo")
     assert st.segment.border_band_px == cfg.segment.border_band_px + cfg.stereo.block_size // 2 + 1
-    corner = ~np.isfinite(depth[:100, :100])
-    assert corner.mean() > 0.95  # the unseen corner is there
+    # The unseen corner is there: since issue 7 stop 9 (partial stripes, min_depth_mm 330) an L of
+    # the near end's stripe (164 px) by the far end's margin (63 px) along each side, no longer a
+    # square (x and y < 137 with 400).
+    corner = ~np.isfinite(depth[:60, :60])
+    assert corner.mean() > 0.95 and (~np.isfinite(depth[:160, :60])).mean() > 0.95
     r = scene.render_depth()
     truth = scene.ground_truth(r)
     k = int(np.argmax([g["info"]["exposed_ratio"] * (r.labels == i + 1).sum() for i, g in enumerate(truth)]))
