@@ -113,8 +113,12 @@ TEST(Stereo, TrinocularFusedAndResampledAxes) {
     EXPECT_NEAR(left_strip.median, d, 0.1);
     EXPECT_GT(top_strip.valid, 0.9) << "horizontal pair alone";
     EXPECT_NEAR(top_strip.median, d, 0.1);
-    // The corner seen by the reference alone has no depth.
-    EXPECT_EQ(stats(disp, d, cv::Rect(7, 7, x0 - 8, y0 - 8)).valid, 0.0);
+    // The corner, where both pairs' windows leave their targets for the far disparities (issue 7
+    // stop 9, partial stripes): depth where the horizontal pair still evaluates d and d + 1 (x - 7
+    // >= 12); before, it had none (one pair alone for part of the range was not used).
+    const Stats corner = stats(disp, d, cv::Rect(7 + 13, 8, x0 - 8 - 13, y0 - 9));
+    EXPECT_GT(corner.valid, 0.9) << "scale " << s;
+    EXPECT_NEAR(corner.median, d, 0.1);
   }
 }
 
