@@ -330,12 +330,14 @@ std::size_t kernel_workspace_bytes(const KernelBand& b) {
   add(4 * static_cast<std::size_t>(b.W));
   add(cs * (2 * static_cast<std::size_t>(b.Dc) + 32));
   // The AVX2 fast path: column sums and the ring of 2r+1 rows of differences, disparities padded
-  // to a multiple of 16.
+  // to a multiple of 16; one of each per pair in the partial stripes (not fused).
   const std::size_t dv = (static_cast<std::size_t>(b.Dc) + 15) / 16 * 16;
   std::size_t fast = 0;
   auto addf = [&fast](std::size_t x) { fast += (x + 63) & ~std::size_t(63); };
-  addf(2 * ncols * dv);
-  addf((2 * static_cast<std::size_t>(b.r) + 1) * ncols * dv);
+  for (int a = 0; a < (b.fused ? 1 : 2); ++a) {
+    addf(2 * ncols * dv);
+    addf((2 * static_cast<std::size_t>(b.r) + 1) * ncols * dv);
+  }
   addf(4 * n);
   addf(4 * n);
   addf(4 * static_cast<std::size_t>(b.W));

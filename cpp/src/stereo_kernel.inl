@@ -530,6 +530,147 @@ void run_band_fast(const KernelBand& b) {
   }
 }
 
+/// The partial stripes (KernelPair::partial) on AVX2: two pairs on the identity axis, one or both
+/// partial, so not fused. Each pair's differences go into its own ring and column sums
+/// (fast_row<1>), and per pixel the costs are combined in registers as the generic kernel's integer
+/// combination does: both pairs summed for the disparities both can evaluate, twice the other
+/// pair's cost where only one can, the largest cost where neither can (which also masks the
+/// padded lanes). Winner, range-end rule, uniqueness and sub-pixel fit as in run_band_fast on the
+/// combined cost: the output is bit-identical to the generic kernel (run_fast checks that the
+/// largest cost 0x7fff, here the "no candidate" value, cannot change a uniqueness decision).
+template <int NV>
+void run_band_fast_partial(const KernelBand& b) {
+  constexpr int DV = 16 * NV;
+  const int r = b.r, win = 2 * r + 1, c0 = b.x0 - r, ncols = b.x1 - b.x0 + 2 * r, n = b.x1 - b.x0, D = b.Dc;
+  char* ws = static_cast<char*>(b.workspace);
+  auto carve = [&ws](std::size_t bytes) {
+    char* p = ws;
+    ws += (bytes + 63) & ~std::size_t(63);
+    return p;
+  };
+  uint16_t* hs[2];
+  uint8_t* ring[2];
+  for (int a = 0; a < 2; ++a) {
+    hs[a] = reinterpret_cast<uint16_t*>(carve(sizeof(uint16_t) * static_cast<std::size_t>(ncols) * DV));
+    ring[a] = reinterpret_cast<uint8_t*>(carve(static_cast<std::size_t>(win) * ncols * DV));
+  }
+  int* best_d = reinterpret_cast<int*>(carve(sizeof(int) * n));
+  float* best_c = reinterpret_cast<float*>(carve(sizeof(float) * n));
+  float* lr_cost = reinterpret_cast<float*>(carve(sizeof(float) * b.W));
+  int* lr_d = reinterpret_cast<int*>(carve(sizeof(int) * b.W));
+  int16_t* umask = reinterpret_cast<int16_t*>(carve(sizeof(int16_t) * (2 * DV + 32)));
+  for (int k = 0; k < 2 * DV + 32; ++k) umask[k] = (k >= DV - 1 && k <= DV + 1) ? int16_t(0x7fff) : int16_t(-32768);
+  const __m256i iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m256i sixteen = _mm256_set1_epi16(16), ones = _mm256_set1_epi16(-1), none = _mm256_set1_epi16(0x7fff);
+  auto slot = [&](int a, int yy) {
+    return ring[a] + static_cast<std::ptrdiff_t>(((yy % win) + win) % win) * ncols * DV;
+  };
+  // kend(a): the common indices [0, kend) pair a can evaluate at centre (x, y) (the generic rule).
+  auto kend = [&](int a, int x, int y) {
+    const KernelPair& p = b.pairs[a];
+    if (!p.partial) return D;
+    const int k = (p.vertical ? y : x) - r - b.dmin + 1;
+    return k < 0 ? 0 : k > D ? D : k;
+  };
+
+  for (int a = 0; a < 2; ++a) {
+    for (std::ptrdiff_t k = 0; k < static_cast<std::ptrdiff_t>(ncols) * DV; ++k) hs[a][k] = 0;
+    for (int yy = b.y0 - r; yy <= b.y0 + r; ++yy)
+      fast_row<1, NV, true>(hs[a], slot(a, yy), ncols, c0, &b.pairs[a], b.W, b.H, yy);
+  }
+
+  alignas(32) int16_t sbuf[DV];
+  for (int y = b.y0; y < b.y1; ++y) {
+    if (y > b.y0)
+      for (int a = 0; a < 2; ++a) fast_row<1, NV, false>(hs[a], slot(a, y + r), ncols, c0, &b.pairs[a], b.W, b.H, y + r);
+    float* out = b.out + y * b.out_step;
+    __m256i s0[NV], s1[NV];
+    for (int v = 0; v < NV; ++v) s0[v] = s1[v] = _mm256_setzero_si256();
+    for (int j = 0; j < win; ++j)
+      for (int v = 0; v < NV; ++v) {
+        s0[v] = _mm256_add_epi16(s0[v], _mm256_load_si256(reinterpret_cast<const __m256i*>(hs[0] + j * DV + 16 * v)));
+        s1[v] = _mm256_add_epi16(s1[v], _mm256_load_si256(reinterpret_cast<const __m256i*>(hs[1] + j * DV + 16 * v)));
+      }
+    for (int i = 0; i < n; ++i) {
+      const int x = b.x0 + i;
+      if (i > 0) {
+        const std::ptrdiff_t ia = static_cast<std::ptrdiff_t>(i + 2 * r) * DV, is = static_cast<std::ptrdiff_t>(i - 1) * DV;
+        for (int v = 0; v < NV; ++v) {
+          s0[v] = _mm256_sub_epi16(_mm256_add_epi16(s0[v], _mm256_load_si256(reinterpret_cast<const __m256i*>(hs[0] + ia + 16 * v))),
+                                   _mm256_load_si256(reinterpret_cast<const __m256i*>(hs[0] + is + 16 * v)));
+          s1[v] = _mm256_sub_epi16(_mm256_add_epi16(s1[v], _mm256_load_si256(reinterpret_cast<const __m256i*>(hs[1] + ia + 16 * v))),
+                                   _mm256_load_si256(reinterpret_cast<const __m256i*>(hs[1] + is + 16 * v)));
+        }
+      }
+      best_d[i] = 0;
+      best_c[i] = 0.f;
+      if (!textured(b, x, y)) {
+        out[x] = __builtin_nanf("");
+        continue;
+      }
+      const int k0 = kend(0, x, y), k1 = kend(1, x, y);
+      const int klo = k0 < k1 ? k0 : k1, khi = k0 < k1 ? k1 : k0;
+      const __m256i vlo = _mm256_set1_epi16(static_cast<short>(klo)), vhi = _mm256_set1_epi16(static_cast<short>(khi));
+      const __m256i pick0 = _mm256_set1_epi16(k0 >= k1 ? -1 : 0);  // the pair evaluating more: 0 or 1
+      __m256i e[NV];
+      __m256i idx = iota;
+      for (int v = 0; v < NV; ++v) {
+        if (v > 0) idx = _mm256_add_epi16(idx, sixteen);
+        const __m256i both = _mm256_add_epi16(s0[v], s1[v]);
+        const __m256i so = _mm256_blendv_epi8(s1[v], s0[v], pick0);
+        const __m256i twice = _mm256_add_epi16(so, so);
+        e[v] = _mm256_blendv_epi8(none, twice, _mm256_cmpgt_epi16(vhi, idx));
+        e[v] = _mm256_blendv_epi8(e[v], both, _mm256_cmpgt_epi16(vlo, idx));
+      }
+      __m256i mn = e[0], bid = iota;
+      idx = iota;
+      for (int v = 1; v < NV; ++v) {
+        idx = _mm256_add_epi16(idx, sixteen);
+        const __m256i lt = _mm256_cmpgt_epi16(mn, e[v]);
+        mn = _mm256_min_epi16(mn, e[v]);
+        bid = _mm256_blendv_epi8(bid, idx, lt);
+      }
+      const int m = hmin_epi16_nonneg(mn);
+      const __m256i cand = _mm256_or_si256(bid, _mm256_andnot_si256(_mm256_cmpeq_epi16(mn, _mm256_set1_epi16(static_cast<short>(m))), ones));
+      const int best = hmin_epi16_nonneg(_mm256_and_si256(cand, _mm256_set1_epi16(0x7fff)));
+      best_c[i] = static_cast<float>(m);
+      best_d[i] = b.dmin + best;
+      // The range end, or the last disparity some pair can evaluate (a slope towards one the
+      // window cannot reach; also no candidate at all, khi = 0).
+      if (best == 0 || best == D - 1 || (khi < D && best >= khi - 1)) {
+        out[x] = __builtin_nanf("");
+        continue;
+      }
+      if (b.uniqueness > 0) {
+        const int16_t* um = umask + (DV - best);
+        __m256i sec = _mm256_max_epi16(e[0], _mm256_loadu_si256(reinterpret_cast<const __m256i*>(um)));
+        for (int v = 1; v < NV; ++v)
+          sec = _mm256_min_epi16(sec, _mm256_max_epi16(e[v], _mm256_loadu_si256(reinterpret_cast<const __m256i*>(um + 16 * v))));
+        const int second = hmin_epi16_nonneg(sec);
+        if (static_cast<float>(second) * 100.f <= static_cast<float>(m) * static_cast<float>(100 + b.uniqueness)) {
+          out[x] = __builtin_nanf("");
+          continue;
+        }
+      }
+      float delta = 0.f;
+      if (b.subpixel != 0) {
+        for (int v = 0; v < NV; ++v) _mm256_store_si256(reinterpret_cast<__m256i*>(sbuf + 16 * v), e[v]);
+        const float cm = static_cast<float>(sbuf[best - 1]), c0f = static_cast<float>(m),
+                    cp = static_cast<float>(sbuf[best + 1]);
+        if (b.subpixel == 1) {
+          const float den = 2.f * ((cm > cp ? cm : cp) - c0f);
+          if (den > 0.f) delta = (cm - cp) / den;
+        } else {
+          const float den = 2.f * (cm - 2.f * c0f + cp);
+          if (den > 0.f) delta = (cm - cp) / den;
+        }
+      }
+      out[x] = static_cast<float>(b.dmin + best) + delta;
+    }
+    if (b.lr_pair >= 0 && b.lr_max_diff >= 0) lr_check(b, y, best_d, best_c, lr_cost, lr_d);
+  }
+}
+
 template <int NP>
 bool run_fast_nv(const KernelBand& b) {
   switch ((b.Dc + 15) / 16) {
@@ -545,10 +686,35 @@ bool run_fast_nv(const KernelBand& b) {
   }
 }
 
+bool run_fast_partial(const KernelBand& b) {
+  switch ((b.Dc + 15) / 16) {
+    case 1: run_band_fast_partial<1>(b); return true;
+    case 2: run_band_fast_partial<2>(b); return true;
+    case 3: run_band_fast_partial<3>(b); return true;
+    case 4: run_band_fast_partial<4>(b); return true;
+    case 5: run_band_fast_partial<5>(b); return true;
+    case 6: run_band_fast_partial<6>(b); return true;
+    case 7: run_band_fast_partial<7>(b); return true;
+    case 8: run_band_fast_partial<8>(b); return true;
+    default: return false;
+  }
+}
+
 /// The fast path when it applies (see above); false = use the generic kernel.
 bool run_fast(const KernelBand& b) {
   const long long win = 2LL * b.r + 1;
-  if (!b.fused || b.np < 1 || b.np > 2 || b.Dc < 3) return false;
+  if (!b.fused) {
+    // The partial stripes: two identity pairs, one or both partial (else the band would be fused).
+    if (b.np != 2 || b.pairs[0].idx || b.pairs[1].idx || !(b.pairs[0].partial || b.pairs[1].partial)) return false;
+    if (b.Dc < 3 || b.max_ad > 127) return false;
+    const long long top = win * win * 2 * b.max_ad;  // the largest combined cost (both summed, or one doubled)
+    if (top > 32767) return false;
+    // Where no disparity outside best +- 1 can be evaluated, the second best is "no candidate":
+    // 0x7fff here, the cost type's largest value in the generic kernel. Neither may reject a cost.
+    if (b.uniqueness > 0 && 32767.0 * 100.0 <= static_cast<double>(top) * (100 + b.uniqueness)) return false;
+    return run_fast_partial(b);
+  }
+  if (b.np < 1 || b.np > 2 || b.Dc < 3) return false;
   if (static_cast<long long>(b.np) * b.max_ad > 127) return false;
   if (win * win * b.np * b.max_ad > 32767) return false;
   return b.np == 1 ? run_fast_nv<1>(b) : run_fast_nv<2>(b);

@@ -4,10 +4,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <random>
 #include <vector>
 
 #include "excavision/excavision.hpp"
+#include "../../cpp/src/stereo_kernel.hpp"  // internal: the band kernel's two builds, compared below
 
 using namespace excavision;
 
@@ -120,6 +122,108 @@ TEST(Stereo, TrinocularFusedAndResampledAxes) {
     EXPECT_GT(corner.valid, 0.9) << "scale " << s;
     EXPECT_NEAR(corner.median, d, 0.1);
   }
+}
+
+// The AVX2 build of the band kernel against the baseline build (the generic kernel: no fast path)
+// on the same bands, in the partial stripes (KernelPair::partial: one pair's window leaves its
+// target for the far disparities, issue 7) and in the fused cells: every output pixel bit-identical
+// (NaN where NaN). Sobel-range images (0..62, fill 31 as the matcher's padding), true disparity
+// varying over the image, noise, texture below the threshold in places; uniqueness, sub-pixel fit
+// (both kinds) and the reference-back check on, so each rule sees pixels it decides.
+TEST(Stereo, Avx2KernelMatchesTheGenericOneInThePartialStripes) {
+  using namespace excavision::stereo_detail;
+  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2 on this CPU";
+  const int W = 170, H = 140, r = 7, cap = 31;
+  std::mt19937 g(11);
+  std::uniform_int_distribution<int> val(0, 2 * cap), noise(-3, 3), tex(0, 4000);
+  cv::Mat ref(H, W, CV_8UC1), th(H, W, CV_8UC1), tv(H, W, CV_8UC1);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) ref.at<uint8_t>(y, x) = static_cast<uint8_t>(val(g));
+  auto truth = [&](int x, int y) { return 6 + (x + y) / 12; };  // 6 .. 31 px
+  auto clampv = [&](int v) { return static_cast<uint8_t>(std::clamp(v, 0, 2 * cap)); };
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      // th(y, x - d) = ref(y, x), tv(y - d, x) = ref(y, x): fill each target from the reference.
+      th.at<uint8_t>(y, x) = clampv(ref.at<uint8_t>(y, std::min(W - 1, x + truth(x, y))) + noise(g));
+      tv.at<uint8_t>(y, x) = clampv(ref.at<uint8_t>(std::min(H - 1, y + truth(x, y)), x) + noise(g));
+    }
+  std::vector<uint16_t> texture(static_cast<std::size_t>(W) * H);
+  for (auto& t : texture) t = static_cast<uint16_t>(tex(g));
+
+  int checked = 0, finite_partial = 0;
+  for (const int Dc : {17, 40, 64}) {
+    for (const int dmin : {0, 2}) {
+      // Linearised targets (KernelPair::tgt), 32 + Dc spare bytes per row filled with the cap.
+      const int spare = 32 + Dc;
+      std::vector<uint8_t> lh(static_cast<std::size_t>(H) * (W + spare), cap), lv(static_cast<std::size_t>(W) * (H + spare), cap);
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          lh[static_cast<std::size_t>(y) * (W + spare) + (W - 1 - x)] = th.at<uint8_t>(y, x);
+          lv[static_cast<std::size_t>(x) * (H + spare) + (H - 1 - y)] = tv.at<uint8_t>(y, x);
+        }
+      const int lo = r + dmin + Dc - 1, plo = r + dmin;  // the matcher's full-range and partial limits
+      for (const int uniq : {15, 0}) {
+        for (const int sub : {1, 2}) {
+          // Cells: both partial (from the corner over the whole image), the horizontal pair partial
+          // below the top stripe, the vertical one partial right of the left stripe; and fused.
+          struct Cell { int x0, y0, ph, pv; };
+          for (const Cell c : {Cell{plo, plo, 1, 1}, Cell{plo, lo, 1, 0}, Cell{lo, plo, 0, 1}, Cell{lo, lo, 0, 0}}) {
+            KernelBand b;
+            b.W = W;
+            b.H = H;
+            b.x0 = c.x0;
+            b.x1 = W - r;
+            b.y0 = c.y0;
+            b.y1 = H - r;
+            b.r = r;
+            b.dmin = dmin;
+            b.Dc = Dc;
+            b.np = 2;
+            b.fused = !c.ph && !c.pv;
+            b.max_ad = 2 * cap;
+            b.subpixel = sub;
+            b.uniqueness = uniq;
+            b.texture_threshold = 800.f;
+            b.lr_max_diff = 1;
+            b.lr_pair = 0;
+            b.lr_keep_occluded = 1;
+            for (int a = 0; a < 2; ++a) {
+              KernelPair& p = b.pairs[a];
+              p.ref = ref.ptr<uint8_t>(0);
+              p.ref_step = static_cast<std::ptrdiff_t>(ref.step);
+              p.tgt = a == 0 ? lh.data() : lv.data();
+              p.tgt_step = a == 0 ? W + spare : H + spare;
+              p.vertical = a;
+              p.jmin = dmin;
+              p.D = Dc;
+              p.texture = texture.data();
+              p.texture_step = W;
+              p.partial = a == 0 ? c.ph : c.pv;
+            }
+            std::vector<char> ws(kernel_workspace_bytes(b) + 64);
+            b.workspace = ws.data() + ((64 - reinterpret_cast<std::uintptr_t>(ws.data()) % 64) % 64);
+            cv::Mat generic(H, W, CV_32FC1, cv::Scalar(-1.f)), fast(H, W, CV_32FC1, cv::Scalar(-1.f));
+            b.out = generic.ptr<float>(0);
+            b.out_step = W;
+            run_band_baseline(b);
+            b.out = fast.ptr<float>(0);
+            run_band_avx2(b);
+            for (int y = b.y0; y < b.y1; ++y)
+              for (int x = b.x0; x < b.x1; ++x) {
+                const float u = generic.at<float>(y, x), v = fast.at<float>(y, x);
+                ASSERT_TRUE(std::isnan(u) ? std::isnan(v) : u == v)
+                    << "x " << x << " y " << y << " Dc " << Dc << " dmin " << dmin << " uniqueness " << uniq
+                    << " subpixel " << sub << " partial " << c.ph << c.pv << ": generic " << u << ", AVX2 " << v;
+                ++checked;
+                finite_partial += std::isfinite(u) && (x < lo || y < lo);
+              }
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(checked, 500000);
+  EXPECT_GT(finite_partial, 20000);  // the stripes do get depth, so both builds decide there
 }
 
 TEST(Stereo, VerticalPairResolvesHorizontalStripes) {
