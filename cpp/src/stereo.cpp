@@ -564,7 +564,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
   cv::Mat rival_filled;
   if (o.slanted_refinement) {
     std::vector<stereo_detail::SlantedPair> sp;
-    for (const PairPrep& q : prep) sp.push_back({q.ref, q.tgt_plain, q.vertical, q.scale, q.lo, q.hi});
+    for (const PairPrep& q : prep) sp.push_back({q.ref, q.tgt_plain, q.vertical, q.scale, q.lo, q.hi, q.plo});
     stereo_detail::SlantedParams P;
     P.r = r;
     P.dmin = static_cast<float>(dmin);

@@ -40,12 +40,20 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
   if (rival_filled) *rival_filled = cv::Mat::zeros(H, W, CV_8U);
   if (np == 0 || W <= 2 * r || H <= 2 * r) return;
 
-  // Which pairs see a pixel: the kernel's rule (its window in the target over the whole range).
+  // Which pairs see a pixel: the kernel's rule. Bit k: pair k's window stays in its target over
+  // the whole range; bit 4 + k: pair k is partial there (its window leaves the target for the far
+  // disparities, and another pair takes part too), so it takes part for a plane only where its
+  // window can evaluate the plane's disparity (see eval), as in the matcher.
   auto pair_mask = [&](int x, int y) {
-    int m = 0;
+    int m = 0, joining = 0;
+    for (int k = 0; k < np; ++k) {
+      const int at = pairs[k].vertical ? y : x;
+      joining += at >= pairs[k].plo && at <= pairs[k].hi;
+    }
     for (int k = 0; k < np; ++k) {
       const int at = pairs[k].vertical ? y : x;
       if (at >= pairs[k].lo && at <= pairs[k].hi) m |= 1 << k;
+      else if (joining >= 2 && at >= pairs[k].plo && at < pairs[k].lo) m |= 16 << k;
     }
     return m;
   };
@@ -213,7 +221,16 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     return a;
   };
   auto eval = [&](int x, int y, int mm, const Plane& pl, const float* w, float wsum, float bound) {
-    const int m = mm & 3, mode = mm >> 2;
+    int m = mm & 3;
+    const int mode = mm >> 2 & 3;
+    if (mm >> 4 & 3) {
+      // A partial pair takes part where its window evaluates the plane's disparity at the centre
+      // (the kernel's d <= centre - r on the pair's own axis); no pair: the plane cannot be costed.
+      for (int k = 0; k < np; ++k)
+        if ((mm >> (4 + k) & 1) && pairs[k].scale * pl.c <= static_cast<double>((pairs[k].vertical ? y : x) - r))
+          m |= 1 << k;
+      if (m == 0) return std::numeric_limits<float>::infinity();
+    }
     if (mode == kPixelMin && m == 3)  // per window pixel, the better of the two pairs
       return window_sum(x, y, pl, w, 0.f, bound * wsum, [&](int u, int v, float dq) {
                return std::min(sample(flat[0], u, v, dq), sample(flat[1], u, v, dq));

@@ -13,6 +13,9 @@ struct SlantedPair {
   bool vertical = false;
   double scale = 1.0;  ///< target offset = scale * d along x (horizontal) or y (vertical)
   int lo = 0, hi = -1; ///< pixel centres (x or y) whose window stays in the target over the range
+  /// [plo, lo): the matcher's partial stripe (KernelPair::partial): where another pair takes part
+  /// too, this one does for the disparities its window can evaluate (scale x d <= centre - r)
+  int plo = 0;
 };
 
 struct SlantedParams {

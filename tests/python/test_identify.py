@@ -664,12 +664,19 @@ def test_the_free_space_gate_keeps_a_standing_shell_on_the_stereo_range():
     from vertical. Its segment holds 2,127 of its 7,688 px, and the range lies more than 20 mm
     behind its fitted body on hundreds of pixels (765 against 2,144 on it in the end-to-end run):
     a quarter as the gate's bound dropped it. The gate drops a body only where the camera sees
-    behind it on more pixels than it sees it."""
+    behind it on more pixels than it sees it.
+
+    The shell (rows 69-150) lies in the top stripe for any near range. Since issue 7 stop 10 both
+    pairs match there (partial stripes) and the refinement with them: the default range sees
+    behind it on 599 px against 2,626 on it (0.23, also 0.22 with min_depth_mm 400), no longer
+    more than the old quarter, so the case lost its teeth. The plain SAD range (no slanted
+    refinement, same matcher) still has them: 1,192 behind, 2,494 on (0.48), found 4.95 mm off."""
     from excavision.stereo import range_from_trinocular
 
     scene = ev.sim.random_scene(23 * 100003 + 6)
     r = scene.render_depth()
     cfg = ev.Config()
+    cfg.stereo.slanted_refinement = False  # the see-through case (see above)
     depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
     res = ev.identify(depth, scene.camera, CAT, cfg.for_source("stereo"))
     g = next(g for g in scene.ground_truth(r) if g["obj_id"] == 1)

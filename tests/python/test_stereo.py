@@ -180,6 +180,8 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     # Issue 7 stop 9 (partial stripes, min_depth_mm 400 -> 330): median 0.486 mm, bias +0.04 mm,
     # bad-1 1.18 %, cover 0.9486, ratio 0.753 (8637 + 1850 against 11261 + 2658; the band is
     # 52,903 px instead of 64,452: it is restricted to where both pairs see the whole range).
+    # Stop 10 (the refinement's pair mask per disparity in the stripes too): cover 0.9507, median
+    # 0.4852 mm, bad-1 1.183 %, ratio 0.770 (8879 + 1845); with 400: 0.9519, 0.4870, 1.213 %, 0.783.
     r = sim_accuracy(sim_scenes, classes=True)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
     assert r["cover"] > 0.945 and r["bad1"] < 0.0137, r
