@@ -77,10 +77,12 @@ class StereoConfig(_Section):
     # body standing fully exposed (90 mm shell, 335 mm) reaches ~365 mm: 400 cut such tops off
     # (random seed 24 image 21: a standing shell missed on stereo, nearest detection 151 mm away;
     # found at 0.8 mm with 330). With the partial stripes (a pair takes part along the image side
-    # for the disparities it can evaluate) the wider range costs no accuracy on the simulator's
-    # paper scenes (bench/stereo_sim_accuracy.py, 18 scenes): 400 -> 330 cover 0.9502 -> 0.9486,
-    # median 0.4871 -> 0.4857 mm, bad-1 1.212 -> 1.179 % (main with 400: 0.9523, 0.4960, 1.330 %).
-    # 330 rather than 300: 35 mm of margin over the tallest body, 300 loses cover (0.9474).
+    # for the disparities it can evaluate, in the matcher and in the slanted refinement) the wider
+    # range costs next to no accuracy on the simulator's paper scenes (bench/stereo_sim_accuracy.py,
+    # 18 scenes): 400 -> 330 cover 0.9519 -> 0.9507, median 0.4870 -> 0.4852 mm, bad-1 1.213 ->
+    # 1.183 % (before the partial stripes, 400: 0.9523, 0.4960 mm, 1.330 %). 330 rather than 300
+    # (0.9500, 0.4846 mm, 1.165 %): 35 mm of margin over the tallest body without widening the
+    # stripes (and the matcher's work) further.
     min_depth_mm: float = Field(330.0, gt=0.0)
     max_depth_mm: float = Field(900.0, gt=0.0)
     subpixel: Literal["equiangular", "parabola", "none"] = "equiangular"
