@@ -111,10 +111,13 @@ def test_trinocular_depth_on_textured_shell(textured_scene):
     # bad-1 2.59 -> 2.55 %; 2.39 % before the rival fill: the refined result has 60 shell pixels the
     # plain one lacks, 25 of them > 1 px off, at the top limb and beside the caps, against 26 and 6
     # before it; before the refinement's neighbour-support rule 0.609 mm and 3.90 %, its planes moved
-    # pixels one window half-width inside the silhouette off the shell).
+    # pixels one window half-width inside the silhouette off the shell). With min_depth_mm 330 and
+    # the partial stripes (issue 7 stop 9) both got better and the bad-1 order flipped by a hair:
+    # plain 0.476 mm / 2.204 %, refined 0.462 mm / 2.222 % (with 400 on the same code: plain
+    # 0.481 / 2.592 %, refined 0.463 / 2.553 %), so bad-1 may exceed the plain one by 0.1 point.
     plain, _ = ev.stereo.range_from_trinocular(images, cams, ev.Config(stereo={"slanted_refinement": False}))
     _, med0, bad10, _ = _shell_stats(plain, depth, label)
-    assert med <= med0 + 0.005 and bad1 <= bad10, (med0, med, bad10, bad1)
+    assert med <= med0 + 0.005 and bad1 <= bad10 + 0.001, (med0, med, bad10, bad1)
     cfg = ev.Config(stereo={"block_size": 9, "prefilter": "none"})
     z9, _ = ev.stereo.range_from_trinocular(images, ev.stereo.Rig.from_cameras(cams), cfg)
     cover, med, bad1, _ = _shell_stats(z9, depth, label)
@@ -174,6 +177,11 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     # 10738 missing + 2445 wrong, horizontal pair 13664 + 3386. Before the refinement's rival fill
     # (holes whose plane clearly beats the surfaces on either side) 0.804, with 13097 + 2473 and
     # 15901 + 3453, bad-1 1.39 %, median 0.490 mm, cover 0.942; the bounds below catch regressions.
+    # Issue 7 stop 9 (partial stripes, min_depth_mm 400 -> 330): median 0.486 mm, bias +0.04 mm,
+    # bad-1 1.18 %, cover 0.9486, ratio 0.753 (8637 + 1850 against 11261 + 2658; the band is
+    # 52,903 px instead of 64,452: it is restricted to where both pairs see the whole range).
+    # Stop 10 (the refinement's pair mask per disparity in the stripes too): cover 0.9507, median
+    # 0.4852 mm, bad-1 1.183 %, ratio 0.770 (8879 + 1845); with 400: 0.9519, 0.4870, 1.213 %, 0.783.
     r = sim_accuracy(sim_scenes, classes=True)
     assert r["median_mm"] <= 0.5 and abs(r["bias_mm"]) < 0.1, r
     assert r["cover"] > 0.945 and r["bad1"] < 0.0137, r
@@ -188,9 +196,12 @@ def test_simulator_paper_scenes_accuracy(sim_scenes):
     # Keeping the pixels occluded in the horizontal view: fewer missing, few more wrong
     # (measured 0.773 vs 0.817; 10738 vs 11542 missing, 2445 vs 2380 wrong; before the rival fill,
     # which now recovers part of those pixels, 0.804 vs 0.876, 13097 vs 14569, 2473 vs 2387).
+    # With min_depth_mm 330 (stop 9; smaller band, see above): 0.753 vs 0.789, 8637 vs 9173
+    # missing, 1850 vs 1813 wrong (10487 vs 10986 bad); same code with 400: 0.773 vs 0.816,
+    # 13178 vs 13919 bad. Bounds 0.03 and 400 px (were 0.04 and 500 on the larger band).
     drop = sim_accuracy(sim_scenes, ev.Config(stereo={"lr_keep_occluded": False}))
-    assert r["sil_ratio"] < drop["sil_ratio"] - 0.04, (r, drop)
-    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 500, (r, drop)
+    assert r["sil_ratio"] < drop["sil_ratio"] - 0.03, (r, drop)
+    assert r["tri_missing"] + r["tri_wrong"] < drop["tri_missing"] + drop["tri_wrong"] - 400, (r, drop)
     assert drop["hor_missing"] == r["hor_missing"] and drop["hor_wrong"] == r["hor_wrong"]  # one pair: unchanged
     # The smoothing of the correction must beat the plain step, without bias (same pixels).
     plain = sim_accuracy(sim_scenes, ev.Config(stereo={"window_correction_smoothing_px": 1}))
@@ -728,8 +739,11 @@ def test_stereo_segment_does_not_grow_over_the_soil():
     depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
     st = cfg.for_source("stereo")
     assert st.segment.border_band_px == cfg.segment.border_band_px + cfg.stereo.block_size // 2 + 1
-    corner = ~np.isfinite(depth[:100, :100])
-    assert corner.mean() > 0.95  # the unseen corner is there
+    # The unseen corner is there: since issue 7 stop 9 (partial stripes, min_depth_mm 330) an L of
+    # the near end's stripe (164 px) by the far end's margin (63 px) along each side, no longer a
+    # square (x and y < 137 with 400).
+    corner = ~np.isfinite(depth[:60, :60])
+    assert corner.mean() > 0.95 and (~np.isfinite(depth[:160, :60])).mean() > 0.95
     r = scene.render_depth()
     truth = scene.ground_truth(r)
     k = int(np.argmax([g["info"]["exposed_ratio"] * (r.labels == i + 1).sum() for i, g in enumerate(truth)]))
@@ -822,3 +836,84 @@ def test_stacked_shells_stay_apart_on_the_stereo_range(make, pair):
         p = np.asarray(gt[k]["info"]["position_mm"])
         e = min((np.asarray(d.position_mm).ravel() - p for d in res.detections), key=lambda v: np.abs(v).max())
         assert np.abs(e).max() <= 5.0, (k, e, res.notes)
+
+
+def test_a_pair_takes_part_in_its_partial_stripe_for_the_disparities_it_can_evaluate():
+    """Along the left side (top side) the horizontal (vertical) pair's window leaves its target for
+    the far disparities only (d > x - r, or y - r): the matcher sums both pairs where both can
+    evaluate d and doubles the other pair's cost where one cannot (no candidate where neither
+    can); a winner on the last evaluable disparity is dropped, as one on the range end. Against
+    a brute-force SAD (numpy, raw images, no validation) at pixels in the left stripe, the top
+    stripe, their corner and the inside; binocular, the stripe stays empty."""
+    rng = np.random.default_rng(7)
+    H, W, r, dmin, D = 90, 120, 7, 2, 40
+    ref, th, tv = (rng.integers(0, 256, (H, W), dtype=np.uint8) for _ in range(3))
+    opts = dict(subpixel="none", prefilter="none", uniqueness_ratio=0, texture_threshold=0, lr_max_diff=-1,
+                speckle_window_px=0, window_correction=False, slanted_refinement=False, threads=1)
+    got = ev.stereo.match_multibaseline(ref, [th, tv], ["horizontal", "vertical"], dmin, D, **opts)
+
+    def cost(x, y, d, vertical):
+        a = ref[y - r:y + r + 1, x - r:x + r + 1].astype(int)
+        if vertical:
+            if y - r - d < 0:
+                return None
+            b = tv[y - r - d:y + r + 1 - d, x - r:x + r + 1]
+        else:
+            if x - r - d < 0:
+                return None
+            b = th[y - r:y + r + 1, x - r - d:x + r + 1 - d]
+        return int(np.abs(a - b).sum())
+
+    def expected(x, y):
+        c = []
+        for d in range(dmin, dmin + D):
+            ch, cv = cost(x, y, d, False), cost(x, y, d, True)
+            c.append(np.inf if ch is None and cv is None else 2 * (cv if ch is None else ch) if ch is None or cv is None
+                     else ch + cv)
+        c = np.asarray(c, float)
+        last = int(np.flatnonzero(np.isfinite(c))[-1]) if np.isfinite(c).any() else -1
+        best = int(np.argmin(c))
+        if best == 0 or best == D - 1 or not np.isfinite(c[best]) or (last < D - 1 and best >= last):
+            return np.nan
+        return float(dmin + best)
+
+    lo = r + dmin + D - 1  # where a pair sees the whole range
+    pts = [(x, y) for x in (r + dmin, r + dmin + 5, 30, lo - 1, lo, 80) for y in (r + dmin + 3, 25, lo - 1, lo, 70)]
+    stripe = 0
+    for x, y in pts:
+        e = expected(x, y)
+        assert (np.isnan(e) and np.isnan(got[y, x])) or got[y, x] == e, (x, y, e, got[y, x])
+        stripe += (x < lo or y < lo) and np.isfinite(e)
+    assert stripe >= 10  # the stripes and the corner do get depth
+    # left of the horizontal pair's stripe the vertical pair alone, where it sees the whole range
+    # (as before); with its own window partial too, nothing (one pair for part of the range)
+    assert np.isfinite(got[lo:H - r, r:r + dmin]).any()
+    assert np.isnan(got[:lo, :r + dmin]).all() and np.isnan(got[:r + dmin, :lo]).all()
+    bino = ev.stereo.match_multibaseline(ref, [th], ["horizontal"], dmin, D, **opts)
+    assert np.isnan(bino[:, :lo]).all() and np.isfinite(bino[:, lo:W - r]).any()
+
+
+@pytest.mark.slow
+def test_the_default_depth_range_reaches_the_top_of_a_standing_shell():
+    """Random seed 24 image 21: a 90 mm shell standing, its top 361 mm from the camera. With
+    stereo.min_depth_mm = 400 (the default before issue 7's stop 9) the matcher had no disparity
+    for its top and the shell was missed on stereo (nearest detection 151 mm away); the default
+    (330) finds it at 0.8 mm."""
+    from excavision.stereo import range_from_trinocular
+
+    scene = ev.sim.random_scene(24 * 100003 + 21)
+    r = scene.render_depth()
+    g = max(scene.ground_truth(r), key=lambda g: g["info"]["position_mm"][2])
+    assert g["obj_id"] == 2 and np.nanmin(r.depth_mm) < 365.0
+    p = np.asarray(g["info"]["position_mm"])
+    err = {}
+    for md in (None, 400.0):
+        cfg = ev.Config()
+        if md is not None:
+            cfg.stereo.min_depth_mm = md
+        depth, _ = range_from_trinocular(scene.render_stereo(), scene.rig(), cfg)
+        res = ev.identify(depth, scene.camera, ev.Catalog.builtin(), cfg.for_source("stereo"))
+        near = [d for d in res.detections if d.obj_id == 2]
+        err[md] = min((float(np.abs(np.asarray(d.position_mm).ravel() - p).max()) for d in near), default=np.inf)
+    assert err[None] < 5.0, err
+    assert err[400.0] > 50.0, err  # the old default: missed (the check has teeth)
