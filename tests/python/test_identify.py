@@ -474,6 +474,29 @@ def test_nose_only_views_are_not_a_confident_wrong_type(seed, k, nees_max):
     assert near <= 10.0, near
 
 
+@pytest.mark.parametrize("seed, k", [(1, 0), (103, 0), (195, 0), (198, 3), (82, 3), (173, 0)])
+def test_calibration_type_errors_are_right_without_noise(seed, k):
+    """The six objects bench/calibration.py 200 types wrong (nose-only views at 64-87 deg and
+    29 deg, 23-29 % exposed; a lying 41 % strip) are typed right on the noise-free render,
+    certain and on the true pose: the fit is not what loses them, the noise is. The other
+    type's best pose (searched by the render cost itself) differs from the truth's render by
+    only lambda = 2.7-11.7 chi-square units at the posterior's convention (bench/
+    type_observability.py gives the bound at the other type's own fit): an ideal test errs on
+    Phi(-sqrt(lambda) / 2) = 4-21 % of such draws, and over 30 noise draws the pipeline was
+    wrong on 7-20 % (10 % on seeds 1 and 198, 20 % on seed 103)."""
+    scene = ev.sim.random_scene(seed)
+    r = scene.render_depth()
+    cfg = ev.Config()
+    cfg.match.min_protrusion_mm = 5.0
+    res = ev.identify(r.depth_mm, scene.camera, CAT, cfg, labels=r.labels)
+    g = scene.ground_truth(r)[k]
+    det = next(d for d in res.detections if d.segment_label == k + 1)
+    assert det.obj_id == g["obj_id"]
+    assert det.type_confidence > 0.999, det.type_confidence
+    assert np.linalg.norm(np.asarray(det.position_mm) - g["info"]["position_mm"]) < 1.0
+    assert float(np.dot(det.axis, g["info"]["axis"])) > math.cos(math.radians(0.3))
+
+
 @pytest.mark.parametrize("seed, k", [(74, 0), (81, 1)])
 def test_undecided_nose_is_flagged_with_both_candidates(seed, k):
     """Random scenes where the nose direction is hard to tell (a lying 33 %-exposed 75 mm shell;
