@@ -13,13 +13,21 @@ range noise of ev.sim.apply_range_noise. Then:
   two types at their best poses, under Gaussian noise. The wrong type's best pose can only lower
   lambda below that of its fit here, so the sum of p_ideal is a LOWER bound of the errors any
   method makes in expectation at that convention. "Segment only" counts the segment's pixels.
+- without the cap: a pixel worth its full (dz / sigma)^2. Where the other type's occluding contour
+  passes a pixel away from the truth's, the render jumps between the body and the soil behind
+  it (tens of mm): the simulator renders silhouettes exactly, and its depth-only noise keeps
+  half of the pixels beside a jump. A stereo matcher blurs a contour over its window, and the
+  pipeline's costs cap every residual at 3 noise units (their truncated quadratic);
 - p_ss: the same test by plain sums of squares under the simulator's exact noise structure
-  (the 7 x 7 box filter's correlation, no 3-sigma cap): differences that vary within a window
-  (a ring at the segment's boundary) then count for more than the convention credits. That
-  extra lies in the simulator's noise model and true labels, not in a stereo sensor's data.
+  (the 7 x 7 box filter's correlation, no cap): differences that vary within a window (a ring
+  at the segment's boundary) then count for more than the convention credits, because the
+  simulator smooths its noise but not the rendered signal. Neither extra is in a stereo
+  sensor's data.
 
 Also the pipeline's answer on the noisy image (the calibration's) and the reliability of its
-confidences. With --search SEED:K ..., the other type's pose is then searched (Nelder-Mead on
+confidences. Measured (0-199, 475 objects): pipeline 7 wrong or missed (0.985); the ideal
+test >= 6.49 expected errors (<= 0.9863), segment only >= 8.61, without the cap >= 5.29, by sums
+of squares under the exact noise structure >= 2.25. With --search SEED:K ..., the other type's pose is then searched (Nelder-Mead on
 its 5 pose parameters) by the render cost itself, on the segment only and on the window: the
 separation of its best pose, not only of its fit. Asserts nothing.
 
@@ -51,8 +59,9 @@ def m2w(det, cam) -> ev.Pose:
     return ev.Pose(Rw2c.T @ R, Rw2c.T @ (t - tw2c))
 
 
-def separation(scene, render, k, model, pose) -> tuple[float, float, float]:
-    """(lambda over the window, over the segment only, the sum-of-squares test's equivalent)."""
+def separation(scene, render, k, model, pose) -> tuple[float, float, float, float]:
+    """(lambda over the window, over the segment only, the sum-of-squares test's equivalent,
+    lambda over the window without the cap)."""
     mask = render.labels == k + 1
     vv, uu = np.nonzero(mask)
     H, W = mask.shape
@@ -73,7 +82,7 @@ def separation(scene, render, k, model, pose) -> tuple[float, float, float]:
     seg = mask[y0:y1, x0:x1]
     Bs = cv2.blur(s, (7, 7), borderType=cv2.BORDER_CONSTANT) * 7.0  # B's, B = the 7x7 box / 7
     ss, sCs = float((s * s).sum()), float((Bs * Bs).sum())
-    return c.sum() / 49.0, c[seg].sum() / 49.0, (ss * ss / sCs if sCs > 0 else np.inf)
+    return c.sum() / 49.0, c[seg].sum() / 49.0, (ss * ss / sCs if sCs > 0 else np.inf), ss / 49.0
 
 
 def search(seed: int, k: int) -> None:
@@ -131,7 +140,7 @@ def main() -> None:
             info, tid = rec.truth["info"], rec.truth["obj_id"]
             oid = next(i for i in MODELS if i != tid)
             w = next((x for x in one[oid].detections if x.segment_label == rec.k + 1), None)
-            lam = (np.inf, np.inf, np.inf) if w is None else separation(scene, r, rec.k, MODELS[oid], m2w(w, scene.camera))
+            lam = (np.inf,) * 4 if w is None else separation(scene, r, rec.k, MODELS[oid], m2w(w, scene.camera))
             view = ("both" if info["base_visible"] else "nose-only") if info["nose_visible"] else \
                    ("base-only" if info["base_visible"] else "no end")
             rows.append(dict(seed=seed, k=rec.k, view=view, ok=rec.det is not None and rec.det.obj_id == tid,
@@ -139,10 +148,10 @@ def main() -> None:
     p = lambda x: float(norm.cdf(-np.sqrt(x) / 2)) if np.isfinite(x) else 0.0
     n = len(rows)
     wrong = sum(not r["ok"] for r in rows)
-    pw, ps, pss = (sum(p(r["lam"][j]) for r in rows) for j in (0, 1, 2))
+    pw, ps, pss, pnc = (sum(p(r["lam"][j]) for r in rows) for j in (0, 1, 2, 3))
     print(f"scenes {first}..{last - 1}: objects {n}; pipeline (noisy) wrong or missed {wrong}, accuracy {1 - wrong / n:.3f}")
     print(f"ideal test, expected errors >= {pw:.2f} (accuracy <= {1 - pw / n:.4f}); segment only >= {ps:.2f};"
-          f" sum-of-squares under the simulator's exact noise >= {pss:.2f}")
+          f" without the cap >= {pnc:.2f}; sum-of-squares under the simulator's exact noise >= {pss:.2f}")
     dist = np.zeros(n + 1)
     dist[0] = 1.0
     for r in rows:
@@ -161,11 +170,11 @@ def main() -> None:
     for lo, hi in ((0.99, 1.01), (0.9, 0.99), (0.8, 0.9), (0.7, 0.8), (0.6, 0.7), (0.0, 0.6)):
         sel = [r for r in det if lo <= r["conf"] < hi]
         print(f"  {lo:.2f}-{min(hi, 1.0):.2f} | {len(sel)} | {sum(not r['ok'] for r in sel)} | {sum(1 - r['conf'] for r in sel):.1f}")
-    print("wrong types and the largest p_ideal (seed:k view conf lambda window / segment p_ideal):")
+    print("wrong types and the largest p_ideal (seed:k view conf lambda window / segment (uncapped) p_ideal):")
     for r in sorted(rows, key=lambda r: (r["ok"], -p(r["lam"][0])))[:max(12, wrong)]:
         conf = "missed" if r["conf"] is None else f"{r['conf']:.2f}"
         print(f"  {r['seed']}:{r['k']} {r['view']} {'right' if r['ok'] else 'WRONG'} {conf}"
-              f" lambda {r['lam'][0]:.2f} / {r['lam'][1]:.2f} p {p(r['lam'][0]):.3f}")
+              f" lambda {r['lam'][0]:.2f} / {r['lam'][1]:.2f} (uncapped {r['lam'][3]:.2f}) p {p(r['lam'][0]):.3f}")
 
 
 if __name__ == "__main__":
