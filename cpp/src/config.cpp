@@ -78,6 +78,9 @@ void Config::validate() const {
   require(match.normal_half_window_px >= 1 && match.normal_half_window_px <= 50, "match.normal_half_window_px",
           "must be in [1, 50]");
   require(stereo.prefilter == "sobel" || stereo.prefilter == "none", "stereo.prefilter", "must be 'sobel' or 'none'");
+  require(stereo.support_windows == "centred" || stereo.support_windows == "shiftable" ||
+              stereo.support_windows == "multiple",
+          "stereo.support_windows", "must be 'centred', 'shiftable' or 'multiple'");
   require(stereo.prefilter_cap >= 1 && stereo.prefilter_cap <= 127, "stereo.prefilter_cap", "must be in [1, 127]");
   require(stereo.texture_threshold >= 0, "stereo.texture_threshold", "must be >= 0");
   require(stereo.uniqueness_ratio >= 0 && stereo.uniqueness_ratio <= 99, "stereo.uniqueness_ratio",

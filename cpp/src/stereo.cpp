@@ -17,6 +17,7 @@
 
 #include "excavision/errors.hpp"
 #include "stereo_kernel.hpp"
+#include "stereo_shiftable.hpp"
 #include "stereo_slanted.hpp"
 
 namespace excavision {
@@ -48,6 +49,8 @@ void check_options(const MatchOptions& o) {
   if (o.threads < 0) throw InvalidInput("threads must be >= 0");
   if (o.slanted_iterations < 1 || o.slanted_iterations > 100)
     throw InvalidInput("slanted_iterations must be in [1, 100], got " + std::to_string(o.slanted_iterations));
+  if (o.support_windows != "centred" && o.support_windows != "shiftable" && o.support_windows != "multiple")
+    throw InvalidInput("support_windows must be 'centred', 'shiftable' or 'multiple', got '" + o.support_windows + "'");
   if (o.window_correction_smoothing_px < 1 || o.window_correction_smoothing_px % 2 == 0)
     throw InvalidInput("window_correction_smoothing_px must be odd and >= 1, got " +
                        std::to_string(o.window_correction_smoothing_px));
@@ -304,6 +307,7 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.window_correction_smoothing_px = c.window_correction_smoothing_px;
   o.slanted_refinement = c.slanted_refinement;
   o.slanted_iterations = c.slanted_iterations;
+  o.support_windows = c.support_windows;
   return o;
 }
 
@@ -537,6 +541,21 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       for (int x = 0; x < W; ++x)
         if (f[x] == bad) d[x] = std::numeric_limits<float>::quiet_NaN();
     }
+  }
+  if (o.support_windows != "centred") {
+    std::vector<stereo_detail::ShiftablePair> sp;
+    for (const PairPrep& q : prep)
+      sp.push_back({q.ref, q.tgt_plain, q.texture, q.vertical, q.scale, q.jmin, q.D, q.lo, q.hi});
+    stereo_detail::ShiftableParams P;
+    P.r = r;
+    P.dmin = dmin;
+    P.Dc = Dc;
+    P.uniqueness = o.uniqueness_ratio;
+    P.texture_threshold = static_cast<float>(o.texture_threshold);
+    P.subpixel = o.subpixel == "equiangular" ? 1 : o.subpixel == "parabola" ? 2 : 0;
+    P.shift = r;
+    P.mode = o.support_windows == "multiple" ? 1 : 0;
+    stereo_detail::refine_shiftable(out, sp, P, threads);
   }
   cv::Mat rival_filled;
   if (o.slanted_refinement) {

@@ -327,6 +327,7 @@ class StereoConfig:
     prefilter: str
     slanted_refinement: bool
     subpixel: str
+    support_windows: str
     window_correction: bool
     def __init__(self) -> None:
         ...
@@ -563,6 +564,7 @@ class MatchOptions:
     prefilter: str
     slanted_refinement: bool
     subpixel: str
+    support_windows: str
     window_correction: bool
     @staticmethod
     def from_config(stereo_config: StereoConfig) -> MatchOptions:

@@ -91,6 +91,12 @@ class StereoConfig(_Section):
     # simulator 2.5 -> 1.4 %); ~6-7x StereoBM's time per range image on top of the matcher's 0.8x
     slanted_refinement: bool = True
     slanted_iterations: int = Field(3, ge=1, le=100)  # ... its red-black propagation sweeps
+    # second SAD pass in a band around discontinuities and holes, before the slanted refinement,
+    # against foreground fattening: "shiftable" windows (the least-cost window containing the
+    # pixel, Bobick & Intille) or "multiple" windows (centre + best 4 of 8 sub-windows,
+    # Hirschmueller 2002); "centred" = none. Off: on the simulator's paper scenes they fill most
+    # silhouette holes but put shell limbs onto the soil (bad-1 1.33 -> 2.24 / 1.98 %)
+    support_windows: Literal["centred", "shiftable", "multiple"] = "centred"
     # segment.min_object_height_mm on this matcher's range images (identify/show --source stereo):
     # its window rounds small peaks off (a nose tip 20 % out: 16-19 mm smoothed, 28-31 on exact depth)
     segment_min_object_height_mm: float = Field(13.0, allow_inf_nan=False)

@@ -360,6 +360,65 @@ def test_unequal_baselines_share_one_inverse_depth_axis(textured_scene):
 
 
 # ------------------------------------------------------------------ sub-pixel
+def _step_scene(d_far=20, d_near=30, h=200, w=300):
+    """A fronto-parallel textured square (disparity d_near, rows 60-139, columns 120-199) over a
+    fronto-parallel background (d_far), rendered exactly into the horizontal (x - d) and vertical
+    (y - d) targets: returns reference, targets and the true disparity."""
+    def tex(seed):
+        r = np.random.default_rng(seed)
+        t = cv2.GaussianBlur(r.integers(0, 256, (h + 64, w + 64)).astype(np.float32), (0, 0), 1.2)
+        return cv2.normalize(t, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    far, near = tex(1), tex(2)
+    y0, y1, x0, x1 = 60, 140, 120, 200
+    truth = np.full((h, w), float(d_far))
+    truth[y0:y1, x0:x1] = d_near
+    ref = far[:h, :w].copy()
+    ref[y0:y1, x0:x1] = near[y0:y1, x0:x1]
+    hor = far[:h, d_far:d_far + w].copy()  # hor(y, x - d) = scene(y, x)
+    hor[y0:y1, x0 - d_near:x1 - d_near] = near[y0:y1, x0:x1]
+    ver = far[d_far:d_far + h, :w].copy()
+    ver[y0 - d_near:y1 - d_near, x0:x1] = near[y0:y1, x0:x1]
+    return ref, [hor, ver], truth
+
+
+@pytest.mark.parametrize("support", ["shiftable", "multiple"])
+def test_second_pass_windows_fill_a_step_edge_without_fattening(support):
+    # Trinocular, against the exact disparity of a step edge: the centred 15 x 15 window leaves
+    # holes along the square's sides, where the window straddles the edge and the background is
+    # hidden from the horizontal target (measured in rows 70-129, columns 60-259: 400 missing,
+    # 7 more than 1 px off). The second pass (support_windows) re-matches the band with windows
+    # that need not straddle the edge and, with both pairs, the better pair's cost. Measured:
+    # shiftable 0 missing, 0 off, none of the background columns 110-119 hidden from the
+    # horizontal target fattened; multiple windows 29 missing, 50 off, 14 of them fattened.
+    ref, targets, truth = _step_scene()
+    dirs = ["horizontal", "vertical"]
+    plain = ev.stereo.match_multibaseline(ref, targets, dirs, 0, 48)
+    second = ev.stereo.match_multibaseline(ref, targets, dirs, 0, 48, support_windows=support)
+    roi = (slice(70, 130), slice(60, 260))
+
+    def counts(d):
+        ok = np.isfinite(d[roi])
+        return int((~ok).sum()), int((ok & (np.abs(d[roi] - truth[roi]) > 1.0)).sum())
+
+    def fattened(d):  # background hidden from the horizontal target, given another disparity
+        return int(np.sum(np.abs(d[70:130, 110:120] - 20.0) > 1.0))
+
+    m0, w0 = counts(plain)
+    m1, w1 = counts(second)
+    assert m0 > 300 and w0 <= 10, (m0, w0)
+    if support == "shiftable":
+        assert m1 <= 10 and w1 <= w0 and fattened(second) <= 5, (m0, w0, m1, w1, fattened(second))
+    else:
+        assert m1 + w1 < 0.25 * (m0 + w0) and fattened(second) <= 30, (m0, w0, m1, w1, fattened(second))
+    # Sub-pixel on the chosen window's own costs: on these fronto-parallel sides (integer true
+    # disparities) the re-matched pixels are not pulled off (measured median 0.04 px, shiftable).
+    changed = np.isfinite(second) & ~(plain == second)
+    near = changed & (np.abs(second - truth) <= 1.0)
+    assert near.sum() > 500 and np.median(np.abs(second - truth)[near]) < 0.1, near.sum()
+    # Off by default, in the matcher and in the range image.
+    assert _core.MatchOptions().support_windows == "centred" and ev.Config().stereo.support_windows == "centred"
+
+
 def test_equiangular_does_not_pixel_lock_and_parabola_does():
     # A slanted textured plane, binocular: disparity 20 -> 36 across the image, rendered exactly.
     from _stereo_scenes import Texture
@@ -549,6 +608,8 @@ def test_bad_input_raises_typed_errors():
         ev.stereo.match_pair(a, b, 0, 160)
     with pytest.raises(ev.InvalidInputError, match="block_size"):
         ev.stereo.match_pair(a, b, 0, 16, block_size=8)
+    with pytest.raises(ev.InvalidInputError, match="support_windows must be"):
+        ev.stereo.match_multibaseline(a, [b], ["horizontal"], 0, 16, support_windows="adaptive")
     cams = paper_trinocular()
     imgs = [rng.integers(0, 256, (480, 640), dtype=np.uint8) for _ in range(3)]
     with pytest.raises(ev.InvalidInputError, match="2 images for a rig of 3"):

@@ -93,6 +93,8 @@ struct StereoConfig {
   int window_correction_smoothing_px = 7;  ///< ... and average the result over this window (odd; 1 = none), bias-free
   bool slanted_refinement = true;    ///< slanted-plane (PatchMatch) refinement near discontinuities and holes
   int slanted_iterations = 3;        ///< ... its propagation sweeps (>= 1)
+  /// second SAD pass near discontinuities and holes: "centred" (none) | "shiftable" | "multiple" (MatchOptions)
+  std::string support_windows = "centred";
   /// segment.min_object_height_mm for range images of this matcher (identify --source stereo):
   /// the SAD window rounds small peaks off, a 75 mm nose tip 20 % out of the soil smooths to
   /// 16-19 mm where exact depth gives 28-31 mm (soil clods: at most 14.4 mm on exact depth).

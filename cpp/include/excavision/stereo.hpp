@@ -59,6 +59,20 @@ struct MatchOptions {
   /// matcher (comparable to StereoBM); on in the range image (StereoConfig).
   bool slanted_refinement = false;
   int slanted_iterations = 3;            ///< red-black propagation sweeps of that refinement
+  /// Support of a second SAD pass over a band of the window's half-size around the first pass's
+  /// discontinuities (4-neighbours > 1.5 px apart) and holes, before the slanted refinement:
+  /// "centred" = no second pass; "shiftable" = shiftable windows (Bobick & Intille 1999): the cost
+  /// of a disparity is the smallest window SAD over the windows that contain the pixel (offsets up
+  /// to the half-size), so a window beside a depth edge need not straddle it (foreground
+  /// fattening), the value carried to the pixel along its surface's slope; "multiple" = multiple
+  /// windows (Hirschmueller, Innocent & Garibaldi 2002): 3 x 3 sub-windows of a third of the
+  /// window, the centre one plus the best 4 of the other 8. Both: with two pairs, twice the better
+  /// pair's cost (one of them may be occluded next to the edge); candidates are the first pass's
+  /// disparities in the pixel's window +- 3, validated as the first pass (uniqueness over the
+  /// candidates, texture and sub-pixel on the chosen window). Off ("centred") by default, here and
+  /// in StereoConfig: on the simulator's paper scenes both fill most silhouette holes but put
+  /// shell pixels next to the limbs onto the soil (bad-1 1.33 -> 2.24 / 1.98 %).
+  std::string support_windows = "centred";
   int threads = 0;                       ///< OpenMP threads; 0 = runtime default
 };
 
