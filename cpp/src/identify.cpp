@@ -1127,8 +1127,28 @@ TypeScreen screen_type(const BodyOfRevolution& model, const Profile& m, const Se
   return out;
 }
 
-// The best few screened starts of a type refined on the full profile and slid again; the lowest
-// cost wins, and gets its admissible interval and axial variance.
+// A shallow body's mirrored start (finish_type, with match.refine_free_space): the refined
+// start's axis with its vertical component negated, through the same foot of the segment's
+// centroid, when the start's inclination is between kMirrorMinDeg (the mirror is the same axis)
+// and kMirrorMaxDeg (beyond it the mirror is a different body, and the upright noses of paper
+// condition 6 and a pit wall's segment in random seed 24 image 30 took it: 13.3 mm off and a
+// false detection).
+// The exposed strip of a shallow, partly buried body does not tell which way its axis rises when
+// its ends are not in the segment, and the refinement does not cross from one inclination to the
+// other. Random preset (seed 11) image 26: a 90 mm shell at 15 deg, 30 % exposed; its segment
+// (2,886 px, 65 of them soil) misses the nose tip and the soil line (1,223 px of the shell), and
+// narrows where the body dives into the soil as a nose would. The true pose explains 91 % of it
+// at slide cost 7,479; every start ended 13-19 deg off the true axis (screened costs >= 16,625),
+// and the best fit, with the nose flipped and the base beyond the image's top border, cost 9,575
+// (with match.refine_free_space; without it nothing explained 60 % of the segment). Its mirror
+// reaches the true axis (3 deg, cost 7,300). Only with the refinement's free space: without it
+// the mirror's refinement stopped 5 deg off (cost 10,215) and the fit came out 12 mm off with
+// the slide claimed observable (d2 208.6), where the segment had been "not a catalog object".
+constexpr double kMirrorMinDeg = 2.0, kMirrorMaxDeg = 25.0;
+
+// The best few screened starts of a type refined on the full profile and slid again, and (with
+// match.refine_free_space) the mirrored starts of the shallow ones (see kMirrorMaxDeg); the
+// lowest cost wins, and gets its admissible interval and axial variance.
 TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeScreen& ts) {
   TypeFit best;
   best.why = ts.why;
@@ -1143,6 +1163,31 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
     f.cov4 = fit_covariance(f.cyl, sd.seg, mc.correlation_px);
     f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
     if (f.ok) best = f;
+  }
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& x : sd.seg) mean += x;
+  mean /= double(sd.seg.size());
+  const int mirrored = mc.refine_free_space ? refined : 0;
+  const double zmin = std::sin(kMirrorMinDeg * M_PI / 180.0), zmax = std::sin(kMirrorMaxDeg * M_PI / 180.0);
+  for (int r = 0; r < mirrored; ++r) {
+    const TypeFit& f = ts.starts[r];
+    if (!std::isfinite(f.cost)) continue;
+    const double az = std::abs(f.cyl.axis.z());
+    if (az > zmax || az < zmin) continue;
+    TypeFit g;
+    g.cyl.axis = Eigen::Vector3d(f.cyl.axis.x(), f.cyl.axis.y(), -f.cyl.axis.z()).normalized();
+    g.cyl.point = f.cyl.point + f.cyl.axis * f.cyl.axis.dot(mean - f.cyl.point);
+    g.cyl.rms_mm = mc.noise_mm;
+    place_and_quick_refine(m, sd, mc, g);
+    slide_search(m, sd, mc, g, false);
+    if (!std::isfinite(g.cost)) continue;
+    refine_profile(m, sd, mc, g, 600, 150, true, mc.refine_free_space);
+    slide_search(m, sd, mc, g, false);
+    if (!(g.cost < best.cost)) continue;
+    set_pending_inliers(m, sd, mc, g);
+    g.cov4 = fit_covariance(g.cyl, sd.seg, mc.correlation_px);
+    g.ok = g.cyl.inliers.size() >= 6 && g.cov4.allFinite();
+    if (g.ok) best = g;
   }
   if (!best.ok && best.why.empty()) best.why = "no start converged";
   if (best.ok) slide_search(m, sd, mc, best, true);  // admissible interval, axial variance

@@ -644,6 +644,32 @@ def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_m
     assert nose[False] < 0.0, nose  # the segment alone: flipped
 
 
+
+def test_a_shallow_strip_is_also_fitted_with_its_axis_rising_the_other_way():
+    """Random preset (seed 11) image 26 (depth): a 90 mm shell at 15 deg, 30 % exposed, nose in
+    view. Its segment (2,886 px, 65 of them soil) misses the nose tip and the soil line (1,223 px
+    of the shell) and narrows where the body dives into the soil, as a nose would. The true pose
+    explains 91 % of it at slide cost 7,479, but every start ended 13-19 deg off the true axis:
+    with match.refine_free_space the best fit was a 90 mm shell with the nose flipped and the
+    base beyond the image's top border, 138 mm off at 0.99, slide and nose claimed observable
+    (cost 9,575; d2 19,674). The strip does not tell which way the axis rises; the refined
+    start's axis mirrored in its inclination reaches the true one."""
+    scene, r, depth = _e2e_image(11, 26)
+    g = scene.ground_truth(r)[1]
+    info = g["info"]
+    assert g["obj_id"] == 2 and info["nose_visible"] and 0.25 < info["exposed_ratio"] < 0.35
+    assert 10.0 < info["theta_deg"] < 20.0
+    p, ta = np.asarray(info["position_mm"]), np.asarray(info["axis"])
+    cfg = ev.Config()
+    cfg.match.refine_free_space = True
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+    e = np.asarray(d.position_mm).ravel() - p
+    assert np.abs(e).max() <= 10.0, (e, d.name, res.notes)
+    assert float(np.dot(d.axis, ta)) > math.cos(math.radians(5.0)), d.axis
+    assert d.obj_id == g["obj_id"]
+    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+
 def _sight_counts(depth, cam, d):
     """The free-space gate's counts with the simulator's ray caster as the oracle: pixels whose
     range lies more than 20 mm behind the detection's rendered body, and on it."""
