@@ -55,7 +55,8 @@ struct SegmentData {
   std::vector<Eigen::Vector3d> seg_ray;  ///< unit line of sight of each seg point (set_rays)
   bool touches_border = false;
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
-  // Regular subsamples for the slide scans: `fine` (<= kFinePoints each) scores the minimum and
+  // Regular subsamples for the slide scans: `fine` (<= kFinePoints each; the window's with
+  // match.refine_free_space <= kFineWindowPointsFreeSpace) scores the minimum and
   // the interval, `coarse` (<= kCoarsePoints) finds the basin; scale = full count / used count,
   // so that costs stay on the scale of the whole segment.
   struct Sub {
@@ -66,6 +67,14 @@ struct SegmentData {
 };
 
 constexpr size_t kFinePoints = 1200, kCoarsePoints = 300;
+// The fine window sample with match.refine_free_space: the refinement pulls on the window's points
+// at the segment's stride (about 20,000 of them around a shell), and the slide that scores its
+// result must count them about as finely. At 1,200 of ~19,700 points each sampled point stands
+// for 16.4, so one sampled violator costs ~148: on random seed 24 image 19 the nose-flipped and
+// the right-nose fits scored 6,180 and 6,275 on that sample, 6,721 and 6,368 on all points; with
+// the refinement's free space the slide then chose the 75 mm type 24 mm off, and the other end
+// of paper condition 9's unobservable slide (85.7 mm). At 4 x kFinePoints: 90 mm, 3.1 mm off.
+constexpr size_t kFineWindowPointsFreeSpace = 4 * kFinePoints;
 // The slide's truncation (slide_cost's cap, in squared noise units), shared by SlideBound's users.
 constexpr double kSlideCap = 9.0;
 
@@ -76,9 +85,10 @@ void subsample(const std::vector<Eigen::Vector3d>& X, size_t n, std::vector<Eige
   scale = out.empty() ? 1.0 : double(X.size()) / double(out.size());
 }
 
-void make_subsamples(SegmentData& sd) {
+// `window_points`: the fine window sample's size (kFinePoints, or kFineWindowPointsFreeSpace).
+void make_subsamples(SegmentData& sd, size_t window_points) {
   subsample(sd.seg, kFinePoints, sd.fine.seg, sd.fine.seg_scale);
-  subsample(sd.around, kFinePoints, sd.fine.around, sd.fine.around_scale);
+  subsample(sd.around, window_points, sd.fine.around, sd.fine.around_scale);
   subsample(sd.seg, kCoarsePoints, sd.coarse.seg, sd.coarse.seg_scale);
   subsample(sd.around, kCoarsePoints, sd.coarse.around, sd.coarse.around_scale);
 }
@@ -1836,7 +1846,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         sd.normal.push_back(normal_at(u, v, k));
         sd.normal_wide.push_back(normal_at(u, v, 3 * k));
       }
-    make_subsamples(sd);
+    make_subsamples(sd, mc.refine_free_space ? kFineWindowPointsFreeSpace : kFinePoints);
     sd.eye = C;
     set_rays(sd);
     out.stage_ms["backproject"] += ms_since(tb);

@@ -620,10 +620,10 @@ def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_m
     refinement took the screened pose nearest the truth (5.4 deg / 22 mm off the axis, slide cost
     5,859) to 12.7 deg / 50 mm off, where 605 window points lie behind the body (cost 9,858; the
     truth 5,636), and a nose-flipped fit won: 149 mm off, nose claimed observable. With the
-    window's free space in the refinement (match.refine_free_space) the nose is right: typed
-    75 mm at 0.72 (the true mask's fit is 75 mm at 0.51 as well), 8.8 deg off, the truth inside
-    the covariance. The option is off by default: on, the random preset's image 26 gets a
-    nose-flipped fit 138 mm off that was "not a catalog object" before (stop 9's note)."""
+    window's free space in the refinement (match.refine_free_space) the nose is right, and with
+    the slide's window sample as dense as the refinement's pull on it (4,800 points) the type
+    too: 90 mm at 0.95, 3.1 mm off (at 1,200 points: 75 mm at 0.72, 24 mm off). The option is off
+    by default (see its docstring)."""
     scene, r, depth = _e2e_image(24, 19)
     g = scene.ground_truth(r)[1]
     info = g["info"]
@@ -637,10 +637,13 @@ def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_m
         d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
         nose[fs] = float(np.dot(d.axis, ta))
         if fs:
-            assert nose[fs] > math.cos(math.radians(10.0)), nose  # 8.8 deg: the 75 mm type (0.72)
+            assert nose[fs] > math.cos(math.radians(5.0)), nose  # 2 deg
             e = np.asarray(d.position_mm).ravel() - p
             assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
-            assert d.obj_id == g["obj_id"] or d.type_confidence < 0.9, (d.name, d.type_confidence)
+            # With the window sampled at 1,200 points the slide preferred the 75 mm type, 24 mm off
+            # (0.72); at 4,800 (kFineWindowPointsFreeSpace) the 90 mm one, 3.1 mm off (0.95).
+            assert d.obj_id == g["obj_id"], (d.name, d.type_confidence)
+            assert np.abs(e).max() <= 6.0, e
     assert nose[False] < 0.0, nose  # the segment alone: flipped
 
 

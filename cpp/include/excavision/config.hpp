@@ -142,8 +142,12 @@ struct MatchConfig {
   /// the refined body by more than 3 noise (as the slide counts it) pulls the body off its line of
   /// sight by its penetration; false: the refinement sees the segment's points only (a segment
   /// that misses the shell's foot then lets the body sink into the soil it hides).
-  /// Off by default: on, it fixed random seed 24 image 19 (nose flipped 149 mm -> right) but flipped
-  /// random preset image 26 (138 mm, claimed observable, d2 19,674) and seed 24 image 35 (19 mm).
+  /// On, finish_type also tries each shallow refined start mirrored in its inclination, and the
+  /// slide samples the window 4x as densely (identify.cpp: kMirrorMaxDeg, kFineWindowPointsFreeSpace).
+  /// Off by default: on, the depth runs improve (random seed 24 image 19, nose flipped 149 mm ->
+  /// 3.1 mm; random preset image 26, a miss -> 4.2 mm; seed 24 audit 6 / 2 -> 5 / 1) but seed 24
+  /// image 35 goes 7.5 -> 19.2 mm and bench/calibration.py 200 type 0.985 -> 0.983, NEES position
+  /// 97.0 -> 97.3 % (outside the 93-97 % band).
   bool refine_free_space = false;
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.
