@@ -673,6 +673,31 @@ def test_a_shallow_strip_is_also_fitted_with_its_axis_rising_the_other_way():
     assert d.obj_id == g["obj_id"]
     assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
 
+
+def test_the_refinements_free_space_keeps_an_unobservable_slide_where_the_segment_is():
+    """Paper preset scene 18 image 0 (condition 9, seed 1818): a lone 90 mm shell lying level,
+    51 % in view, both ends hidden: its slide is not observable (interval +-168 mm). With
+    match.refine_free_space and the window sampled at 1,200 points, the slide picked the other
+    end of that interval, 85.7 mm from the truth (x/y RMS of condition 9 1.8/1.2 -> 10.1/28.6 mm):
+    one sampled window point stood for ~16 and its violations decided. At 4,800 points the pick
+    is the truth's, as without the option."""
+    scene = ev.sim.paper_scene(9, 2, seed=18 * 101)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, float(scene.camera.K[0][0]), np.random.default_rng([scene.seed, 4]),
+                                     ev.sim.RangeNoise(), scene.render_gray())
+    cfg = ev.Config()
+    cfg.match.refine_free_space = True
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    truth = scene.ground_truth(r)
+    assert len(truth) == 2
+    unobservable = 0
+    for g in truth:
+        p = np.asarray(g["info"]["position_mm"])
+        d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+        assert np.abs(np.asarray(d.position_mm).ravel() - p).max() <= 3.0, (d.position_mm, p)
+        unobservable += not d.observable.axial
+    assert unobservable == 1  # the level shell: the slide is chosen inside its interval
+
 def _sight_counts(depth, cam, d):
     """The free-space gate's counts with the simulator's ray caster as the oracle: pixels whose
     range lies more than 20 mm behind the detection's rendered body, and on it."""
