@@ -643,10 +643,10 @@ def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_m
     refinement took the screened pose nearest the truth (5.4 deg / 22 mm off the axis, slide cost
     5,859) to 12.7 deg / 50 mm off, where 605 window points lie behind the body (cost 9,858; the
     truth 5,636), and a nose-flipped fit won: 149 mm off, nose claimed observable. With the
-    window's free space in the refinement (match.refine_free_space) the nose is right: typed
-    75 mm at 0.72 (the true mask's fit is 75 mm at 0.51 as well), 8.8 deg off, the truth inside
-    the covariance. The option is off by default: on, the random preset's image 26 gets a
-    nose-flipped fit 138 mm off that was "not a catalog object" before (stop 9's note)."""
+    window's free space in the refinement (match.refine_free_space) the nose is right, and with
+    the slide's window sample as dense as the refinement's pull on it (4,800 points) the type
+    too: 90 mm at 0.95, 3.1 mm off (at 1,200 points: 75 mm at 0.72, 24 mm off). The option is off
+    by default (see its docstring)."""
     scene, r, depth = _e2e_image(24, 19)
     g = scene.ground_truth(r)[1]
     info = g["info"]
@@ -660,12 +660,66 @@ def test_the_profile_refinement_does_not_sink_a_body_into_the_soil_its_segment_m
         d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
         nose[fs] = float(np.dot(d.axis, ta))
         if fs:
-            assert nose[fs] > math.cos(math.radians(10.0)), nose  # 8.8 deg: the 75 mm type (0.72)
+            assert nose[fs] > math.cos(math.radians(5.0)), nose  # 2 deg
             e = np.asarray(d.position_mm).ravel() - p
             assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
-            assert d.obj_id == g["obj_id"] or d.type_confidence < 0.9, (d.name, d.type_confidence)
+            # With the window sampled at 1,200 points the slide preferred the 75 mm type, 24 mm off
+            # (0.72); at 4,800 (kFineWindowPointsFreeSpace) the 90 mm one, 3.1 mm off (0.95).
+            assert d.obj_id == g["obj_id"], (d.name, d.type_confidence)
+            assert np.abs(e).max() <= 6.0, e
     assert nose[False] < 0.0, nose  # the segment alone: flipped
 
+
+
+def test_a_shallow_strip_is_also_fitted_with_its_axis_rising_the_other_way():
+    """Random preset (seed 11) image 26 (depth): a 90 mm shell at 15 deg, 30 % exposed, nose in
+    view. Its segment (2,886 px, 65 of them soil) misses the nose tip and the soil line (1,223 px
+    of the shell) and narrows where the body dives into the soil, as a nose would. The true pose
+    explains 91 % of it at slide cost 7,479, but every start ended 13-19 deg off the true axis:
+    with match.refine_free_space the best fit was a 90 mm shell with the nose flipped and the
+    base beyond the image's top border, 138 mm off at 0.99, slide and nose claimed observable
+    (cost 9,575; d2 19,674). The strip does not tell which way the axis rises; the refined
+    start's axis mirrored in its inclination reaches the true one."""
+    scene, r, depth = _e2e_image(11, 26)
+    g = scene.ground_truth(r)[1]
+    info = g["info"]
+    assert g["obj_id"] == 2 and info["nose_visible"] and 0.25 < info["exposed_ratio"] < 0.35
+    assert 10.0 < info["theta_deg"] < 20.0
+    p, ta = np.asarray(info["position_mm"]), np.asarray(info["axis"])
+    cfg = ev.Config()
+    cfg.match.refine_free_space = True
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+    e = np.asarray(d.position_mm).ravel() - p
+    assert np.abs(e).max() <= 10.0, (e, d.name, res.notes)
+    assert float(np.dot(d.axis, ta)) > math.cos(math.radians(5.0)), d.axis
+    assert d.obj_id == g["obj_id"]
+    assert float(e @ np.linalg.solve(np.asarray(d.covariance)[:3, :3], e)) <= 16.3  # chi2(3) 99.9 %
+
+
+def test_the_refinements_free_space_keeps_an_unobservable_slide_where_the_segment_is():
+    """Paper preset scene 18 image 0 (condition 9, seed 1818): a lone 90 mm shell lying level,
+    51 % in view, both ends hidden: its slide is not observable (interval +-168 mm). With
+    match.refine_free_space and the window sampled at 1,200 points, the slide picked the other
+    end of that interval, 85.7 mm from the truth (x/y RMS of condition 9 1.8/1.2 -> 10.1/28.6 mm):
+    one sampled window point stood for ~16 and its violations decided. At 4,800 points the pick
+    is the truth's, as without the option."""
+    scene = ev.sim.paper_scene(9, 2, seed=18 * 101)
+    r = scene.render_depth()
+    depth = ev.sim.apply_range_noise(r.depth_mm, float(scene.camera.K[0][0]), np.random.default_rng([scene.seed, 4]),
+                                     ev.sim.RangeNoise(), scene.render_gray())
+    cfg = ev.Config()
+    cfg.match.refine_free_space = True
+    res = ev.identify(depth, scene.camera, CAT, cfg)
+    truth = scene.ground_truth(r)
+    assert len(truth) == 2
+    unobservable = 0
+    for g in truth:
+        p = np.asarray(g["info"]["position_mm"])
+        d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+        assert np.abs(np.asarray(d.position_mm).ravel() - p).max() <= 3.0, (d.position_mm, p)
+        unobservable += not d.observable.axial
+    assert unobservable == 1  # the level shell: the slide is chosen inside its interval
 
 def _sight_counts(depth, cam, d):
     """The free-space gate's counts with the simulator's ray caster as the oracle: pixels whose
