@@ -80,6 +80,28 @@ int64_t finite_range(const float* z, int n, float& lo_out, float& hi_out, bool& 
   return count;
 }
 
+// The valid depths' range and count over the whole image, validated in the same pass (a bad
+// value makes validate_depth throw, naming the first bad pixel).
+struct DepthScan {
+  float lo = INFINITY, hi = -INFINITY;
+  int64_t n_valid = 0;
+};
+DepthScan scan_depth(const cv::Mat& depth) {
+  DepthScan s;
+  bool bad = false;
+  for (int y = 0; y < depth.rows; ++y) s.n_valid += finite_range(depth.ptr<float>(y), depth.cols, s.lo, s.hi, bad);
+  if (bad) validate_depth(depth);
+  return s;
+}
+
+// Histogram bins of width `step` from dmin to dmax.
+int histogram_bins(float dmin, float dmax, double step) {
+  const double span = (static_cast<double>(dmax) - dmin) / step;
+  if (span >= double(1 << 24))
+    throw InvalidInput("find_seeds: depth range / level_step_mm needs more than 2^24 histogram bins");
+  return static_cast<int>(span) + 1;
+}
+
 // Full-image scratch images of the soil-height path, kept per thread: allocated anew on every
 // call they were some 5 000 page faults (~7 ms of system time) per 640 x 480 image.
 struct SoilScratch {
@@ -903,12 +925,9 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
   // Plain local loop bounds and accumulators: the histogram stores would otherwise make the
   // compiler reload them every pixel.
   const int rows = depth.rows, cols = depth.cols;
-  float lo = INFINITY, hi = -INFINITY;
-  int64_t n_valid = 0;
-  bool bad = false;
-  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi, bad);
-  if (bad) validate_depth(depth);  // throws, naming the first bad pixel
-  const float dmin = lo, dmax = hi;
+  const DepthScan scan = scan_depth(depth);
+  const int64_t n_valid = scan.n_valid;
+  const float dmin = scan.lo, dmax = scan.hi;
   if (n_valid == 0) {
     r.binary.setTo(0);
     r.histogram = cv::Mat(1, 0, CV_32S);
@@ -921,10 +940,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     return r;
   }
   const double step = cfg.level_step_mm;
-  const double span = (static_cast<double>(dmax) - dmin) / step;
-  if (span >= double(1 << 24))
-    throw InvalidInput("find_seeds: depth range / level_step_mm needs more than 2^24 histogram bins");
-  const int bins = static_cast<int>(span) + 1;
+  const int bins = histogram_bins(dmin, dmax, step);
   r.histogram_origin_mm = dmin;
   r.histogram = cv::Mat(1, bins, CV_32S, cv::Scalar(0));
   int32_t* h = r.histogram.ptr<int32_t>(0);
@@ -1088,18 +1104,12 @@ std::vector<cv::Point> find_seed_points(const cv::Mat& depth, const SegmentConfi
   check_seed_config(cfg);
   if (cfg.seed_rule != "nearest_fraction") return find_seeds(depth, cfg).seeds;
   const int rows = depth.rows, cols = depth.cols;
-  float lo = INFINITY, hi = -INFINITY;
-  int64_t n_valid = 0;
-  bool bad = false;
-  for (int y = 0; y < rows; ++y) n_valid += finite_range(depth.ptr<float>(y), cols, lo, hi, bad);
-  if (bad) validate_depth(depth);  // throws, naming the first bad pixel
+  const DepthScan scan = scan_depth(depth);
+  const int64_t n_valid = scan.n_valid;
   if (n_valid == 0) return {};
-  const float dmin = lo, dmax = hi;
+  const float dmin = scan.lo, dmax = scan.hi;
   const double step = cfg.level_step_mm;
-  const double span = (static_cast<double>(dmax) - dmin) / step;
-  if (span >= double(1 << 24))
-    throw InvalidInput("find_seeds: depth range / level_step_mm needs more than 2^24 histogram bins");
-  const int bins = static_cast<int>(span) + 1;
+  const int bins = histogram_bins(dmin, dmax, step);
   const float inv_step = static_cast<float>(1.0 / step);
   const int last_bin = bins - 1;
   auto bin_of = [dmin, inv_step, last_bin](float z) {
