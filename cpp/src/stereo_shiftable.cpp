@@ -2,6 +2,7 @@
 // (Bobick & Intille 1999; Fusiello, Roberto & Trucco 1997's multiple windows; Hirschmueller,
 // Innocent & Garibaldi 2002). See refine_shiftable.
 #include "stereo_shiftable.hpp"
+#include "stereo_slanted.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -49,23 +50,7 @@ int refine_shiftable(cv::Mat& disp, const std::vector<ShiftablePair>& pairs, con
 
   // Discontinuities of the first pass: a valid pixel next to a hole some pair could match, or to
   // a 4-neighbour more than jump_px away; the band is every pixel whose centred window holds one.
-  cv::Mat edge(H, W, CV_8U, cv::Scalar(0));
-#pragma omp parallel for num_threads(threads) schedule(static)
-  for (int y = 0; y < H; ++y) {
-    const float* d = disp.ptr<float>(y);
-    uint8_t* e = edge.ptr<uint8_t>(y);
-    for (int x = 0; x < W; ++x) {
-      if (!(d[x] == d[x])) continue;
-      bool jump = false;
-      const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
-      for (int k = 0; k < 4 && !jump; ++k) {
-        if (nx[k] < 0 || nx[k] >= W || ny[k] < 0 || ny[k] >= H) continue;
-        const float q = disp.ptr<float>(ny[k])[nx[k]];
-        jump = q == q ? std::fabs(q - d[x]) > P.jump_px : pair_mask(nx[k], ny[k]) != 0;
-      }
-      e[x] = jump ? 255 : 0;
-    }
-  }
+  const cv::Mat edge = disparity_edges(disp, P.jump_px, threads, [&](int x, int y) { return pair_mask(x, y) != 0; });
   const cv::Mat win = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1));
   cv::Mat band, dlo, dhi;
   cv::dilate(edge, band, win);

@@ -61,24 +61,7 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
   auto matchable = [&](int x, int y) { return x >= r && x < W - r && y >= r && y < H - r && pair_mask(x, y) != 0; };
 
   // Discontinuities: a valid pixel next to a hole or to a neighbour more than jump_px away.
-  cv::Mat edge(H, W, CV_8U, cv::Scalar(0));
-#pragma omp parallel for num_threads(threads) schedule(static)
-  for (int y = 0; y < H; ++y) {
-    const float* d = disp.ptr<float>(y);
-    uint8_t* e = edge.ptr<uint8_t>(y);
-    for (int x = 0; x < W; ++x) {
-      if (!(d[x] == d[x])) continue;
-      bool jump = false;
-      const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
-      for (int k = 0; k < 4 && !jump; ++k) {
-        if (nx[k] < 0 || nx[k] >= W || ny[k] < 0 || ny[k] >= H) continue;
-        const float q = disp.ptr<float>(ny[k])[nx[k]];
-        // A hole counts only where some pair could match (not the frame the window cannot reach).
-        jump = q == q ? std::fabs(q - d[x]) > P.jump_px : matchable(nx[k], ny[k]);
-      }
-      e[x] = jump ? 255 : 0;
-    }
-  }
+  const cv::Mat edge = disparity_edges(disp, P.jump_px, threads, matchable);
   cv::Mat band, rim;
   cv::dilate(edge, band, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
   cv::dilate(band, rim, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(11, 11)));

@@ -1,11 +1,39 @@
 // Internal: slanted-plane refinement of a SAD disparity image in a band around its depth
 // discontinuities and holes (PatchMatch stereo, Bleyer, Rhemann & Rother 2011, limited to the band).
 #pragma once
+#include <cmath>
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
 namespace excavision::stereo_detail {
+
+// Discontinuities of a disparity image (NaN invalid): 255 at a valid pixel whose 4-neighbour is
+// valid and more than jump_px away, or is a hole where hole_counts(x, y) (a hole counts only
+// where some pair could match, not in the frame the window cannot reach); 0 elsewhere.
+template <class HoleCounts>
+cv::Mat disparity_edges(const cv::Mat& disp, float jump_px, int threads, HoleCounts hole_counts) {
+  const int H = disp.rows, W = disp.cols;
+  cv::Mat edge(H, W, CV_8U, cv::Scalar(0));
+#pragma omp parallel for num_threads(threads) schedule(static)
+  for (int y = 0; y < H; ++y) {
+    const float* d = disp.ptr<float>(y);
+    uint8_t* e = edge.ptr<uint8_t>(y);
+    for (int x = 0; x < W; ++x) {
+      if (!(d[x] == d[x])) continue;
+      bool jump = false;
+      const int nx[4] = {x - 1, x + 1, x, x}, ny[4] = {y, y, y - 1, y + 1};
+      for (int k = 0; k < 4 && !jump; ++k) {
+        if (nx[k] < 0 || nx[k] >= W || ny[k] < 0 || ny[k] >= H) continue;
+        const float q = disp.ptr<float>(ny[k])[nx[k]];
+        jump = q == q ? std::fabs(q - d[x]) > jump_px : hole_counts(nx[k], ny[k]);
+      }
+      e[x] = jump ? 255 : 0;
+    }
+  }
+  return edge;
+}
 
 struct SlantedPair {
   cv::Mat ref;      ///< prefiltered reference (8-bit), as the matcher used it for this pair
