@@ -387,24 +387,17 @@ int refine_shiftable(cv::Mat& disp, const std::vector<ShiftablePair>& pairs, con
     // offset. The slope: a least-squares plane through the first pass's valid pixels of that
     // window within plane_tol_px of its value (its own surface).
     if (P.slope_correction && (xq != q.x || yq != q.y)) {
-      double s[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};  // n, sx, sy, sxx, syy, sxy, sd, sxd, syd
+      PlaneMoments m;
       for (int v = yq - r; v <= yq + r; ++v) {
         const float* dv = disp.ptr<float>(v);
         for (int u = xq - r; u <= xq + r; ++u) {
           const float dd = dv[u] - value;
           if (!(std::fabs(dd) <= P.plane_tol_px)) continue;  // NaN too
           const double dx = u - xq, dy = v - yq;
-          s[0] += 1;
-          s[1] += dx;
-          s[2] += dy;
-          s[3] += dx * dx;
-          s[4] += dy * dy;
-          s[5] += dx * dy;
-          s[6] += dd;
-          s[7] += dx * dd;
-          s[8] += dy * dd;
+          m.add(dx, dy, dd);
         }
       }
+      const double* s = m.s;
       if (s[0] < P.plane_min_px) continue;
       // Slope only (the window's value stays the plane's level at its centre): centred moments.
       const double n = s[0], mx = s[1] / n, my = s[2] / n, md = s[6] / n;

@@ -92,24 +92,17 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
       Plane pl;
       if (valid) {
         pl.c = d[x];
-        double s[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};  // n, sx, sy, sxx, syy, sxy, sd, sxd, syd
+        PlaneMoments m;
         for (int v = std::max(0, y - rf); v <= std::min(H - 1, y + rf); ++v) {
           const float* dv = disp.ptr<float>(v);
           for (int u = std::max(0, x - rf); u <= std::min(W - 1, x + rf); ++u) {
             const float q = dv[u];
             if (!(q == q) || std::fabs(q - d[x]) > P.jump_px) continue;
             const double dx = u - x, dy = v - y, dd = q - d[x];
-            s[0] += 1;
-            s[1] += dx;
-            s[2] += dy;
-            s[3] += dx * dx;
-            s[4] += dy * dy;
-            s[5] += dx * dy;
-            s[6] += dd;
-            s[7] += dx * dd;
-            s[8] += dy * dd;
+            m.add(dx, dy, dd);
           }
         }
+        const double* s = m.s;
         if (s[0] >= 12) {
           // Normal equations of dd = c0 + a dx + b dy, solved by Cramer's rule.
           const double A[3][3] = {{s[0], s[1], s[2]}, {s[1], s[3], s[5]}, {s[2], s[5], s[4]}};

@@ -35,6 +35,23 @@ cv::Mat disparity_edges(const cv::Mat& disp, float jump_px, int threads, HoleCou
   return edge;
 }
 
+// Sums of a least-squares plane dd = c + a dx + b dy over samples (dx, dy, dd): s = n, sx, sy,
+// sxx, syy, sxy, sd, sxd, syd.
+struct PlaneMoments {
+  double s[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+  void add(double dx, double dy, double dd) {
+    s[0] += 1;
+    s[1] += dx;
+    s[2] += dy;
+    s[3] += dx * dx;
+    s[4] += dy * dy;
+    s[5] += dx * dy;
+    s[6] += dd;
+    s[7] += dx * dd;
+    s[8] += dy * dd;
+  }
+};
+
 struct SlantedPair {
   cv::Mat ref;      ///< prefiltered reference (8-bit), as the matcher used it for this pair
   cv::Mat tgt;      ///< prefiltered target (8-bit, not linearised)
