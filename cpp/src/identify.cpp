@@ -1174,10 +1174,12 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
     f.ok = f.cyl.inliers.size() >= 6 && f.cov4.allFinite();
     if (f.ok) best = f;
   }
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& x : sd.seg) mean += x;
-  mean /= double(sd.seg.size());
   const int mirrored = mc.refine_free_space ? refined : 0;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  if (mirrored > 0) {
+    for (const auto& x : sd.seg) mean += x;
+    mean /= double(sd.seg.size());
+  }
   const double zmin = std::sin(kMirrorMinDeg * M_PI / 180.0), zmax = std::sin(kMirrorMaxDeg * M_PI / 180.0);
   for (int r = 0; r < mirrored; ++r) {
     const TypeFit& f = ts.starts[r];
