@@ -102,6 +102,43 @@ int histogram_bins(float dmin, float dmax, double step) {
   return static_cast<int>(span) + 1;
 }
 
+// The depth histogram's binning (as depth_histogram's), and the nearest_fraction threshold on it.
+struct DepthBins {
+  float dmin;
+  double step;
+  float inv_step;
+  int bins, last_bin;
+  DepthBins(float dmin_, float dmax, double step_)
+      : dmin(dmin_), step(step_), inv_step(static_cast<float>(1.0 / step_)), bins(histogram_bins(dmin_, dmax, step_)),
+        last_bin(bins - 1) {}
+  int of(float z) const { return std::min(last_bin, static_cast<int>((z - dmin) * inv_step)); }
+  // The smallest float in a bin above b: "bin <= b" is "depth < first_above(b)" (`of` is monotone),
+  // one vectorised comparison instead of a per-pixel bin (NaN compares false).
+  float first_above(int b) const {
+    if (b >= last_bin) return INFINITY;
+    if (b < 0) return -INFINITY;
+    float t = static_cast<float>(dmin + (b + 1) * step);
+    while (of(t) > b) t = std::nextafter(t, -INFINITY);
+    while (of(t) <= b) t = std::nextafter(t, INFINITY);
+    return t;
+  }
+};
+
+// The nearest_fraction rule: does a cumulative count reach the wanted count?
+bool reaches_wanted(int64_t cum, double wanted) { return static_cast<double>(cum) >= wanted - 1e-9; }
+
+// The threshold bin: the first whose cumulative count reaches `wanted`, capped to the last bin;
+// `cum` gets the count up to it.
+int threshold_bin(const int32_t* h, int bins, double wanted, int64_t& cum) {
+  cum = 0;
+  int last = 0;
+  for (; last < bins; ++last) {
+    cum += h[last];
+    if (reaches_wanted(cum, wanted)) break;
+  }
+  return std::min(last, bins - 1);
+}
+
 // Full-image scratch images of the soil-height path, kept per thread: allocated anew on every
 // call they were some 5 000 page faults (~7 ms of system time) per 640 x 480 image.
 struct SoilScratch {
@@ -940,24 +977,15 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     return r;
   }
   const double step = cfg.level_step_mm;
-  const int bins = histogram_bins(dmin, dmax, step);
+  const DepthBins db(dmin, dmax, step);
+  const int bins = db.bins;
   r.histogram_origin_mm = dmin;
   r.histogram = cv::Mat(1, bins, CV_32S, cv::Scalar(0));
   int32_t* h = r.histogram.ptr<int32_t>(0);
-  const float inv_step = static_cast<float>(1.0 / step);
-  const int last_bin = bins - 1;
-  auto bin_of = [dmin, inv_step, last_bin](float z) {
-    return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
-  };
-  depth_histogram(depth, dmin, inv_step, bins, h);
+  depth_histogram(depth, dmin, db.inv_step, bins, h);
   const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
-  int last = 0;
   int64_t cum = 0;
-  for (; last < bins; ++last) {
-    cum += h[last];
-    if (static_cast<double>(cum) >= wanted - 1e-9) break;
-  }
-  last = std::min(last, bins - 1);
+  const int last = threshold_bin(h, bins, wanted, cum);
   r.threshold_mm = dmin + (last + 1) * step;
   r.kept_fraction = static_cast<double>(cum) / static_cast<double>(n_valid);
   bool no_contrast = last == bins - 1;
@@ -1035,12 +1063,7 @@ SeedResult find_seeds(const cv::Mat& depth, const SegmentConfig& cfg, SeedWorksp
     // every valid pixel: the depth is finite or NaN (validated), and NaN compares false
     binary_box = less_than_with_box(depth, INFINITY, r.binary);
   } else {
-    // bin_of is monotone, so "bin <= last" is "depth < t" for the smallest float t in bin last + 1;
-    // one vectorised comparison (NaN compares false) instead of a per-pixel bin.
-    float t = static_cast<float>(dmin + (last + 1) * step);
-    while (bin_of(t) > last) t = std::nextafter(t, -INFINITY);
-    while (bin_of(t) <= last) t = std::nextafter(t, INFINITY);
-    binary_box = less_than_with_box(depth, t, r.binary);
+    binary_box = less_than_with_box(depth, db.first_above(last), r.binary);
   }
 
   // Label only the bounding box of the near pixels (the objects), on even coordinates so that
@@ -1108,25 +1131,11 @@ std::vector<cv::Point> find_seed_points(const cv::Mat& depth, const SegmentConfi
   const int64_t n_valid = scan.n_valid;
   if (n_valid == 0) return {};
   const float dmin = scan.lo, dmax = scan.hi;
-  const double step = cfg.level_step_mm;
-  const int bins = histogram_bins(dmin, dmax, step);
-  const float inv_step = static_cast<float>(1.0 / step);
-  const int last_bin = bins - 1;
-  auto bin_of = [dmin, inv_step, last_bin](float z) {
-    return std::min(last_bin, static_cast<int>((z - dmin) * inv_step));
-  };
-  // find_seeds' threshold: the first bin whose cumulative count reaches the wanted count (capped
-  // to the last bin); "bin <= b" is "depth < first_above(b)" (bin_of is monotone).
+  const DepthBins db(dmin, dmax, cfg.level_step_mm);
+  const int bins = db.bins, last_bin = db.last_bin;
+  // find_seeds' threshold (threshold_bin on the same bins).
   const double wanted = cfg.nearest_fraction * static_cast<double>(n_valid);
-  auto reaches = [wanted](int64_t cum) { return static_cast<double>(cum) >= wanted - 1e-9; };
-  auto first_above = [&](int b) {
-    if (b >= last_bin) return INFINITY;
-    if (b < 0) return -INFINITY;
-    float t = static_cast<float>(dmin + (b + 1) * step);
-    while (bin_of(t) > b) t = std::nextafter(t, -INFINITY);
-    while (bin_of(t) <= b) t = std::nextafter(t, INFINITY);
-    return t;
-  };
+  auto reaches = [wanted](int64_t cum) { return reaches_wanted(cum, wanted); };
   PointScratch& s = point_scratch();
   const int nw = (cols + 63) / 64;
   // A guess of that bin from every 8th row's histogram, checked exactly by the counts below and
@@ -1141,7 +1150,7 @@ std::vector<cv::Point> find_seed_points(const cv::Mat& depth, const SegmentConfi
       const float* z = depth.ptr<float>(y);
       for (int x = 0; x < cols; ++x)
         if (std::isfinite(z[x])) {
-          ++h[bin_of(z[x])];
+          ++h[db.of(z[x])];
           ++n;
         }
     }
@@ -1158,20 +1167,16 @@ std::vector<cv::Point> find_seed_points(const cv::Mat& depth, const SegmentConfi
   ThresholdCounts tc;
   bool exact = false;
   if (last >= 0) {
-    tc = threshold_bits(depth, first_above(last), first_above(last - 1), s, nw);
+    tc = threshold_bits(depth, db.first_above(last), db.first_above(last - 1), s, nw);
     exact = reaches(tc.below_hi) && (last == 0 || !reaches(tc.below_lo));
   }
   if (!exact) {
     std::vector<int32_t>& h = s.sample;
     h.assign(bins, 0);
-    depth_histogram(depth, dmin, inv_step, bins, h.data());
+    depth_histogram(depth, dmin, db.inv_step, bins, h.data());
     int64_t cum = 0;
-    for (last = 0; last < bins; ++last) {
-      cum += h[last];
-      if (reaches(cum)) break;
-    }
-    last = std::min(last, last_bin);
-    if (last < last_bin) tc = threshold_bits(depth, first_above(last), -INFINITY, s, nw);
+    last = threshold_bin(h.data(), bins, wanted, cum);
+    if (last < last_bin) tc = threshold_bits(depth, db.first_above(last), -INFINITY, s, nw);
   }
   // Every valid pixel kept (constant depth, or a range inside one bin): nothing stands out, no seeds.
   if (last >= last_bin || tc.box.area() == 0) return {};
