@@ -1649,6 +1649,8 @@ void add_model_floor(Eigen::Matrix<double, 5, 5>& C, const MatchConfig& mc) {
 
 }  // namespace
 
+int detail::identify_reference_flags() { return g_reference; }
+
 void detail::set_identify_reference(int flags) {
   g_reference = flags;
   detail::set_cylinder_fit_reference(flags & 16 ? 1 : 0);

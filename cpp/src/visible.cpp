@@ -7,7 +7,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <stdexcept>
 #include <string>
 
 #include "excavision/errors.hpp"
@@ -264,18 +266,65 @@ struct SightCounts {
   int through = 0;  ///< pixels observed more than kSeeThroughMm behind the body's surface
   int on = 0;       ///< pixels observed on it, within max(3 mm, 4 x the detection's RMS)
 };
-SightCounts sight_counts(const cv::Mat& depth, const Camera& cam, const Detection& d, const BodyOfRevolution& model) {
+// The casts of visible_labels_in's last call, per detection, for sight_counts: the same body at
+// the same pose (bit for bit) casts the same rays to the same hits, so a pixel already cast there
+// is not cast again. Over the body's box (body_box); per pixel 0 = not cast, 1 = missed, 2 = hit
+// at `t`. (Paper condition 7: sight_counts cast 25,000 px per body, most of them cast already.)
+struct CastCache {
+  struct Entry {
+    const BodyOfRevolution* model = nullptr;
+    Pose pose;
+    cv::Rect box;
+    std::vector<uint8_t> state;
+    std::vector<double> t;
+    void set(int u, int v, bool hit, double tv) {
+      const size_t i = size_t(v - box.y) * box.width + (u - box.x);
+      state[i] = hit ? 2 : 1;
+      t[i] = tv;
+    }
+  };
+  std::vector<Entry> entries;
+  static bool same(const Pose& a, const Pose& b) {
+    return std::memcmp(a.R.data(), b.R.data(), sizeof(double) * 9) == 0 &&
+           std::memcmp(a.t.data(), b.t.data(), sizeof(double) * 3) == 0;
+  }
+  const Entry* find(const BodyOfRevolution& model, const Pose& pose) const {
+    for (const auto& e : entries)
+      if (e.model == &model && same(e.pose, pose)) return &e;
+    return nullptr;
+  }
+};
+
+SightCounts sight_counts(const cv::Mat& depth, const Camera& cam, const Detection& d, const BodyOfRevolution& model,
+                         const CastCache* cache = nullptr) {
   SightCounts c;
   const cv::Rect box = body_box(model, d.pose_m2c, cam);
   if (box.area() == 0) return c;
   const double tol = std::max(3.0, 4.0 * d.rms_mm);
   const BodyCaster body(model, d.pose_m2c, cam);
+  const CastCache::Entry* cast = cache ? cache->find(model, d.pose_m2c) : nullptr;
+  if (cast && cast->box != box) cast = nullptr;  // (the same pose gives the same box)
+  const bool verify = detail::identify_reference_flags() & 64;
   for (int v = box.y; v < box.y + box.height; ++v) {
     const float* z = depth.ptr<float>(v);
+    const uint8_t* cs = cast ? cast->state.data() + size_t(v - box.y) * box.width - box.x : nullptr;
+    const double* ct = cast ? cast->t.data() + size_t(v - box.y) * box.width - box.x : nullptr;
     for (int u = box.x; u < box.x + box.width; ++u) {
       if (!std::isfinite(z[u])) continue;
       double t = 0;
-      if (!body.hit(u, v, t)) continue;
+      if (cs && cs[u]) {
+        if (verify) {  // the reference: cast again, and the cached cast must be the same
+          double t2 = 0;
+          const bool h2 = body.hit(u, v, t2);
+          if (h2 != (cs[u] == 2) || (h2 && std::memcmp(&t2, &ct[u], sizeof t2) != 0))
+            throw std::logic_error("sight_counts: cached cast differs at pixel (" + std::to_string(u) + ", " +
+                                   std::to_string(v) + ")");
+        }
+        if (cs[u] != 2) continue;
+        t = ct[u];
+      } else if (!body.hit(u, v, t)) {
+        continue;
+      }
       if (z[u] > t + kSeeThroughMm) ++c.through;
       else if (std::fabs(z[u] - t) <= tol) ++c.on;
     }
@@ -325,7 +374,8 @@ double in_view_fraction(const Detection& d, const BodyOfRevolution& model, const
 // visible_labels with the segments' label_boxes given (identify_segments has them).
 VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
                                 const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog,
-                                const std::vector<cv::Rect>& boxes) {
+                                const std::vector<cv::Rect>& boxes, CastCache* cache = nullptr) {
+  if (cache) cache->entries.clear();
   VisibleLabels out;
   out.labels = cv::Mat(depth.size(), CV_32S, cv::Scalar(0));
   out.model_depth_mm = cv::Mat(depth.size(), CV_32F, cv::Scalar(kNaN));
@@ -340,10 +390,20 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
     const BodyCaster body(model, d.pose_m2c, cam);
     // Only pixels within kNearPx of the segment are cast: the body's visible part is the
     // segment plus the band along the soil line that height could not tell from the soil.
-    cv::Rect box = body_box(model, d.pose_m2c, cam);
-    box &= cv::Rect(seg_box.x - kNearPx, seg_box.y - kNearPx, seg_box.width + 2 * kNearPx,
-                    seg_box.height + 2 * kNearPx);
+    const cv::Rect whole = body_box(model, d.pose_m2c, cam);
+    cv::Rect box = whole & cv::Rect(seg_box.x - kNearPx, seg_box.y - kNearPx, seg_box.width + 2 * kNearPx,
+                                    seg_box.height + 2 * kNearPx);
     if (box.area() == 0) continue;
+    CastCache::Entry* cast = nullptr;
+    if (cache) {
+      cache->entries.emplace_back();
+      cast = &cache->entries.back();
+      cast->model = &model;
+      cast->pose = d.pose_m2c;
+      cast->box = whole;
+      cast->state.assign(size_t(whole.area()), 0);
+      cast->t.assign(size_t(whole.area()), 0.0);
+    }
     cv::Mat near;
     cv::dilate(segments(box) == d.segment_label, near, cv::Mat::ones(2 * kNearPx + 1, 2 * kNearPx + 1, CV_8U),
                cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
@@ -355,7 +415,9 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
       for (int u = box.x; u < box.x + box.width; ++u) {
         if (!nr[u]) continue;
         double t = 0;
-        if (!body.hit(u, v, t)) continue;
+        const bool hit = body.hit(u, v, t);
+        if (cast) cast->set(u, v, hit, t);
+        if (!hit) continue;
         if (has_plane) {
           const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
           if (inv > 0 && t >= 1.0 / inv) continue;  // behind the soil: buried
@@ -433,7 +495,12 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   for (const auto& p : partial) first.push_back(p.detection);
   // (out.labels is the checked input: visible_labels' own checks hold.)
   const std::vector<cv::Rect> seg_boxes = label_boxes(out.labels);
-  VisibleLabels vis = visible_labels_in(depth, cam, out.labels, first, catalog, seg_boxes);
+  CastCache casts;  // the casts of the latest `vis`, for the free-space gate (sight_counts)
+  VisibleLabels vis = visible_labels_in(depth, cam, out.labels, first, catalog, seg_boxes, &casts);
+  // `vis` again (visible_labels' result) after the detections or labels changed.
+  auto visible_again = [&]() {
+    return visible_labels_in(depth, cam, out.labels, out.detections, catalog, label_boxes(out.labels), &casts);
+  };
   std::vector<char> partial_ok(partial.size(), 0);
   if (refit && !first.empty()) {
     // The unexplained part: segment pixels with depth, not visible pixels of a body, and more than
@@ -577,7 +644,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
     }
     const bool changed = final_dets.size() != n_ok;  // else: the accepted first fits alone, as computed
     out.detections = std::move(final_dets);
-    if (changed || !partial.empty()) vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+    if (changed || !partial.empty()) vis = visible_again();
   }
   for (size_t p = 0; p < partial.size(); ++p)
     if (!partial_ok[p]) out.notes.push_back(partial[p].note);
@@ -634,7 +701,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
       }
     }
     out.detections = std::move(kept);
-    vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+    vis = visible_again();
   }
   // A detection fitted again without the pixels of its segment that its fitted body does not
   // show (match.refit_visible). The segment is a guess at the object's pixels; the fitted body
@@ -673,7 +740,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         changed = true;
       }
       if (!changed) break;
-      vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+      vis = visible_again();
     }
   }
   // Plausibility of each final detection: the camera cannot see through it, and enough of it
@@ -695,7 +762,7 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
         kept.push_back(std::move(d));
         continue;
       }
-      const SightCounts c = sight_counts(depth, cam, d, model);
+      const SightCounts c = sight_counts(depth, cam, d, model, &casts);
       if (c.through > std::max(static_cast<double>(kSeeThroughMinPx), kSeeThroughFraction * c.on)) {
         out.notes.push_back("segment " + std::to_string(d.segment_label) + ": its fitted " + d.name + " would hide " +
                             std::to_string(c.through) + " px of the observed range, seen more than 20 mm behind it (it lies on " +

@@ -78,9 +78,13 @@ namespace detail {
 /// (QR of the m x 5 Jacobian) instead of small_lm's normal equations (the same algorithm: the
 /// same pose up to rounding amplified by the following stages); bit 16: fit_cylinder's
 /// refinement with Eigen's LevenbergMarquardt (detail::set_cylinder_fit_reference); bit 32: the
-/// type screening slides every start again, without its lower bound (the same result exactly).
+/// type screening slides every start again, without its lower bound (the same result exactly);
+/// bit 64: the free-space gate casts every ray again where the visible labelling cast it already,
+/// and throws std::logic_error if a cached cast differs (it must not: the same body and pose).
 /// 0 = fast.
 void set_identify_reference(int flags);
+/// The flags of set_identify_reference (this thread).
+int identify_reference_flags();
 /// Labels are ids, not counts: when the largest label exceeds the pixel count (per-label tables
 /// would not fit), `compact` gets them renumbered 1..K in increasing order and `ids[k - 1]` the
 /// original of k; returns false (nothing done) otherwise. Throws InvalidInput on a negative label.
