@@ -362,8 +362,16 @@ SortedCyl sort_cyl(const Profile& m, const Cyl& c, bool window, double noise, do
   return out;
 }
 
+// `bound`: as slide_cost's. The point classes beyond the ends and on the flat part are summed
+// from the bisections alone, before the sloped ends are scored; the sum then stops as soon as the
+// cost cannot fall below `bound`, and a value >= bound is returned. The test is exact: it forms
+// the cost as the final one is formed, with the sloped ends' terms summed so far (every term is
+// >= 0, and a floating-point sum of non-negative terms, a product by a positive scale, never
+// decreases as a term grows), so it is a lower bound of the final value; costs below the bound
+// are the same, bit for bit.
 double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, const Cyl& around, const SortedCyl& A,
-                         double delta, int sign, double noise, double cap, double seg_scale, double around_scale) {
+                         double delta, int sign, double noise, double cap, double seg_scale, double around_scale,
+                         double bound = INFINITY) {
   const double L = m.L, inv = 1.0 / noise, thr = 3.0 * noise;
   const bool ray = !seg.rr.empty(), flat = m.flat1 >= m.flat0;
   // Position t along the placement's z (ascending): j = t for sign +1, n - 1 - t for sign -1.
@@ -382,6 +390,14 @@ double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, c
     const int n = static_cast<int>(X.idx.size());
     return sign > 0 ? X.pre[t1] - X.pre[t0] : X.pre[n - t0] - X.pre[n - t1];
   };
+  // Window points: z <= 0 | (0, flat) | flat | (flat, L) | z >= L; only those inside the model
+  // count. Their classes first: the flat part's count enters the bound below.
+  const int wn = static_cast<int>(A.idx.size());
+  const int wa = first(around, A, [&](double z) { return z > 0.0; });
+  const int wd = std::max(wa, first(around, A, [&](double z) { return z >= L; }));
+  const int wb = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) >= m.flat0; }), wa, wd) : wd;
+  const int wc = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) > m.flat1; }), wb, wd) : wd;
+  int count = flat ? static_cast<int>(std::lround(range_sum(A, wb, wc))) : 0;
   // Segment points: z < 0 | [0, flat) | flat | (flat, L] | z > L.
   double cs = 0.0;
   {
@@ -390,36 +406,43 @@ double slide_cost_sorted(const Profile& m, const Cyl& seg, const SortedCyl& S, c
     const int d = first(seg, S, [&](double z) { return z > L; });
     const int b = flat ? std::max(a, first(seg, S, [&](double z) { return !(z < 0.0) && bin(z) >= m.flat0; })) : d;
     const int c = flat ? std::max(b, first(seg, S, [&](double z) { return !(z < 0.0) && bin(z) > m.flat1; })) : d;
-    auto eval = [&](int t0, int t1) {
+    const double flat_sum = flat ? range_sum(S, b, c) : 0.0, ends = double(a + (n - d)) * cap;
+    // The cost formed from the sloped ends' sum so far (`e`) as it is formed below.
+    auto low = [&](double e) {
+      if (flat) e += flat_sum;
+      e += ends;
+      return e * seg_scale + (cap * count) * around_scale;
+    };
+    const bool bounded = bound < INFINITY;
+    if (bounded) {
+      const double lb = low(0.0);
+      if (lb >= bound) return lb;
+    }
+    // The sloped ends [a, b) and [c, d), checked every 16 terms.
+    int k = 0;
+    for (int part = 0; part < 2; ++part) {
+      const int t0 = part == 0 ? a : c, t1 = part == 0 ? b : d;
       for (int t = t0; t < t1; ++t) {
         const int i = S.idx[sign > 0 ? t : n - 1 - t];
         cs += seg_term(m, seg, i, sign * (seg.s[i] - delta), sign, inv, cap, ray);
+        if (bounded && (++k & 15) == 0) {
+          const double lb = low(cs);
+          if (lb >= bound) return lb;
+        }
       }
-    };
-    eval(a, b);
-    eval(c, d);
-    if (flat) cs += range_sum(S, b, c);
-    cs += double(a + (n - d)) * cap;
+    }
+    if (flat) cs += flat_sum;
+    cs += ends;
   }
-  // Window points: z <= 0 | (0, flat) | flat | (flat, L) | z >= L; only those inside the model count.
-  int count = 0;
-  {
-    const int n = static_cast<int>(A.idx.size());
-    const int a = first(around, A, [&](double z) { return z > 0.0; });
-    const int d = std::max(a, first(around, A, [&](double z) { return z >= L; }));
-    const int b = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) >= m.flat0; }), a, d) : d;
-    const int c = flat ? std::clamp(first(around, A, [&](double z) { return z > 0.0 && bin(z) > m.flat1; }), b, d) : d;
-    auto eval = [&](int t0, int t1) {
-      for (int t = t0; t < t1; ++t) {
-        const int i = A.idx[sign > 0 ? t : n - 1 - t];
-        const double z = sign * (around.s[i] - delta);
-        if (around.rho[i] < m.at(z) - thr) ++count;
-      }
-    };
-    eval(a, b);
-    eval(c, d);
-    if (flat) count += static_cast<int>(std::lround(range_sum(A, b, c)));
-  }
+  auto eval = [&](int t0, int t1) {
+    for (int t = t0; t < t1; ++t) {
+      const int i = A.idx[sign > 0 ? t : wn - 1 - t];
+      const double z = sign * (around.s[i] - delta);
+      if (around.rho[i] < m.at(z) - thr) ++count;
+    }
+  };
+  eval(wa, wb);
+  eval(wc, wd);
   return cs * seg_scale + (cap * count) * around_scale;
 }
 
@@ -1467,7 +1490,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   auto cost = [&](double d, int sign, double bound = INFINITY) {
     if (fast)
       return slide_cost_sorted(m, seg, sseg, around, saround, d, sign, mc.noise_mm, cap, sd.fine.seg_scale,
-                               sd.fine.around_scale);
+                               sd.fine.around_scale, bound);
     return slide_cost(m, seg, around, d, sign, mc.noise_mm, cap, sd.fine.seg_scale, sd.fine.around_scale);
   };
   const SortedCyl scseg = fast ? sort_cyl(m, cseg, false, mc.noise_mm, cap) : SortedCyl();
@@ -1475,7 +1498,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
   auto coarse_cost = [&](double d, int sign, double bound) {
     if (fast)
       return slide_cost_sorted(m, cseg, scseg, caround, scaround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale,
-                               sd.coarse.around_scale);
+                               sd.coarse.around_scale, bound);
     return slide_cost(m, cseg, caround, d, sign, mc.noise_mm, cap, sd.coarse.seg_scale, sd.coarse.around_scale);
   };
   // Where the previous search of this start put each nose direction's minimum (a hint only: it
