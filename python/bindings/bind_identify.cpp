@@ -64,7 +64,8 @@ void bind_identify(py::module_& m) {
   m.def("_set_identify_reference", &detail::set_identify_reference, py::arg("flags"),
         "Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian, "
         "bit 4 every type refined, bit 8 Eigen's LM in the profile refinement, bit 16 Eigen's LM in fit_cylinder, "
-        "bit 32 the screening without its slide bound); 0 = fast.");
+        "bit 32 the screening without its slide bound, bit 64 the free-space gate casts again and checks its cast cache); "
+        "0 = fast.");
   m.def("axis_tangent_basis", [](const Eigen::Vector3d& u) {
         Eigen::Vector3d e1, e2;
         axis_tangent_basis(u, e1, e2);

@@ -815,7 +815,7 @@ class PaperAxisResult:
         ...
 def _set_identify_reference(flags: typing.SupportsInt | typing.SupportsIndex) -> None:
     """
-    Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian, bit 4 every type refined, bit 8 Eigen's LM in the profile refinement, bit 16 Eigen's LM in fit_cylinder, bit 32 the screening without its slide bound); 0 = fast.
+    Tests only: identify's reference implementations (bit 1 slide search, bit 2 numeric Jacobian, bit 4 every type refined, bit 8 Eigen's LM in the profile refinement, bit 16 Eigen's LM in fit_cylinder, bit 32 the screening without its slide bound, bit 64 the free-space gate casts again and checks its cast cache); 0 = fast.
     """
 def axis_angles(axis_world: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[float, float]:
     """

@@ -375,10 +375,10 @@ def test_upright_nose_covariance_couples_centre_and_tilt_with_the_right_sign():
             assert _nees5(det, info) <= 11.07, (model, seed)  # chi2(5) 95 %
 
 
-def _detections_with_reference(flags: int, cond: int, model: str, seed: int):
+def _detections_with_reference(flags: int, cond: int, model: str, seed: int, use_true_labels: bool = True):
     ev._core._set_identify_reference(flags)
     try:
-        _, _, res = _run(cond, model, seed)
+        _, _, res = _run(cond, model, seed, use_true_labels)
     finally:
         ev._core._set_identify_reference(0)
     return res.detections
@@ -440,6 +440,22 @@ def test_fast_slide_search_and_analytic_jacobian_match_the_reference(cond, model
         np.testing.assert_allclose(d.position_mm, j.position_mm, atol=0.05)
         assert float(np.dot(d.axis, j.axis)) > math.cos(math.radians(0.05))
         assert (d.observable.axial, d.observable.nose_sign) == (j.observable.axial, j.observable.nose_sign)
+
+
+@pytest.mark.parametrize("cond, model, seed, true_labels", [(1, "shell-75", 0, True), (7, "shell-90", 1, False),
+                                                            (9, "shell-75", 0, True)])
+def test_free_space_gate_cast_cache_matches_fresh_casts(cond, model, seed, true_labels):
+    # The free-space gate (sight_counts) takes the casts of the visible labelling where it cast the
+    # same body at the same pose. Bit 64 casts every such ray again and throws if a cached hit or
+    # miss, or its depth, differs by one bit (the gate runs on every detection here: 1-2 bodies,
+    # with and without the segmentation, and a stack); the results must then be the same too.
+    fast = _detections_with_reference(0, cond, model, seed, true_labels)
+    checked = _detections_with_reference(64, cond, model, seed, true_labels)
+    assert fast and len(fast) == len(checked)
+    for d, c in zip(fast, checked):
+        assert d.obj_id == c.obj_id
+        np.testing.assert_array_equal(d.position_mm, c.position_mm)
+        np.testing.assert_array_equal(d.axis, c.axis)
 
 
 @pytest.mark.parametrize("seed, k, nees_max", [(1, 0, None), (103, 0, 20.5)])
