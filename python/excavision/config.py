@@ -151,8 +151,11 @@ class MatchConfig(_Section):
     # On, each shallow refined start is also tried mirrored in its inclination, and the slide
     # samples the window 4x as densely. Off by default: on, the depth runs improve (random seed 24
     # image 19, nose flipped 149 mm -> 3.1 mm; the random preset's image 26, a miss -> 4.2 mm; seed
-    # 24 audit 6 / 2 -> 5 / 1) but seed 24 image 35 goes 7.5 -> 19.2 mm and bench/calibration.py
-    # 200 type 0.985 -> 0.983, NEES position 97.0 -> 97.3 % (outside the 93-97 % band).
+    # 24 audit 6 / 2 -> 5 / 1) but seed 24 image 35 goes 7.5 -> 19.2 mm, seed 24 stereo image 21 1.0
+    # -> 25.6 mm (a wrong type at 0.50), and bench/calibration.py 200 type 0.985 -> 0.983, NEES
+    # position 97.0 -> 97.3 % (outside the 93-97 % band). The first two come from the refinement's
+    # free-space rows, the calibration changes from the dense window sample (the C++ MatchConfig
+    # docstring has the causes).
     refine_free_space: bool = False
     # A detection whose fitted body has less than this fraction of its silhouette inside the
     # image is not reported: it rests on the little of it in view, and nothing beyond the border

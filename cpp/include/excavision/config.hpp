@@ -151,8 +151,21 @@ struct MatchConfig {
   /// slide samples the window 4x as densely (identify.cpp: kMirrorMaxDeg, kFineWindowPointsFreeSpace).
   /// Off by default: on, the depth runs improve (random seed 24 image 19, nose flipped 149 mm ->
   /// 3.1 mm; random preset image 26, a miss -> 4.2 mm; seed 24 audit 6 / 2 -> 5 / 1) but seed 24
-  /// image 35 goes 7.5 -> 19.2 mm and bench/calibration.py 200 type 0.985 -> 0.983, NEES position
-  /// 97.0 -> 97.3 % (outside the 93-97 % band).
+  /// image 35 goes 7.5 -> 19.2 mm, seed 24 stereo image 21 (a standing shell) 1.0 mm -> a wrong
+  /// type at 0.50 and 25.6 mm, and bench/calibration.py 200 type 0.985 -> 0.983, NEES position 97.0
+  /// -> 97.3 % (outside the 93-97 % band). Causes, by switching the three parts off one at a time
+  /// (session 11): image 35 and stereo image 21 come from the refinement's free-space rows (the
+  /// mirrors and the dense sample do not matter there). On image 35 every refinement leaves the
+  /// truth, even when started on it (18 deg off without the rows, 10 deg with them; the slide cost
+  /// rises from 6,724 to 10,966 / 7,348): its Cauchy loss is pulled by segment pixels that the
+  /// slide caps; the rows only make the wrong start win (slide cost 9,304 against 10,209 for a
+  /// start 12 deg off), and that fit explains enough of the segment that refit_visible no longer
+  /// runs. On stereo image 21 the rows, unbounded where segment residuals are bounded, push one
+  /// piece's fit off its segment, so the two pieces of the shell no longer interpenetrate and are
+  /// not merged. The calibration changes (seeds 42 and 52 wrong, 173 right, seed 43 7.5 mm at NEES5
+  /// 21) come from the dense window sample alone: those near-horizontal types (confidence 0.5-0.75)
+  /// and seed 43's slide observability flip with the sample size (1,200 / 2,400 / 4,800 / 9,600 /
+  /// all points).
   bool refine_free_space = false;
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.
