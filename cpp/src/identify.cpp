@@ -56,7 +56,7 @@ struct SegmentData {
   bool touches_border = false;
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
   // Regular subsamples for the slide scans: `fine` (<= kFinePoints each; the window's with
-  // match.refine_free_space <= kFineWindowPointsFreeSpace) scores the minimum and
+  // match.refine_free_space or on a low strip <= kFineWindowPointsFreeSpace) scores the minimum and
   // the interval, `coarse` (<= kCoarsePoints) finds the basin; scale = full count / used count,
   // so that costs stay on the scale of the whole segment.
   struct Sub {
@@ -1887,6 +1887,13 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
       out.notes.push_back(s.str());
       continue;
     }
+    // A low strip's ends and nose lie in the soil's noise: what places its slide and nose is the
+    // window's free space (a body slid or flipped stands out of the observed soil beyond the strip's
+    // low end), and the slide must count the window finely (kFineWindowPointsFreeSpace's reason).
+    // Paper condition 9, 75 mm, seed 1: the stack's lower shell (8.7 mm proud, noise-free) was
+    // fitted nose-flipped and 66 mm off on the 1,200-point sample, 1.6 mm off on 4,800.
+    if (low_ok && !mc.refine_free_space)
+      subsample(sd.around, kFineWindowPointsFreeSpace, sd.fine.around, sd.fine.around_scale);
     const auto tf = Clock::now();
     std::vector<TypeFit> fits;
     if (config.axis.method == "paper") {
