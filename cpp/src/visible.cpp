@@ -322,6 +322,36 @@ double in_view_fraction(const Detection& d, const BodyOfRevolution& model, const
   return all > 0 ? static_cast<double>(in) / static_cast<double>(all) : 1.0;
 }
 
+// Fraction of segment `label`'s valid pixels that detection d's body explains as visible_labels
+// labels its own: the body is hit, in front of the soil plane (when there is one) and within
+// max(3 mm, 4 x its RMS) of the observed range. (match.join_pieces.)
+constexpr double kPieceExplained = 0.5;  // a piece is a body's when it explains at least this of it
+double explained_fraction(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments, int label, cv::Rect box,
+                          const Detection& d, const BodyOfRevolution& model, const cv::Vec3d& plane) {
+  int64_t n = 0, on = 0;
+  const cv::Rect hit_box = box & body_box(model, d.pose_m2c, cam);
+  const bool has_plane = plane[2] != 0.0;
+  const double tol = std::max(3.0, 4.0 * d.rms_mm);
+  const BodyCaster body(model, d.pose_m2c, cam);
+  for (int v = box.y; v < box.y + box.height; ++v) {
+    const float* z = depth.ptr<float>(v);
+    const int32_t* s = segments.ptr<int32_t>(v);
+    for (int u = box.x; u < box.x + box.width; ++u) {
+      if (s[u] != label || !std::isfinite(z[u])) continue;
+      ++n;
+      if (!hit_box.contains(cv::Point(u, v))) continue;
+      double t = 0;
+      if (!body.hit(u, v, t) || std::fabs(z[u] - t) > tol) continue;
+      if (has_plane) {
+        const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
+        if (inv > 0 && t >= 1.0 / inv) continue;  // behind the soil: buried
+      }
+      ++on;
+    }
+  }
+  return n > 0 ? static_cast<double>(on) / static_cast<double>(n) : 0.0;
+}
+
 // visible_labels with the segments' label_boxes given (identify_segments has them).
 VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const cv::Mat& segments,
                                 const std::vector<Detection>& detections, const std::vector<BodyOfRevolution>& catalog,
@@ -581,6 +611,51 @@ IdentifyResult identify_segments(const cv::Mat& depth, const Camera& cam, const 
   }
   for (size_t p = 0; p < partial.size(); ++p)
     if (!partial_ok[p]) out.notes.push_back(partial[p].note);
+  // Pieces of one body on both sides of an occluder (match.join_pieces): a segment that gave no
+  // detection, most of whose valid pixels a detection's fitted body explains (visible there, on
+  // the observed range), is that body's, and the two segments are fitted again as one. Paper
+  // condition 9, 90 mm, seed 1: the upper shell's nose lies across the middle of the lower one,
+  // which the segmentation cut in two; the 996 px piece stood 12 mm out of its surroundings and
+  // was dropped, and the other piece alone was fitted as a 75 mm shell 26 mm off. The fit of that
+  // piece explains 668 of the dropped piece's 969 px; both together fit the 90 mm shell.
+  if (config.match.join_pieces && !out.detections.empty()) {
+    const std::vector<cv::Rect> boxes = label_boxes(out.labels);
+    std::vector<char> fitted(boxes.size(), 0);
+    for (const auto& d : out.detections)
+      if (d.segment_label > 0 && static_cast<size_t>(d.segment_label) < fitted.size()) fitted[d.segment_label] = 1;
+    std::vector<std::vector<int>> pieces(out.detections.size());  // per detection, the segments it explains
+    for (size_t l = 1; l < boxes.size(); ++l) {
+      if (fitted[l] || boxes[l].area() == 0) continue;
+      int best = -1;
+      double best_fraction = kPieceExplained;
+      for (size_t k = 0; k < out.detections.size(); ++k) {
+        const double f = explained_fraction(depth, cam, out.labels, static_cast<int>(l), boxes[l], out.detections[k],
+                                            model_of(catalog, out.detections[k].obj_id), vis.soil_plane[k]);
+        if (f >= best_fraction) best = static_cast<int>(k), best_fraction = f;
+      }
+      if (best >= 0) pieces[best].push_back(static_cast<int>(l));
+    }
+    bool joined = false;
+    for (size_t k = 0; k < out.detections.size(); ++k) {
+      if (pieces[k].empty()) continue;
+      const int l = out.detections[k].segment_label;
+      cv::Mat uni = out.labels == l;
+      std::string ids;
+      for (int p : pieces[k]) {
+        uni.setTo(255, out.labels == p);
+        ids += (ids.empty() ? "" : ", ") + std::to_string(p);
+      }
+      Detection d;
+      if (!fit_as_one(uni, l, d)) continue;
+      out.labels.setTo(l, uni);
+      out.notes.push_back("segment " + std::to_string(l) + ": its fitted body explains segment" +
+                          (pieces[k].size() > 1 ? "s " : " ") + ids + "; fitted again with " +
+                          (pieces[k].size() > 1 ? "them" : "it") + " as one segment");
+      out.detections[k] = std::move(d);
+      joined = true;
+    }
+    if (joined) vis = visible_labels(depth, cam, out.labels, out.detections, catalog);
+  }
   // Interpenetrating detections are one object: the groups (connected through pairs) are fitted
   // again as one segment, the union of theirs. When that fit explains it (match.min_explained),
   // it replaces the group, labelled as the largest segment of it; otherwise the group stays as

@@ -272,6 +272,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("normal_half_window_px", &MatchConfig::normal_half_window_px)
       .def_readwrite("refit_residual", &MatchConfig::refit_residual)
       .def_readwrite("refit_visible", &MatchConfig::refit_visible)
+      .def_readwrite("join_pieces", &MatchConfig::join_pieces)
       .def_readwrite("free_space_gate", &MatchConfig::free_space_gate)
       .def_readwrite("line_of_sight", &MatchConfig::line_of_sight)
       .def_readwrite("refine_free_space", &MatchConfig::refine_free_space)

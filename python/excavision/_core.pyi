@@ -411,6 +411,7 @@ class StereoConfig:
         ...
 class MatchConfig:
     free_space_gate: bool
+    join_pieces: bool
     line_of_sight: bool
     refine_free_space: bool
     refit_residual: bool

@@ -135,6 +135,10 @@ class MatchConfig(_Section):
     # they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
     # one's (then once more): soil taken into a segment (stereo).
     refit_visible: bool = True
+    # A segment that gave no detection, explained for at least half of its valid pixels by a
+    # detection's fitted body, is fitted again with that detection's segment as one (the pieces of
+    # one body on both sides of an occluder: a stacked shell across the one under it).
+    join_pieces: bool = True
     # Line-of-sight free space: drop a detection whose fitted body the camera would have to see
     # through (the observed range more than 20 mm behind the body's rendered surface on more than
     # max(100 px, the pixels where it lies on the observed range)). The fit's own free-space term only

@@ -134,6 +134,11 @@ struct MatchConfig {
   /// they are 15 % of the segment, keeping the new fit when its RMS is below 0.8 of the old
   /// one's (then once more): soil taken into a segment (stereo).
   bool refit_visible = true;
+  /// A segment that gave no detection and whose valid pixels a detection's fitted body explains
+  /// for at least half (visible there and on the observed range) is fitted again with that
+  /// detection's segment as one: the pieces of one body on both sides of an occluder (a stacked
+  /// shell across the middle of the one under it).
+  bool join_pieces = true;
   /// Line-of-sight free space: drop a detection whose fitted body the camera would have to see
   /// through, i.e. where the observed range lies more than 20 mm behind the body's rendered
   /// surface on more than max(100 px, the pixels where it lies on the observed surface).
