@@ -233,3 +233,57 @@ def test_label_ids_are_ids_not_counts(big):
         np.testing.assert_allclose(a.position_mm, b.position_mm, atol=1e-9)
     with pytest.raises(ev.InvalidInputError, match=">= 0"):
         ev.identify(r.depth_mm, sc.camera, CAT, ev.Config(), labels=np.where(r.labels > 0, -big, 0).astype(np.int32))
+
+
+def _lower_shell(model, seed):
+    """Paper condition 9 (noisy depth, our segmentation): the identify result and the lying lower
+    shell of the stack (the truth, its index and its detection, the one nearest its centre)."""
+    scene, render, depth = _scene(9, model, seed)
+    gt = scene.ground_truth(render)
+    k = next(i for i, g in enumerate(gt) if abs(g["info"]["theta_deg"]) < 1.0)
+    res = ev.identify(depth, scene.camera, CAT, ev.Config())
+    p = np.asarray(gt[k]["info"]["position_mm"])
+    d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
+    return scene, render, depth, gt[k], k + 1, res, d
+
+
+def test_a_low_strips_slide_is_placed_by_the_window_counted_finely():
+    """Paper condition 9, 75 mm, seed 1: the stack's lower shell lies level and stands 8.7 mm out
+    of the soil (11 mm with the noise), a low strip whose ends and nose are in the soil's noise;
+    its slide and nose are reported not observable. What places them is the window's free space,
+    and on the slide's 1,200-point sample of it (one point standing for ~16) the fit came out
+    nose-flipped and 66 mm off, so its object pixels reached IoU 0.860. The window counted 4x as
+    finely on a low strip gives 2.0 mm and IoU 0.930."""
+    scene, render, depth, g, k, res, d = _lower_shell("shell-75", 1)
+    assert any("shell-shaped" in n for n in res.notes) and not d.observable.axial
+    p, a = np.asarray(g["info"]["position_mm"]), np.asarray(g["info"]["axis"])
+    assert np.linalg.norm(np.asarray(d.position_mm).ravel() - p) < 5.0, d.position_mm
+    assert float(np.dot(np.asarray(d.axis).ravel(), a)) > 0.99  # the nose towards the truth's
+    assert _best_iou(render.labels == k, res.object_labels) >= 0.9
+
+
+def test_the_pieces_of_a_shell_cut_by_an_occluder_are_fitted_as_one():
+    """Paper condition 9, 90 mm, seed 1: the upper shell's nose lies across the middle of the
+    lower one, and the segmentation cuts the lower shell in two. The smaller piece (996 px) stands
+    12 mm out of its surroundings and is dropped; the other piece alone gave a 75 mm shell 27 mm
+    off (IoU 0.651 of the lower shell's visible mask). The piece's fit explains most of the
+    dropped one (match.join_pieces), and both fitted as one segment give the 90 mm shell, whose
+    visible pixels then cover both pieces: IoU 0.866 (the slide of a strip this low is not
+    observable: 7.1 mm off)."""
+    scene, render, depth, g, k, res, d = _lower_shell("shell-90", 1)
+    truth = render.labels == k
+    assert d.obj_id == g["obj_id"] == 2
+    assert any("fitted again with it as one segment" in n for n in res.notes), res.notes
+    assert len(res.detections) == 2
+    p = np.asarray(g["info"]["position_mm"])
+    assert np.linalg.norm(np.asarray(d.position_mm).ravel() - p) < 10.0, d.position_mm
+    # both pieces are the detection's: its visible pixels span the truth's both sides of the occluder
+    mine = res.object_labels == res.detections.index(d) + 1
+    cols = np.flatnonzero(truth.any(axis=0))
+    left, right = truth & (np.arange(truth.shape[1]) < cols.min() + 30), truth & (np.arange(truth.shape[1]) > cols.max() - 30)
+    assert (mine & left).sum() > 0.5 * left.sum() and (mine & right).sum() > 0.5 * right.sum()
+    assert _iou(truth, mine) >= 0.85
+    cfg = ev.Config()
+    cfg.match.join_pieces = False
+    off = ev.identify(depth, scene.camera, CAT, cfg)
+    assert _best_iou(truth, off.object_labels) < 0.7  # the piece alone: what the option mends
