@@ -1891,7 +1891,7 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
     // window's free space (a body slid or flipped stands out of the observed soil beyond the strip's
     // low end), and the slide must count the window finely (kFineWindowPointsFreeSpace's reason).
     // Paper condition 9, 75 mm, seed 1: the stack's lower shell (8.7 mm proud, noise-free) was
-    // fitted nose-flipped and 66 mm off on the 1,200-point sample, 1.6 mm off on 4,800.
+    // fitted nose-flipped and 66 mm off on the 1,200-point sample, 2.0 mm off on 4,800.
     if (low_ok && !mc.refine_free_space)
       subsample(sd.around, kFineWindowPointsFreeSpace, sd.fine.around, sd.fine.around_scale);
     const auto tf = Clock::now();
