@@ -312,6 +312,7 @@ MatchOptions match_options_from(const StereoConfig& c) {
   o.window_correction_smoothing_px = c.window_correction_smoothing_px;
   o.slanted_refinement = c.slanted_refinement;
   o.slanted_iterations = c.slanted_iterations;
+  o.slanted_follow_slope = c.slanted_follow_slope;
   o.support_windows = c.support_windows;
   return o;
 }
@@ -589,6 +590,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     P.dmin = static_cast<float>(dmin);
     P.dmax = static_cast<float>(dmin + Dc - 1);
     P.iterations = o.slanted_iterations;
+    P.follow_slope = o.slanted_follow_slope;
     stereo_detail::refine_slanted(out, reference, sp, P, threads, o.window_correction ? &rival_filled : nullptr);
   }
   if (o.window_correction) {

@@ -346,13 +346,16 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
   // jump_px of the nearest valid SAD pixel in at least one of the four directions, no further than
   // the window half-width (a plane bridging the gap between a near and a far surface, the usual
   // failure at occlusion edges, is within jump_px of neither).
-  auto supported = [&](int x, int y, float dc) {
+  // With follow_slope the plane is carried to that pixel (its value there, not at the hole).
+  auto supported = [&](int x, int y, const Plane& pl) {
     static const int dir[4][2] = {{-1, 0}, {1, 0}, {0, -1}, {0, 1}};
     for (const auto& o : dir) {
       for (int k = 1; k <= r; ++k) {
         const int u = x + k * o[0], v = y + k * o[1];
         if (u < 0 || u >= W || v < 0 || v >= H) break;
         if (!was_valid[v * W + u]) continue;
+        const float dc =
+            P.follow_slope ? pl.c + pl.a * static_cast<float>(u - x) + pl.b * static_cast<float>(v - y) : pl.c;
         if (std::fabs(disp.ptr<float>(v)[u] - dc) <= P.jump_px) return true;
         break;
       }
@@ -401,7 +404,7 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
     for (int x = r; x < W - r; ++x) {
       const int i = y * W + x;
       if (state[i] != kActive || was_valid[i] || !(cost[i] < std::numeric_limits<float>::infinity()) ||
-          !supported(x, y, plane[i].c))
+          !supported(x, y, plane[i]))
         continue;
       if (cost[i] <= limit) {
         fill[i] = 1;
@@ -440,13 +443,17 @@ void refine_slanted(cv::Mat& disp, const cv::Mat& raw, const std::vector<Slanted
       const int i = y * W + x;
       if (!change[i]) continue;
       const Plane& pl = plane[i];
+      // With follow_slope the tolerance grows with the plane's slope (its neighbours' planes
+      // differ from it by more on a steep limb: a slope error times the offset).
+      const float tol =
+          P.follow_slope ? P.support_px * (1.f + std::max(std::fabs(pl.a), std::fabs(pl.b))) : P.support_px;
       int agree = 0;
       for (int v = -1; v <= 1; ++v)
         for (int u = -1; u <= 1; ++u) {
           if (u == 0 && v == 0) continue;
           const float q = prop[i + v * W + u];  // r >= 1: the neighbours are inside the image
           const float on_plane = pl.c + pl.a * static_cast<float>(u) + pl.b * static_cast<float>(v);
-          if (std::fabs(q - on_plane) <= P.support_px) ++agree;  // NaN compares false
+          if (std::fabs(q - on_plane) <= tol) ++agree;  // NaN compares false
         }
       if (agree >= P.support_min) {
         d[x] = pl.c;

@@ -78,6 +78,13 @@ struct SlantedParams {
   int support_min = 4;           ///< a changed pixel needs this many of its 8 neighbours on its plane ...
   float support_px = 0.5f;       ///< ... within this (their proposed values: plane if changed, else SAD)
   int stride = 2;                ///< window sample step (2: 8 x 8 of the 15 x 15 window)
+  /// The two fill checks follow the plane's slope: a hole's plane is compared with the nearest
+  /// valid SAD pixel at that pixel (not its value at the hole), and the neighbours' tolerance is
+  /// support_px x (1 + the larger |slope|). Off: both at the hole's value, as before. On a shell's
+  /// steep limb the plane's value at the hole is pixels from the valid pixel a few pixels inwards,
+  /// so the right plane was refused there (18 paper scenes: 3,440 of the 5,834 shell holes within
+  /// 5 mm of a silhouette where neither pair is occluded had a plane within 1 px of the truth).
+  bool follow_slope = false;
 };
 
 /// Refines `disp` (CV_32FC1, NaN invalid) in place. `raw` is the reference image (weights).

@@ -51,6 +51,7 @@ void bind_stereo(py::module_& m) {
       .def_readwrite("window_correction_smoothing_px", &MatchOptions::window_correction_smoothing_px)
       .def_readwrite("slanted_refinement", &MatchOptions::slanted_refinement)
       .def_readwrite("slanted_iterations", &MatchOptions::slanted_iterations)
+      .def_readwrite("slanted_follow_slope", &MatchOptions::slanted_follow_slope)
       .def_readwrite("support_windows", &MatchOptions::support_windows)
       .def_readwrite("threads", &MatchOptions::threads)
       .def_static("from_config", &match_options_from, py::arg("stereo_config"))

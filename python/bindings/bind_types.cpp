@@ -252,6 +252,7 @@ void bind_types(py::module_& m) {
       .def_readwrite("window_correction_smoothing_px", &StereoConfig::window_correction_smoothing_px)
       .def_readwrite("slanted_refinement", &StereoConfig::slanted_refinement)
       .def_readwrite("slanted_iterations", &StereoConfig::slanted_iterations)
+      .def_readwrite("slanted_follow_slope", &StereoConfig::slanted_follow_slope)
       .def_readwrite("support_windows", &StereoConfig::support_windows)
       .def_readwrite("segment_min_object_height_mm", &StereoConfig::segment_min_object_height_mm)
       .def_readwrite("match_min_elongated_protrusion_mm", &StereoConfig::match_min_elongated_protrusion_mm);

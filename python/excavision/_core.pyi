@@ -325,6 +325,7 @@ class AxisConfig:
 class StereoConfig:
     lr_keep_occluded: bool
     prefilter: str
+    slanted_follow_slope: bool
     slanted_refinement: bool
     subpixel: str
     support_windows: str
@@ -562,6 +563,7 @@ class MatchOptions:
     """
     lr_keep_occluded: bool
     prefilter: str
+    slanted_follow_slope: bool
     slanted_refinement: bool
     subpixel: str
     support_windows: str

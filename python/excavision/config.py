@@ -101,6 +101,10 @@ class StereoConfig(_Section):
     # simulator 2.5 -> 1.4 %); ~6-7x StereoBM's time per range image on top of the matcher's 0.8x
     slanted_refinement: bool = True
     slanted_iterations: int = Field(3, ge=1, le=100)  # ... its red-black propagation sweeps
+    # ... its hole fill follows the plane's slope (the plane met at the nearest valid pixel, not at
+    # the hole; the neighbours' tolerance grows with the slope): fills holes on steep shell limbs.
+    # Off until measured end to end (bench/stereo_silhouette_causes.py for the cause).
+    slanted_follow_slope: bool = False
     # second SAD pass in a band around discontinuities and holes, before the slanted refinement,
     # against foreground fattening: "shiftable" windows (the least-cost window containing the
     # pixel, Bobick & Intille) or "multiple" windows (centre + best 4 of 8 sub-windows,

@@ -96,6 +96,7 @@ struct StereoConfig {
   int window_correction_smoothing_px = 7;  ///< ... and average the result over this window (odd; 1 = none), bias-free
   bool slanted_refinement = true;    ///< slanted-plane (PatchMatch) refinement near discontinuities and holes
   int slanted_iterations = 3;        ///< ... its propagation sweeps (>= 1)
+  bool slanted_follow_slope = false; ///< ... its hole fill follows the plane's slope (MatchOptions)
   /// second SAD pass near discontinuities and holes: "centred" (none) | "shiftable" | "multiple" (MatchOptions)
   std::string support_windows = "centred";
   /// segment.min_object_height_mm for range images of this matcher (identify --source stereo):

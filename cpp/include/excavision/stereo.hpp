@@ -59,6 +59,10 @@ struct MatchOptions {
   /// matcher (comparable to StereoBM); on in the range image (StereoConfig).
   bool slanted_refinement = false;
   int slanted_iterations = 3;            ///< red-black propagation sweeps of that refinement
+  /// The refinement's hole fill follows the plane's slope: a hole's plane must meet the nearest
+  /// valid pixel in some direction at that pixel (carried along its slope), and its neighbours'
+  /// tolerance grows with the slope. Fills the holes on a shell's steep limbs; off by default.
+  bool slanted_follow_slope = false;
   /// Support of a second SAD pass over a band of the window's half-size around the first pass's
   /// discontinuities (4-neighbours > 1.5 px apart) and holes, before the slanted refinement:
   /// "centred" = no second pass; "shiftable" = shiftable windows (Bobick & Intille 1999): the cost
