@@ -273,6 +273,41 @@ def test_slanted_refinement_fills_holes_only_next_to_their_own_surface(sim_scene
     assert moved_bad_after < 0.3 * moved_bad_before, (moved_bad_before, moved_bad_after)
 
 
+def test_slanted_follow_slope_fills_steep_shell_limbs_against_the_exact_render(sim_scenes):
+    # Issue 7, silhouettes (bench/stereo_silhouette_causes.py): the largest cause of the bad pixels
+    # within 5 mm of silhouettes is shell holes where neither pair is occluded (4332 of 10724 for
+    # the trinocular result). On the 18 paper scenes 3440 of the 5834 such holes had a plane within
+    # 1 px of the truth that the fill refused because the plane's value at the hole is pixels from
+    # the nearest valid pixel a few pixels inwards on a steep limb. stereo.slanted_follow_slope
+    # carries the plane to that pixel (and widens the neighbours' tolerance with the slope).
+    # Measured off -> on: ratio 0.770 -> 0.686 (trinocular 8879 + 1845 -> 7013 + 1854, horizontal
+    # pair 11261 + 2658 -> 10335 + 2600), shell bad-1 1.183 -> 1.076 %, cover 0.9507 -> 0.9623,
+    # median 0.4852 -> 0.4941 mm; shell pixels of the band missing 5936 -> 4184; pixels the
+    # refinement fills 6987 (2.5 % > 1 px off) -> 9795 (5.8 %): of the 2819 new ones 2515 are on
+    # the shells (177 off) and 304 on the soil beside them (211 off: why it is not the default).
+    off = sim_accuracy(sim_scenes)
+    on = sim_accuracy(sim_scenes, ev.Config(stereo={"slanted_follow_slope": True}))
+    assert on["sil_ratio"] < off["sil_ratio"] - 0.06, (off, on)
+    assert on["tri_missing"] < off["tri_missing"] - 1500 and on["tri_wrong"] < off["tri_wrong"] + 100, (off, on)
+    assert on["bad1"] < off["bad1"] - 0.0005 and on["cover"] > off["cover"] + 0.008, (off, on)
+    assert on["median_mm"] <= 0.5 and abs(on["bias_mm"]) < 0.1, on
+    # The shell pixels of the band it fills are mostly right: against the plain SAD result.
+    cfg_on = ev.Config(stereo={"slanted_follow_slope": True})
+    cfg_off = ev.Config(stereo={"slanted_follow_slope": False})
+    new = new_bad = 0
+    for s in sim_scenes:
+        cams, depth, labels = s["rig"], s["depth"], s["labels"]
+        fb = cams[0].K[0, 0] * 100.0
+        z0 = ev.stereo.range_from_trinocular(s["images"], cams, cfg_off)[0]
+        z1 = ev.stereo.range_from_trinocular(s["images"], cams, cfg_on)[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bad = np.abs(fb / z1 - fb / depth) > 1.0
+        m = ~np.isfinite(z0) & np.isfinite(z1) & (labels > 0)
+        new += int(m.sum())
+        new_bad += int((m & bad).sum())
+    assert new > 2000 and new_bad < 0.1 * new, (new, new_bad)
+
+
 def test_slanted_refinement_leaves_a_plane_without_discontinuities_alone():
     # A slanted textured plane, binocular, rendered exactly: its only holes are the image frame the
     # window cannot match, which is no discontinuity, so the refinement must change no pixel (it
