@@ -102,8 +102,12 @@ class StereoConfig(_Section):
     slanted_refinement: bool = True
     slanted_iterations: int = Field(3, ge=1, le=100)  # ... its red-black propagation sweeps
     # ... its hole fill follows the plane's slope (the plane met at the nearest valid pixel, not at
-    # the hole; the neighbours' tolerance grows with the slope): fills holes on steep shell limbs.
-    # Off until measured end to end (bench/stereo_silhouette_causes.py for the cause).
+    # the hole; the neighbours' tolerance grows with the slope): fills holes on steep shell limbs,
+    # the largest cause of the silhouette bad pixels (bench/stereo_silhouette_causes.py). 18 paper
+    # scenes: ratio 0.770 -> 0.686, bad-1 1.183 -> 1.076 %, cover 0.9507 -> 0.9623, median 0.4852
+    # -> 0.4941 mm; no cost in time. Off: its new fills on the soil beside shells are mostly wrong
+    # (211 of 304 > 1 px off); end to end (paper, random 23 and 24, stereo) found, false and
+    # confident-wrong the same or better, but random 24 pose RMS y 2.2 -> 3.0 mm, MSSD 5.5 -> 5.8.
     slanted_follow_slope: bool = False
     # second SAD pass in a band around discontinuities and holes, before the slanted refinement,
     # against foreground fattening: "shiftable" windows (the least-cost window containing the
