@@ -9,6 +9,10 @@ median reported sigma per tangent component, and the axis NEES (2 dof; mean 2 if
 If the reported sigma is above the bound, the bound asks for more than the segment's points say.
 
     .venv/bin/python bench/axis_information.py [--condition 6] [--scenes 6] [--draws 2] [--bound 3]
+        [--set match.gls_max_px=4000 ...]
+
+--set SECTION.FIELD=VALUE changes a config field (repeatable), e.g. the GLS refinement
+(match.gls_max_px). bench/axis_crb.py gives the bound these errors compare with.
 """
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import numpy as np
 from scipy.stats import chi2
 
 import excavision as ev
+from _config_set import apply_sets
 
 F_PX = 513.5  # the paper rig's focal length (the simulator's range noise model)
 
@@ -28,10 +33,12 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=6, help="scenes per catalog type")
     ap.add_argument("--draws", type=int, default=2, help="noise draws per scene")
     ap.add_argument("--bound", type=float, default=3.0, help="acceptance bound on the axis error, degrees")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     args = ap.parse_args()
     cat = ev.Catalog.builtin()
     cfg = ev.Config()
     cfg.match.min_protrusion_mm = 5.0  # true labels, as bench/_calib.py
+    apply_sets(cfg, args.set)
     err, sig, nees, wrong_type = [], [], [], 0
     for model in ("shell-75", "shell-90"):
         for seed in range(args.scenes):

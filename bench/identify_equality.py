@@ -8,7 +8,9 @@ covariance included) as exact float hex, the notes, and SHA-256 digests of `labe
 
     .venv/bin/python bench/identify_equality.py --write /tmp/before.json [--cache DIR]
     .venv/bin/python bench/identify_equality.py --check /tmp/before.json [--cache DIR] [--save /tmp/after.json]
+        [--set match.gls_max_px=4000 ...]
 
+`--set SECTION.FIELD=VALUE` (repeatable) changes a config field in both calls (an option's effect).
 `--cache DIR` keeps the rendered inputs (npz) between runs, so that only `identify` is rerun.
 `--check` also prints how far the outputs moved when they are not bit-identical (a change
 that alters numbers on purpose, e.g. another solver): calls whose detection count or types
@@ -26,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import excavision as ev
+from _config_set import apply_sets
 
 F_PX = 513.5  # the paper rig's focal length (the simulator's range noise model)
 
@@ -149,7 +152,7 @@ def print_moves(m: dict) -> None:
         print(f"  max {key:8s} {v:.3g} {unit} ({where})")
 
 
-def run(cache: Path | None) -> dict:
+def run(cache: Path | None, sets: list[str] = ()) -> dict:
     out = {}
     for name, make, seed in scenes():
         got = inputs(name, make, seed, cache)
@@ -157,10 +160,10 @@ def run(cache: Path | None) -> dict:
             continue
         camera, exact, noisy, labels = got
         for noise_name, depth in (("exact", exact), ("noisy", noisy)):
-            true_cfg = ev.Config()
+            true_cfg = apply_sets(ev.Config(), sets)
             true_cfg.match.min_protrusion_mm = 5.0
             out[f"{name}/{noise_name}/true"] = record(ev.identify(depth, camera, config=true_cfg, labels=labels))
-            out[f"{name}/{noise_name}/own"] = record(ev.identify(depth, camera, config=ev.Config()))
+            out[f"{name}/{noise_name}/own"] = record(ev.identify(depth, camera, config=apply_sets(ev.Config(), sets)))
         print(f"{name}", file=sys.stderr, flush=True)
     return out
 
@@ -172,8 +175,9 @@ def main() -> None:
     g.add_argument("--check")
     ap.add_argument("--cache")
     ap.add_argument("--save", help="with --check: also write this run's record here")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     args = ap.parse_args()
-    out = run(Path(args.cache) if args.cache else None)
+    out = run(Path(args.cache) if args.cache else None, args.set)
     n_det = sum(len(v["detections"]) for v in out.values())
     if args.write:
         Path(args.write).write_text(json.dumps(out, indent=0, sort_keys=True))

@@ -71,6 +71,9 @@ void Config::validate() const {
   require(std::isfinite(match.min_elongated_protrusion_mm) && match.min_elongated_protrusion_mm >= 0.0,
           "match.min_elongated_protrusion_mm", "must be finite and >= 0");
   require(std::isfinite(match.model_floor_mm) && match.model_floor_mm >= 0.0, "match.model_floor_mm", "must be >= 0");
+  require(match.gls_max_px >= 0, "match.gls_max_px", "must be >= 0");
+  require(std::isfinite(match.gls_white_fraction) && match.gls_white_fraction > 0.0, "match.gls_white_fraction",
+          "must be > 0");
   require(std::isfinite(match.model_floor_deg) && match.model_floor_deg >= 0.0, "match.model_floor_deg",
           "must be >= 0");
   require(std::isfinite(match.min_in_view_fraction) && match.min_in_view_fraction >= 0.0 && match.min_in_view_fraction <= 1.0,

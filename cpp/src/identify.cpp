@@ -24,6 +24,7 @@
 #include "excavision/errors.hpp"
 #include "excavision/segment.hpp"
 #include "excavision/small_lm.hpp"
+#include "correlated_noise.hpp"
 
 namespace excavision {
 namespace {
@@ -53,6 +54,7 @@ struct SegmentData {
   std::vector<Eigen::Vector3d> normal;  ///< per seg point, unit towards the camera; 0 = unknown
   std::vector<Eigen::Vector3d> normal_wide;  ///< the same over a 3x wider baseline (less noise)
   std::vector<Eigen::Vector3d> seg_ray;  ///< unit line of sight of each seg point (set_rays)
+  std::vector<int> seg_u, seg_v;  ///< image pixel of each seg point (the GLS refinement's grid)
   bool touches_border = false;
   Eigen::Vector3d eye = Eigen::Vector3d::Zero();  ///< camera centre (world)
   // Regular subsamples for the slide scans: `fine` (<= kFinePoints each; the window's with
@@ -786,6 +788,7 @@ void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc
 void refine_profile(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, size_t n_points = 600,
                     int max_fev = 150, bool inliers = true, bool free_space = false);
 void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
+void gls_refine(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f);
 bool inlier_pass(const Profile& m, const SegmentData& sd, const MatchConfig& mc, const TypeFit::Pending& pose,
                  TypeFit& f);
 
@@ -1202,6 +1205,7 @@ TypeFit finish_type(const Profile& m, const SegmentData& sd, const MatchConfig& 
     if (g.ok) best = g;
   }
   if (!best.ok && best.why.empty()) best.why = "no start converged";
+  if (best.ok) gls_refine(m, sd, mc, best);  // match.gls_max_px (off: returns at once)
   if (best.ok) slide_search(m, sd, mc, best, true);  // admissible interval, axial variance
   return best;
 }
@@ -1437,6 +1441,168 @@ void set_pending_inliers(const Profile& m, const SegmentData& sd, const MatchCon
   if (!f.pending.on) return;
   f.pending.on = false;
   inlier_pass(m, sd, mc, f.pending, f);
+}
+
+// Generalised least squares (match.gls_max_px): the range error is correlated over the matcher's
+// window (match.correlation_px = w x w), and the profile refinement, which weighs every pixel as
+// independent, then uses the residual's smooth part as if it were information. On a small
+// segment (an upright nose 20 % out of the soil, paper condition 6: ~470-680 px) that costs most
+// of what the pixels hold: bench/axis_crb.py puts the axis RMS of a fit weighted as white at
+// 2.3-2.9 deg and the Cramer-Rao bound under the correlated noise at 0.8-1.1 deg (1.0-1.4 deg
+// with a 5 % white floor). Here: Gauss-Newton on the line-of-sight residuals of the inliers
+// (|r| < 2.5 noise at the start) of every segment pixel, with C = R + white I, R the window's
+// triangle autocorrelation (correlated_noise.hpp), minimising r' C^-1 r; step halving keeps the
+// cost decreasing. Residuals are exact along the lines of sight (ray_residual).
+// Measured (bench/axis_information.py --condition 6, 24 detections, true labels): axis RMS
+// 3.46 -> 3.03 deg, max 7.50 -> 5.07 deg, but not the bound: per draw it goes from 7.5 to 3.4
+// deg or from 3.0 to 4.8 deg where the linearised GLS from the truth is at 0.2-1.5 deg (the GLS
+// cost is not convex over the 3-7 deg from the white-noise fit's start), and the type is wrong
+// on 6 of 24 instead of 4. So it stays off.
+// The observed range minus the body's along x's line of sight `ray` (from the eye through x): the
+// surface point x + t ray is found by Newton on N(t) = rho - r(z) (dN/dt = the signed obliquity
+// rr - sign r'(z) a.ray), and the residual is -t. ProfileFunctor::residual's N / G is the first
+// Newton step of it; the GLS refinement needs the exact value: on an upright nose the first-order
+// residual at the true pose holds ~1.5 mm RMS of curvature terms (the depth error moves the point
+// along the axis), smooth in the image, which the whitening takes for signal (paper condition 6,
+// seed 2: first-order GLS cost 3,191 at the truth, 2,572 at the 7.5 deg white-noise fit).
+// Beyond the profile's ends, or where the line of sight grazes the body, the first-order residual
+// (the ends' axial distance) is returned.
+double ray_residual(const ProfileFunctor& pf, const ProfileFunctor::State& st, const Eigen::Vector3d& x,
+                    const Eigen::Vector3d& ray) {
+  const Profile& m = *pf.m;
+  double t = 0.0, first = NAN;
+  for (int it = 0; it < 8; ++it) {
+    const Eigen::Vector3d v = x + t * ray - st.p;
+    const double s = v.dot(st.a);
+    const Eigen::Vector3d radial = v - s * st.a;
+    const double rho = radial.norm();
+    const double z = pf.sign * (s - st.delta);
+    if (!(z >= 0.0 && z <= m.L) || rho < 1e-9) break;
+    const int k = static_cast<int>(z * m.inv_step);
+    const double inner = radial.dot(ray) / rho - pf.sign * m.slope[k] * st.a.dot(ray);
+    const double N = rho - m.at(z);
+    if (std::abs(inner) < 0.3 * m.grad[k]) break;
+    const double dt = -N / inner;
+    t += dt;
+    if (it == 0) first = -t;
+    if (std::abs(dt) < 1e-7) return -t;
+  }
+  if (std::isfinite(first) && std::abs(t) < 3.0 * std::abs(first) + 1.0) return -t;
+  return pf.residual(x, st.a, st.p, st.delta, &ray);
+}
+
+void gls_refine(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f) {
+  if (mc.gls_max_px <= 0 || sd.seg.size() > static_cast<size_t>(mc.gls_max_px) || sd.seg_u.size() != sd.seg.size())
+    return;
+  const AddElapsed tick(g_timers.refine);
+  ProfileFunctor pf;
+  pf.m = &m;
+  pf.X = &sd.seg;
+  pf.eye = &sd.eye;
+  pf.rays = &sd.seg_ray;
+  pf.sign = f.sign;
+  pf.w.assign(sd.seg.size(), 1.0);
+  pf.a0 = f.cyl.axis;
+  pf.p0 = f.cyl.point;
+  axis_tangent_basis(pf.a0, pf.e1, pf.e2);
+  using Vec5 = Eigen::Matrix<double, 5, 1>;
+  Vec5 x = Vec5::Zero();
+  x[4] = f.delta;
+  const double c = std::max(1.0, 2.5 * mc.noise_mm);
+  std::vector<int> in, u, v;
+  {
+    const auto st = pf.state(x);
+    for (size_t i = 0; i < sd.seg.size(); ++i)
+      if (std::abs(ray_residual(pf, st, sd.seg[i], sd.seg_ray[i])) < c) {
+        in.push_back(static_cast<int>(i));
+        u.push_back(sd.seg_u[i]);
+        v.push_back(sd.seg_v[i]);
+      }
+  }
+  if (in.size() < 20) return;
+  const int w = std::max(1, static_cast<int>(std::lround(std::sqrt(mc.correlation_px))));
+  const detail::BoxCorrelation C(u, v, w, mc.gls_white_fraction);
+  const Eigen::Index n = static_cast<Eigen::Index>(in.size());
+  Eigen::VectorXd r(n), z(n), col(n), sol(n);
+  Eigen::MatrixXd J(n, 5), Y(n, 5);
+  // Residuals along the lines of sight (ray_residual), their Jacobian by central differences.
+  const auto residuals = [&](const Vec5& xx, bool jac) {
+    const auto st = pf.state(xx);
+    for (Eigen::Index k = 0; k < n; ++k) {
+      const size_t i = static_cast<size_t>(in[k]);
+      r[k] = ray_residual(pf, st, sd.seg[i], sd.seg_ray[i]);
+    }
+    if (!jac) return;
+    for (int j = 0; j < 5; ++j) {
+      const double h = j < 2 ? 1e-5 : 1e-3;  // rad, mm
+      Vec5 xp = xx, xm = xx;
+      xp[j] += h;
+      xm[j] -= h;
+      const auto sp = pf.state(xp), sm = pf.state(xm);
+      for (Eigen::Index k = 0; k < n; ++k) {
+        const size_t i = static_cast<size_t>(in[k]);
+        J(k, j) = (ray_residual(pf, sp, sd.seg[i], sd.seg_ray[i]) - ray_residual(pf, sm, sd.seg[i], sd.seg_ray[i])) / (2 * h);
+      }
+    }
+  };
+  // r' C^-1 r, and Y = C^-1 J, A = J' C^-1 J, g = J' C^-1 r when `normal`.
+  Eigen::Matrix<double, 5, 5> A;
+  Vec5 g;
+  const auto whiten = [&](bool normal) {
+    C.solve(r, z);
+    if (normal) {
+      for (int j = 0; j < 5; ++j) {
+        col = J.col(j);
+        C.solve(col, sol);
+        Y.col(j) = sol;
+      }
+      A = J.transpose() * Y;
+      g = Y.transpose() * r;
+    }
+    return r.dot(z);
+  };
+  residuals(x, true);
+  double cost = whiten(true);
+  for (int it = 0; it < 8; ++it) {
+    const Vec5 dx = -A.ldlt().solve(g);
+    if (!dx.allFinite()) break;
+    bool accepted = false;
+    for (double t = 1.0; t >= 0.125; t *= 0.5) {
+      const Vec5 xn = x + t * dx;
+      residuals(xn, false);
+      const double cn = whiten(false);
+      if (cn < cost) {
+        x = xn;
+        cost = cn;
+        accepted = true;
+        break;
+      }
+    }
+    if (!accepted) break;
+    residuals(x, true);
+    cost = whiten(true);
+    if (dx.head<2>().norm() < 1e-6 && dx.tail<3>().norm() < 1e-4) break;
+  }
+  Eigen::Vector3d a, p;
+  double delta;
+  pf.unpack(Eigen::VectorXd(x), a, p, delta);
+  if (!(a.allFinite() && p.allFinite() && std::isfinite(delta))) return;
+  // As refine_profile: the point nearest the old one on the new axis, and the inlier pass there.
+  const Eigen::Vector3d point = p + a * a.dot(f.cyl.point - p);
+  const double d_point = delta + sign_dot(a, p, point);
+  TypeFit g_fit = f;
+  g_fit.cyl.axis = a;
+  g_fit.cyl.point = point;
+  g_fit.delta = d_point;
+  g_fit.pending = {true, pf.sign, a, p, delta};
+  g_fit.pending.on = false;
+  if (!inlier_pass(m, sd, mc, g_fit.pending, g_fit)) return;
+  // The covariance stays the white-noise one (fit_covariance, x correlation_px) on the new
+  // inliers: J' C^-1 J would claim the bound (0.7-0.8 deg per component on condition 6) that
+  // this fit does not reach (axis NEES 16-22 with it), the white one stays conservative.
+  g_fit.cov4 = fit_covariance(g_fit.cyl, sd.seg, mc.correlation_px);
+  if (!g_fit.cov4.allFinite()) return;
+  f = g_fit;
 }
 
 void slide_search(const Profile& m, const SegmentData& sd, const MatchConfig& mc, TypeFit& f, bool interval,
@@ -1818,6 +1984,10 @@ IdentifyResult fit_segments(const cv::Mat& depth, const Camera& cam, const std::
         grid[gi] = X;
         const int lv = labels.at<int>(v, u);
         (lv == l ? sd.seg : sd.around).push_back(X);
+        if (lv == l) {
+          sd.seg_u.push_back(u);
+          sd.seg_v.push_back(v);
+        }
         if (lv == 0) soil_z.push_back(X.z());
         mine[gi] = lv == l && !std::isnan(X.x());
       }

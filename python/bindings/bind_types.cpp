@@ -275,7 +275,9 @@ void bind_types(py::module_& m) {
       .def_readwrite("free_space_gate", &MatchConfig::free_space_gate)
       .def_readwrite("line_of_sight", &MatchConfig::line_of_sight)
       .def_readwrite("refine_free_space", &MatchConfig::refine_free_space)
-      .def_readwrite("min_in_view_fraction", &MatchConfig::min_in_view_fraction);
+      .def_readwrite("min_in_view_fraction", &MatchConfig::min_in_view_fraction)
+      .def_readwrite("gls_max_px", &MatchConfig::gls_max_px)
+      .def_readwrite("gls_white_fraction", &MatchConfig::gls_white_fraction);
   py::class_<Config>(m, "Config")
       .def(py::init<>())
       .def_readwrite("match", &Config::match)

@@ -158,6 +158,14 @@ class MatchConfig(_Section):
     # image is not reported: it rests on the little of it in view, and nothing beyond the border
     # can contradict it (no range there). 0 = off.
     min_in_view_fraction: float = Field(0.2, ge=0.0, le=1.0, allow_inf_nan=False)
+    # Generalised least squares on the range error's correlation: each type's best fit is refined
+    # once more on its segment's inlier pixels, whitened by the window's triangle autocorrelation
+    # (window sqrt(correlation_px)) plus a white floor of gls_white_fraction (the covariance stays
+    # the white-noise one); only on segments of at most gls_max_px pixels. 0 = off. Off by
+    # default: condition 6's axis RMS 3.46 -> 3.03 deg only, 6 wrong types of 24 instead of 4,
+    # where bench/axis_crb.py bounds it at 0.93 deg (see config.hpp).
+    gls_max_px: int = Field(0, ge=0)
+    gls_white_fraction: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     # A runner-up type with at least this posterior gets candidates of its own, tagged with its
     # obj_id, for the metal finder to settle the type; 1 keeps only the detection's type.
     type_candidate_min: float = Field(0.02, ge=0.0, le=1.0, allow_inf_nan=False)

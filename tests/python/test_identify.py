@@ -818,3 +818,31 @@ def test_a_tilted_start_is_not_parked_off_its_segment_by_the_line_of_sight_term(
     d = min(res.detections, key=lambda d: np.linalg.norm(np.asarray(d.position_mm).ravel() - p))
     assert np.abs(np.asarray(d.position_mm).ravel() - p).max() <= 5.0, (d.name, d.position_mm)
     assert d.obj_id == 2 or d.type_confidence < 0.9, (d.name, d.type_confidence)
+
+
+def test_the_gls_refinement_uses_the_correlation_of_the_range_noise_on_an_upright_nose():
+    """Paper condition 6 (upright 75 mm shell, 20 % exposed: a ~480 px nose cap), true labels, the
+    simulator's range noise (white noise box-filtered over 7 x 7 px, apply_range_noise). The fit
+    weighs the pixels as independent and on scene seed 2, draw 1 comes out 7.5 deg off the axis;
+    whitening the residuals by the noise's triangle autocorrelation (match.gls_max_px) takes it to
+    3.4 deg (bench/axis_crb.py: the linearised GLS from the truth is at 1.05 deg on this draw).
+    On the exact range the refinement keeps the true pose."""
+    scene = ev.sim.paper_scene(6, "shell-75", seed=2)
+    r = scene.render_depth()
+    truth = np.asarray(scene.objects[0].axis_world)
+    noisy = ev.sim.apply_range_noise(r.depth_mm, 513.5, np.random.default_rng(2001))
+
+    def axis_error_deg(depth, gls_max_px):
+        cfg = ev.Config()
+        cfg.match.min_protrusion_mm = 5.0  # true labels, as bench/_calib.py
+        cfg.match.gls_max_px = gls_max_px
+        d = ev.identify(depth, scene.camera, CAT, cfg, labels=r.labels).detections[0]
+        assert np.all(np.isfinite(d.covariance))
+        return math.degrees(math.acos(min(1.0, abs(float(np.dot(d.axis, truth)))))), d
+
+    white, _ = axis_error_deg(noisy, 0)
+    gls, d = axis_error_deg(noisy, 4000)
+    assert white > 6.0, white
+    assert gls < 4.5, (gls, white)
+    exact, d = axis_error_deg(r.depth_mm, 4000)
+    assert exact < 0.05 and d.name == "shell-75", (exact, d.name)

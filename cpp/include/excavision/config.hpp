@@ -157,6 +157,17 @@ struct MatchConfig {
   /// A detection whose fitted body has less than this fraction of its silhouette inside the
   /// image is not reported (nothing beyond the border can contradict it); 0 = off.
   double min_in_view_fraction = 0.2;
+  /// Generalised least squares on the range error's correlation (identify.cpp gls_refine): each
+  /// type's best fit is refined once more on all its segment's inlier pixels, whitened by the
+  /// window's triangle autocorrelation (window sqrt(correlation_px)) plus a white floor of
+  /// gls_white_fraction; the covariance stays the white-noise one. Only on segments of at most
+  /// this many pixels (the cost grows with them; the gain is on small segments). 0 = off.
+  /// Off by default: bench/axis_crb.py puts the bound on an upright nose (paper condition 6) at
+  /// 0.93 deg RMS against 2.56 deg for a fit weighted as white, but this refinement from the
+  /// white fit's pose only took condition 6's axis RMS 3.46 -> 3.03 deg (24 detections), with 6
+  /// wrong types instead of 4 (the GLS cost is not convex over the start's 3-7 deg error).
+  int gls_max_px = 0;
+  double gls_white_fraction = 0.05;  ///< the white floor, x the correlated variance (> 0)
 };
 
 struct Config {
