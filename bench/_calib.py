@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import excavision as ev
+from _config_set import apply_sets
 
 
 @dataclass
@@ -22,8 +23,10 @@ class ObjectRecord:
     nees5: float = float("nan")
 
 
-def records(first: int, last: int, stats: dict | None = None, type_candidate_min: float | None = None):
-    """Yield ObjectRecords for random scenes first..last-1; `stats` gets images and seconds."""
+def records(first: int, last: int, stats: dict | None = None, type_candidate_min: float | None = None,
+            sets: list[str] = ()):
+    """Yield ObjectRecords for random scenes first..last-1; `stats` gets images and seconds;
+    `sets`: SECTION.FIELD=VALUE config changes (_config_set.apply_sets)."""
     for seed in range(first, last):
         try:
             scene = ev.sim.random_scene(seed)
@@ -35,6 +38,7 @@ def records(first: int, last: int, stats: dict | None = None, type_candidate_min
         cfg.match.min_protrusion_mm = 5.0  # true labels: the soil-clod gate is segmentation's job
         if type_candidate_min is not None:
             cfg.match.type_candidate_min = type_candidate_min
+        apply_sets(cfg, list(sets))
         t0 = time.perf_counter()
         res = ev.identify(depth, scene.camera, config=cfg, labels=r.labels)
         if stats is not None:

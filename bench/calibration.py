@@ -1,7 +1,8 @@
 """Type identification and covariance calibration (issue 6) over random simulator scenes:
 true segmentation, stereo-like range noise; objects with >= 20 % exposure. Prints the type
 accuracy and the NEES of the world position (3 dof) and of position+axis (5 dof) with the
-fraction inside the 95 % ellipsoid.   python bench/calibration.py [N_SCENES]"""
+fraction inside the 95 % ellipsoid.   python bench/calibration.py [N_SCENES] [SECTION.FIELD=VALUE ...]
+(the config changes as _config_set.apply_sets, e.g. match.gls_max_px=4000)."""
 import sys
 
 import numpy as np
@@ -11,7 +12,7 @@ from _calib import records
 
 n_scenes = int(sys.argv[1]) if len(sys.argv) > 1 else 60
 type_ok, nees3, nees5 = [], [], []
-for rec in records(0, n_scenes):
+for rec in records(0, n_scenes, sets=sys.argv[2:]):
     if rec.det is None:
         type_ok.append(False)
         continue

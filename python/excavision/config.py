@@ -163,7 +163,8 @@ class MatchConfig(_Section):
     # (window sqrt(correlation_px)) plus a white floor of gls_white_fraction (the covariance stays
     # the white-noise one); only on segments of at most gls_max_px pixels. 0 = off. Off by
     # default: condition 6's axis RMS 3.46 -> 3.03 deg only, 6 wrong types of 24 instead of 4,
-    # where bench/axis_crb.py bounds it at 0.93 deg (see config.hpp).
+    # where bench/axis_crb.py bounds it at 0.93 deg; on condition 4 (~4,700 px, all refined)
+    # 0.78 -> 0.92 deg (bound 0.29 deg) (see config.hpp).
     gls_max_px: int = Field(0, ge=0)
     gls_white_fraction: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     # A runner-up type with at least this posterior gets candidates of its own, tagged with its
