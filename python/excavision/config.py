@@ -164,7 +164,8 @@ class MatchConfig(_Section):
     # the white-noise one); only on segments of at most gls_max_px pixels. 0 = off. Off by
     # default: condition 6's axis RMS 3.46 -> 3.03 deg only, 6 wrong types of 24 instead of 4,
     # where bench/axis_crb.py bounds it at 0.93 deg; on condition 4 (~4,700 px, all refined)
-    # 0.78 -> 0.92 deg (bound 0.29 deg) (see config.hpp).
+    # 0.78 -> 0.92 deg (bound 0.29 deg); bench/calibration.py 200 with gls_max_px = 4000: type
+    # 0.985 -> 0.977, NEES position 97.0 -> 96.4 %, position + axis 96.4 -> 95.8 % (see config.hpp).
     gls_max_px: int = Field(0, ge=0)
     gls_white_fraction: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     # A runner-up type with at least this posterior gets candidates of its own, tagged with its
