@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ast
+import os
 import subprocess
 import sys
 from importlib import metadata
@@ -44,7 +45,10 @@ def test_stub_lists_every_native_name():
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).with_name("excavision")
-    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120)
+    # An editable install with rebuild-on-import (scikit-build-core's editable.rebuild) prints its
+    # build log on stdout at every import unless told not to; the CLI's own output is compared.
+    env = {**os.environ, "SKBUILD_EDITABLE_VERBOSE": "0"}
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120, env=env)
 
 
 def test_console_script_version_proves_native_import():
