@@ -350,6 +350,19 @@ std::size_t kernel_workspace_bytes(const KernelBand& b) {
   addf(2 * (2 * dv + 32));
   return std::max(bytes, fast);
 }
+
+bool band_kernel_uses_avx2() {
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+  return __builtin_cpu_supports("avx2");
+#else
+  return false;
+#endif
+}
+
+void run_band(const KernelBand& band) {
+  if (band_kernel_uses_avx2()) run_band_avx2(band);
+  else run_band_baseline(band);
+}
 }  // namespace stereo_detail
 
 cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPair>& pairs, int min_disparity,
@@ -517,12 +530,6 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
       }
     }
   }
-  const bool avx2 =
-#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
-      __builtin_cpu_supports("avx2");
-#else
-      false;
-#endif
   // Largest tasks first (pixels x (pairs + 1), a rough cost): with dynamic scheduling the small
   // cells along the image sides then fill the gaps at the end instead of starting a big band last.
   std::stable_sort(tasks.begin(), tasks.end(), [](const KernelBand& a, const KernelBand& b) {
@@ -539,8 +546,7 @@ cv::Mat match_multibaseline(const cv::Mat& reference, const std::vector<StereoPa
     if (ws.size() < need) ws.assign(need, 0);
     char* base = ws.data();
     t.workspace = base + ((64 - reinterpret_cast<std::uintptr_t>(base) % 64) % 64);
-    if (avx2) stereo_detail::run_band_avx2(t);
-    else stereo_detail::run_band_baseline(t);
+    stereo_detail::run_band(t);
   }
 
   if (o.speckle_window_px > 0) {

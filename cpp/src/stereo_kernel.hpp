@@ -53,5 +53,9 @@ struct KernelBand {
 std::size_t kernel_workspace_bytes(const KernelBand& band);
 void run_band_baseline(const KernelBand& band);
 void run_band_avx2(const KernelBand& band);
+/// Whether run_band runs the AVX2 build: the CPU has AVX2 (x86, GCC or Clang); false elsewhere.
+bool band_kernel_uses_avx2();
+/// The band kernel the matcher runs: run_band_avx2 when band_kernel_uses_avx2(), else the baseline.
+void run_band(const KernelBand& band);
 
 }  // namespace excavision::stereo_detail

@@ -132,7 +132,12 @@ TEST(Stereo, TrinocularFusedAndResampledAxes) {
 // (both kinds) and the reference-back check on, so each rule sees pixels it decides.
 TEST(Stereo, Avx2KernelMatchesTheGenericOneInThePartialStripes) {
   using namespace excavision::stereo_detail;
-  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2 on this CPU";
+  // The AVX2 build wherever the matcher's dispatch (run_band) would run it, i.e. wherever the CPU
+  // has AVX2 (this machine kind does); elsewhere the baseline against itself, so that the test
+  // runs on every CPU instead of being skipped.
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+  ASSERT_EQ(band_kernel_uses_avx2(), static_cast<bool>(__builtin_cpu_supports("avx2")));
+#endif
   const int W = 170, H = 140, r = 7, cap = 31;
   std::mt19937 g(11);
   std::uniform_int_distribution<int> val(0, 2 * cap), noise(-3, 3), tex(0, 4000);
@@ -207,7 +212,8 @@ TEST(Stereo, Avx2KernelMatchesTheGenericOneInThePartialStripes) {
             b.out_step = W;
             run_band_baseline(b);
             b.out = fast.ptr<float>(0);
-            run_band_avx2(b);
+            if (band_kernel_uses_avx2()) run_band_avx2(b);
+            else run_band_baseline(b);
             for (int y = b.y0; y < b.y1; ++y)
               for (int x = b.x0; x < b.x1; ++x) {
                 const float u = generic.at<float>(y, x), v = fast.at<float>(y, x);
