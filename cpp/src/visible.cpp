@@ -33,6 +33,13 @@ const BodyOfRevolution& model_of(const std::vector<BodyOfRevolution>& catalog, i
   throw InvalidInput("visible_labels: detection obj_id " + std::to_string(obj_id) + " is not in the catalog");
 }
 
+// A body point at depth t on pixel (u, v)'s line of sight lies behind the soil plane (1/z = a x +
+// b y + c, as soil_ring_plane; zero = none): buried, not visible.
+bool behind_soil(const cv::Vec3d& plane, const Camera& cam, int u, int v, double t) {
+  const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
+  return inv > 0 && t >= 1.0 / inv;
+}
+
 // Trimmed least squares of 1/z = a x + b y + c (x = u - cx, y = v - cy) on the valid unlabelled
 // pixels kRingInnerPx..kRingOuterPx around segment `label`; zero when too few.
 cv::Vec3d soil_ring_plane(const cv::Mat& depth, const cv::Mat& segments, int label, cv::Rect box, const Camera& cam) {
@@ -391,10 +398,7 @@ double explained_fraction(const cv::Mat& depth, const Camera& cam, const cv::Mat
       if (!hit_box.contains(cv::Point(u, v))) continue;
       double t = 0;
       if (!body.hit(u, v, t) || std::fabs(z[u] - t) > tol) continue;
-      if (has_plane) {
-        const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
-        if (inv > 0 && t >= 1.0 / inv) continue;  // behind the soil: buried
-      }
+      if (has_plane && behind_soil(plane, cam, u, v, t)) continue;  // buried
       ++on;
     }
   }
@@ -448,10 +452,7 @@ VisibleLabels visible_labels_in(const cv::Mat& depth, const Camera& cam, const c
         const bool hit = body.hit(u, v, t);
         if (cast) cast->set(u, v, hit, t);
         if (!hit) continue;
-        if (has_plane) {
-          const double inv = plane[0] * (u - cam.cx()) + plane[1] * (v - cam.cy()) + plane[2];
-          if (inv > 0 && t >= 1.0 / inv) continue;  // behind the soil: buried
-        }
+        if (has_plane && behind_soil(plane, cam, u, v, t)) continue;  // buried
         if (std::isfinite(z[u])) {
           if (std::fabs(z[u] - t) > tol) continue;  // an occluder in front, or nothing there
         } else if (!has_plane) {
